@@ -1,0 +1,1 @@
+"""Configuration files shipped with wmr-runtime (a data package: importlib.resources finds them)."""

@@ -1,0 +1,1 @@
+"""Scenario files for `wmr sim` (a data package)."""

@@ -1,0 +1,12 @@
+# The paper's circle (Table 2) under its slip and gains (Section 5). Robot at rest at the origin, heading 0.
+name: paper-circle
+description: "Table 2 circle x_d = sin t, y_d = cos t under the paper's skid and slip; gains of Section 5"
+duration_s: 10.0
+dt_s: 0.001
+trajectory: {kind: circle, radius_m: 1.0, omega_radps: -1.0}
+slip: {kind: paper}
+initial: {x_m: 0.0, y_m: 0.0, phi_rad: 0.0}
+controller:
+  kinematic: {k1: 1.0, k2: 1.5, k3: 2.2}
+  asmc: {lambda_v: 0.5, lambda_w: 0.5, mu_v: 1.5, mu_w: 1.5, switching: sign}
+  observer: {kind: linear, bandwidth_radps: 20.0}

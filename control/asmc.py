@@ -1,0 +1,185 @@
+"""Adaptive sliding mode control (24)-(27), alone (ASMC) or with an ESO per channel (ESO-ASMC).
+
+  s      = e + Lambda int e,            e = zeta_c - zeta                      (24)
+  tau_S  = S2^-1 [zeta_c_dot - f(zeta) + Lambda e + mu_hat sw(s)]              (26)
+  mu_hat_dot = eta |s|, projected onto [mu_min, mu_max]                        (27) + projection
+  tau    = tau_S - S2^-1 D_hat                                                 (ESO-ASMC, from (22))
+
+The paper's adaptive law only grows; the projection bounds it (PAPER-NOTES item 5). sw is sign (the
+paper), a saturation with boundary layer phi, or tanh(s / phi) (item 6). The ESO is fed the torque
+actually applied (``applied``), not the one commanded, so it does not wind up while a drive is held
+(item 7). Non-finite input never enters the state: the step is refused with an invalid zero command.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+from control.eso import Eso
+from control.kinematic import KinematicLaw
+from control.params import PAPER_ROBOT, KinematicGains, RobotParams
+from control.types import ZERO_TORQUE_INVALID, Measurement, Reference, WheelTorques
+
+
+class Switching(Enum):
+    SIGN = "sign"
+    SATURATION = "saturation"
+    TANH = "tanh"
+
+
+@dataclass(frozen=True, slots=True)
+class AsmcGains:
+    """Sliding-mode gains. Paper (Section 5): Lambda = diag(0.5, 0.5), mu = diag(1.5, 1.5) (mu_hat(0)).
+
+    eta (adaptation rate) is not given by the paper; mu_min/mu_max bound mu_hat; boundary_layer is phi
+    for saturation/tanh (ignored by sign); integral_limit bounds |int e| (anti-windup, 0 = off).
+    """
+
+    lambda_v: float = 0.5
+    lambda_w: float = 0.5
+    mu_v: float = 1.5
+    mu_w: float = 1.5
+    eta: float = 0.5
+    mu_min: float = 0.0
+    mu_max: float = 5.0
+    switching: Switching = Switching.SIGN
+    boundary_layer: float = 0.05
+    integral_limit: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("lambda_v", "lambda_w", "mu_v", "mu_w", "eta", "mu_min", "mu_max", "boundary_layer",
+                     "integral_limit"):
+            v = getattr(self, name)
+            if not (isinstance(v, float | int) and math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"ASMC gain {name} must be finite and >= 0, got {v!r}")
+        if self.lambda_v <= 0.0 or self.lambda_w <= 0.0:
+            raise ValueError("ASMC lambda_v and lambda_w must be > 0")
+        if not (self.mu_min <= min(self.mu_v, self.mu_w) and max(self.mu_v, self.mu_w) <= self.mu_max):
+            raise ValueError(
+                f"ASMC needs mu_min <= mu_v, mu_w <= mu_max, got mu_min={self.mu_min}, "
+                f"mu=({self.mu_v}, {self.mu_w}), mu_max={self.mu_max}"
+            )
+        if self.switching is not Switching.SIGN and self.boundary_layer <= 0.0:
+            raise ValueError("ASMC boundary_layer must be > 0 for saturation/tanh switching")
+
+
+class AsmcController:
+    """ASMC, or ESO-ASMC when given one observer per velocity channel (v, w)."""
+
+    def __init__(
+        self,
+        params: RobotParams = PAPER_ROBOT,
+        kinematic: KinematicGains | None = None,
+        gains: AsmcGains | None = None,
+        observers: tuple[Eso, Eso] | None = None,
+    ) -> None:
+        self.params = params
+        self.law = KinematicLaw(kinematic)
+        self.gains = gains if gains is not None else AsmcGains()
+        self.observers = observers
+        self.name = "eso-asmc" if observers is not None else "asmc"
+        p = params
+        self._m11, self._m22 = p.m11, p.m22
+        self._md = p.mass_kg * p.centroid_offset_m
+        self._half_r = 0.5 * p.wheel_radius_m
+        self._b = p.half_track_m
+        # S2 rows: a_v = (tau_r + tau_l) * s2v, a_w = (tau_r - tau_l) * s2w.
+        self._s2v = 1.0 / (p.wheel_radius_m * p.m11)
+        self._s2w = p.half_track_m / (p.wheel_radius_m * p.m22)
+        self.reset()
+
+    def reset(self, v_mps: float = 0.0, w_radps: float = 0.0) -> None:
+        """Restart from the measured state: observers at zeta with D_hat = 0, sliding integral 0, mu_hat = mu."""
+        g = self.gains
+        self.int_v = 0.0
+        self.int_w = 0.0
+        self.mu_hat_v = g.mu_v
+        self.mu_hat_w = g.mu_w
+        self.s_v = 0.0
+        self.s_w = 0.0
+        self.d_hat_v = 0.0
+        self.d_hat_w = 0.0
+        self.v_c = 0.0
+        self.w_c = 0.0
+        self.x_e = 0.0
+        self.y_e = 0.0
+        self.phi_e = 0.0
+        self._started = False
+        self._f_v = 0.0
+        self._f_w = 0.0
+        self._applied = (0.0, 0.0)
+        if self.observers is not None:
+            self.observers[0].reset(v_mps)
+            self.observers[1].reset(w_radps)
+
+    def applied(self, tau_r_nm: float, tau_l_nm: float) -> None:
+        """Tell the controller the torque that was really applied (after limits and safety)."""
+        if math.isfinite(tau_r_nm) and math.isfinite(tau_l_nm):
+            self._applied = (tau_r_nm, tau_l_nm)
+
+    def update(self, m: Measurement, ref: Reference, dt_s: float) -> WheelTorques:
+        if not (
+            dt_s > 0.0 and math.isfinite(dt_s)
+            and math.isfinite(m.x_m + m.y_m + m.phi_rad + m.v_mps + m.w_radps)
+            and math.isfinite(ref.x_m + ref.y_m + ref.phi_rad + ref.v_mps + ref.w_radps + ref.v_dot + ref.w_dot)
+        ):
+            return ZERO_TORQUE_INVALID
+        v, w = m.v_mps, m.w_radps
+        g = self.gains
+        obs = self.observers
+        if obs is not None:
+            if self._started:
+                tr, tl = self._applied
+                self.d_hat_v = obs[0].update(v, self._f_v + (tr + tl) * self._s2v, dt_s)
+                self.d_hat_w = obs[1].update(w, self._f_w + (tr - tl) * self._s2w, dt_s)
+            else:
+                obs[0].reset(v)
+                obs[1].reset(w)
+        self._started = True
+
+        k = self.law.compute(m, ref)
+        self.v_c, self.w_c = k.v_c, k.w_c
+        self.x_e, self.y_e, self.phi_e = k.x_e, k.y_e, k.phi_e
+        e_v = k.v_c - v
+        e_w = k.w_c - w
+        int_v = self.int_v + e_v * dt_s
+        int_w = self.int_w + e_w * dt_s
+        lim = g.integral_limit
+        if lim > 0.0:
+            int_v = min(lim, max(-lim, int_v))
+            int_w = min(lim, max(-lim, int_w))
+        s_v = e_v + g.lambda_v * int_v
+        s_w = e_w + g.lambda_w * int_w
+        mu_v = min(g.mu_max, max(g.mu_min, self.mu_hat_v + g.eta * abs(s_v) * dt_s))
+        mu_w = min(g.mu_max, max(g.mu_min, self.mu_hat_w + g.eta * abs(s_w) * dt_s))
+
+        sw = g.switching
+        if sw is Switching.SIGN:
+            sw_v = (s_v > 0.0) - (s_v < 0.0)
+            sw_w = (s_w > 0.0) - (s_w < 0.0)
+        elif sw is Switching.TANH:
+            sw_v = math.tanh(s_v / g.boundary_layer)
+            sw_w = math.tanh(s_w / g.boundary_layer)
+        else:
+            sw_v = min(1.0, max(-1.0, s_v / g.boundary_layer))
+            sw_w = min(1.0, max(-1.0, s_w / g.boundary_layer))
+
+        md = self._md
+        f_v = md * w * w / self._m11
+        f_w = -md * v * w / self._m22
+        a_v = k.v_c_dot - f_v + g.lambda_v * e_v + mu_v * sw_v - self.d_hat_v
+        a_w = k.w_c_dot - f_w + g.lambda_w * e_w + mu_w * sw_w - self.d_hat_w
+        force = self._m11 * a_v
+        moment_b = self._m22 * a_w / self._b
+        tau_r = self._half_r * (force + moment_b)
+        tau_l = self._half_r * (force - moment_b)
+        if not (math.isfinite(tau_r) and math.isfinite(tau_l)):
+            return ZERO_TORQUE_INVALID
+        self.int_v, self.int_w = int_v, int_w
+        self.s_v, self.s_w = s_v, s_w
+        self.mu_hat_v, self.mu_hat_w = mu_v, mu_w
+        self._f_v, self._f_w = f_v, f_w
+        self._applied = (tau_r, tau_l)  # until told otherwise
+        return WheelTorques(tau_r, tau_l, True)

@@ -1,0 +1,73 @@
+"""Robot parameters (Table 1 of the paper) and the paper's simulation gains.
+
+Source: Gao et al., "Adaptive Sliding Mode Trajectory Tracking Control for WMR Considering
+Skidding and Slipping via Extended State Observer", Energies 2019, 12(17), 3305, Table 1 and Section 5.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+
+
+@dataclass(frozen=True, slots=True)
+class RobotParams:
+    """Physical parameters of the differential-drive robot, SI units.
+
+    ``inertia_kgm2`` is the platform's yaw inertia about its centroid C (our choice: the paper
+    does not say; a CAD tool such as Adams reports it about the centre of mass).
+    """
+
+    mass_kg: float = 76.0
+    inertia_kgm2: float = 4.8
+    wheel_inertia_kgm2: float = 0.00072
+    wheel_radius_m: float = 0.06
+    half_track_m: float = 0.20
+    centroid_offset_m: float = 0.18
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not math.isfinite(value):
+                raise ValueError(f"{f.name} must be finite, got {value!r}")
+        for name in ("mass_kg", "inertia_kgm2", "wheel_radius_m", "half_track_m"):
+            if getattr(self, name) <= 0.0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if self.wheel_inertia_kgm2 < 0.0 or self.centroid_offset_m < 0.0:
+            raise ValueError("wheel_inertia_kgm2 and centroid_offset_m must be >= 0")
+
+    @property
+    def m11(self) -> float:
+        """Reduced inertia of the forward channel, M_bar[0,0] = m + 2 I_w / r^2 (kg)."""
+        return self.mass_kg + 2.0 * self.wheel_inertia_kgm2 / self.wheel_radius_m**2
+
+    @property
+    def m22(self) -> float:
+        """Reduced inertia of the yaw channel about P, M_bar[1,1] = I + m d^2 + 2 I_w b^2 / r^2 (kg m^2)."""
+        p = self
+        return p.inertia_kgm2 + p.mass_kg * p.centroid_offset_m**2 + (
+            2.0 * p.wheel_inertia_kgm2 * p.half_track_m**2 / p.wheel_radius_m**2
+        )
+
+    def scaled(self, mass: float = 1.0, inertia: float = 1.0) -> RobotParams:
+        """A copy with mass and yaw inertia scaled (model-mismatch scenarios)."""
+        return replace(self, mass_kg=self.mass_kg * mass, inertia_kgm2=self.inertia_kgm2 * inertia)
+
+
+#: Table 1 of the paper.
+PAPER_ROBOT = RobotParams()
+
+
+@dataclass(frozen=True, slots=True)
+class KinematicGains:
+    """Gains of the kinematic law (13): k1 (along-track), k2 (cross-track), k3 (heading)."""
+
+    k1: float = 1.0
+    k2: float = 1.5
+    k3: float = 2.2
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"kinematic gain {f.name} must be finite and > 0, got {v!r}")

@@ -1,0 +1,181 @@
+"""The simulated robot: the paper's dynamics with skid and slip, integrated with RK4.
+
+State: centroid pose (x, y, phi), wheel angles (psi_r, psi_l) and zeta = (v, w), the body rates the
+wheel encoders see. The body itself moves by (6), q_dot = J (zeta - delta) + N p0, and zeta obeys
+the reduced dynamics obtained by substituting (7) into (1) and eliminating the constraint forces
+with J^T (docs/model.md, "Plant"):
+
+  M11 (v_dot - delta_v_dot) = (tau_r + tau_l)/r + m d phi_dot (w - delta_w) - I_w/r (th_r_dot + th_l_dot)
+                              + m phi_dot u
+  M22 (w_dot - delta_w_dot) = b (tau_r - tau_l)/r - m d phi_dot (v - delta_v) - m d u_dot
+                              - I_w b/r (th_r_dot - th_l_dot)
+
+with phi_dot = w - delta_w. Wheel torques are held constant over a step (zero-order hold, as a drive
+applies them); ``load_torque_nm`` adds a matched disturbance (rolling resistance, a slope) on each wheel.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from control.params import PAPER_ROBOT, RobotParams
+from control.types import SlipProfile, SlipSample
+
+_NO_SLIP_SAMPLE = SlipSample(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+class PlantState(NamedTuple):
+    """A snapshot of the true robot (for fake drivers, emulators and metrics)."""
+
+    t_s: float
+    x_m: float  # centroid C
+    y_m: float
+    phi_rad: float
+    psi_r_rad: float
+    psi_l_rad: float
+    v_mps: float  # zeta, from wheel rates
+    w_radps: float
+    psi_r_dot: float
+    psi_l_dot: float
+    x_p_m: float  # axle midpoint P (the tracked point)
+    y_p_m: float
+    forward_mps: float  # true body velocity of P in the body frame
+    lateral_mps: float
+    yaw_rate_radps: float
+
+
+class _NoSlip:
+    name = "none"
+
+    def sample(self, t_s: float) -> SlipSample:
+        return _NO_SLIP_SAMPLE
+
+
+class Plant:
+    """RK4 integration of the skidding, slipping WMR, with substeps no longer than ``max_substep_s``."""
+
+    def __init__(
+        self,
+        params: RobotParams = PAPER_ROBOT,
+        slip: SlipProfile | None = None,
+        *,
+        load_torque_nm: tuple[float, float] = (0.0, 0.0),
+        load_ripple_nm: tuple[float, float] = (0.0, 0.0),
+        load_ripple_hz: float = 0.0,
+        max_substep_s: float = 0.001,
+    ) -> None:
+        if not (max_substep_s > 0.0 and math.isfinite(max_substep_s)):
+            raise ValueError(f"max_substep_s must be finite and > 0, got {max_substep_s!r}")
+        if not all(math.isfinite(x) for x in load_torque_nm):
+            raise ValueError("load_torque_nm must be finite")
+        self.params = params
+        self.slip: SlipProfile = slip if slip is not None else _NoSlip()
+        if not (all(math.isfinite(x) for x in load_ripple_nm) and math.isfinite(load_ripple_hz)
+                and load_ripple_hz >= 0.0):
+            raise ValueError("load_ripple_nm and load_ripple_hz must be finite, load_ripple_hz >= 0")
+        self.load_torque_nm = load_torque_nm
+        self.load_ripple_nm = load_ripple_nm
+        self._ripple_w = 2.0 * math.pi * load_ripple_hz
+        self.max_substep_s = max_substep_s
+        p = params
+        self._inv_m11 = 1.0 / p.m11
+        self._inv_m22 = 1.0 / p.m22
+        self._md = p.mass_kg * p.centroid_offset_m
+        self._m = p.mass_kg
+        self._r = p.wheel_radius_m
+        self._b = p.half_track_m
+        self._d = p.centroid_offset_m
+        self._iw_r = p.wheel_inertia_kgm2 / p.wheel_radius_m
+        self.t = 0.0
+        self._s = (0.0,) * 7
+        self.reset()
+
+    def reset(
+        self, x_p_m: float = 0.0, y_p_m: float = 0.0, phi_rad: float = 0.0, v_mps: float = 0.0,
+        w_radps: float = 0.0, t_s: float = 0.0,
+    ) -> None:
+        """Place the robot with its axle midpoint P at (x_p, y_p), heading phi, wheel rates giving (v, w)."""
+        d = self._d
+        self.t = t_s
+        self._s = (x_p_m + d * math.cos(phi_rad), y_p_m + d * math.sin(phi_rad), phi_rad, 0.0, 0.0,
+                   v_mps, w_radps)
+
+    # The derivative, written out in floats: this is the inner loop of every simulation.
+    def _deriv(
+        self, s: tuple[float, ...], sl: SlipSample, tau_r: float, tau_l: float
+    ) -> tuple[float, float, float, float, float, float, float]:
+        _, _, phi, _, _, v, w = s
+        u, thr, thl, u_dot, thr_dot, thl_dot = sl
+        r, b, d = self._r, self._b, self._d
+        dv = r * (thr + thl) * 0.5
+        dw = r * (thr - thl) / (2.0 * b)
+        ddv = r * (thr_dot + thl_dot) * 0.5
+        ddw = r * (thr_dot - thl_dot) / (2.0 * b)
+        c, sn = math.cos(phi), math.sin(phi)
+        vb = v - dv
+        wb = w - dw  # phi_dot
+        x_dot = vb * c - (d * wb + u) * sn
+        y_dot = vb * sn + (d * wb + u) * c
+        v_dot = ddv + (
+            (tau_r + tau_l) / r + self._md * wb * wb - self._iw_r * (thr_dot + thl_dot) + self._m * wb * u
+        ) * self._inv_m11
+        w_dot = ddw + (
+            b * (tau_r - tau_l) / r - self._md * wb * vb - self._md * u_dot - self._iw_r * b * (thr_dot - thl_dot)
+        ) * self._inv_m22
+        return x_dot, y_dot, wb, (v + b * w) / r, (v - b * w) / r, v_dot, w_dot
+
+    def step(self, tau_r_nm: float, tau_l_nm: float, dt_s: float) -> None:
+        """Advance by dt with the wheel torques held; non-finite torques are refused (ValueError)."""
+        if not (math.isfinite(tau_r_nm) and math.isfinite(tau_l_nm) and math.isfinite(dt_s) and dt_s >= 0.0):
+            raise ValueError(f"plant step needs finite torques and dt >= 0, got {tau_r_nm}, {tau_l_nm}, {dt_s}")
+        if dt_s == 0.0:
+            return
+        n = max(1, math.ceil(dt_s / self.max_substep_s - 1e-9))
+        h = dt_s / n
+        s = self._s
+        t = self.t
+        tr, tl = self.load_torque(t)
+        tr += tau_r_nm
+        tl += tau_l_nm
+        slip = self.slip.sample
+        deriv = self._deriv
+        sl0 = slip(t)
+        for _ in range(n):
+            slm = slip(t + 0.5 * h)
+            sl1 = slip(t + h)
+            k1 = deriv(s, sl0, tr, tl)
+            k2 = deriv(tuple([a + 0.5 * h * k for a, k in zip(s, k1, strict=True)]), slm, tr, tl)
+            k3 = deriv(tuple([a + 0.5 * h * k for a, k in zip(s, k2, strict=True)]), slm, tr, tl)
+            k4 = deriv(tuple([a + h * k for a, k in zip(s, k3, strict=True)]), sl1, tr, tl)
+            h6 = h / 6.0
+            s = tuple([a + h6 * (q1 + 2.0 * q2 + 2.0 * q3 + q4)
+                       for a, q1, q2, q3, q4 in zip(s, k1, k2, k3, k4, strict=True)])
+            t += h
+            sl0 = sl1
+        self._s = s
+        self.t = t
+
+    def load_torque(self, t_s: float) -> tuple[float, float]:
+        """The matched disturbance on each wheel at t: a constant plus a sinusoidal ripple (N m)."""
+        ripple = math.sin(self._ripple_w * t_s)
+        return (self.load_torque_nm[0] + self.load_ripple_nm[0] * ripple,
+                self.load_torque_nm[1] + self.load_ripple_nm[1] * ripple)
+
+    def state(self) -> PlantState:
+        x, y, phi, psr, psl, v, w = self._s
+        r, b, d = self._r, self._b, self._d
+        sl = self.slip.sample(self.t)
+        dv = r * (sl.theta_r_radps + sl.theta_l_radps) * 0.5
+        dw = r * (sl.theta_r_radps - sl.theta_l_radps) / (2.0 * b)
+        c, sn = math.cos(phi), math.sin(phi)
+        return PlantState(
+            self.t, x, y, phi, psr, psl, v, w, (v + b * w) / r, (v - b * w) / r,
+            x - d * c, y - d * sn, v - dv, sl.u_mps, w - dw,
+        )
+
+    def kinetic_energy(self) -> float:
+        """Kinetic energy of the unslipping robot, 1/2 zeta^T M_bar zeta (J)."""
+        v, w = self._s[5], self._s[6]
+        p = self.params
+        return 0.5 * (p.m11 * v * v + p.m22 * w * w)

@@ -1,0 +1,120 @@
+"""Closed-loop simulation: a controller against the plant, on a trajectory under a slip profile.
+
+Pure: no clock, no I/O. The controller sees the true pose of P and zeta from the plant (perfect
+sensing, as in the paper's study); the runtime (runtime/) closes the same loop through drivers and the
+estimator instead. An optional actuator torque limit clips the command; the controller is told the
+torque really applied.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from control.metrics import Array, TrackingMetrics, compute_metrics
+from control.params import PAPER_ROBOT, RobotParams
+from control.plant import Plant
+from control.types import Measurement, Reference, SlipProfile, Trajectory, WheelTorques
+
+
+class TrackingController(Protocol):
+    name: str
+
+    def reset(self, v_mps: float = 0.0, w_radps: float = 0.0) -> None: ...
+
+    def applied(self, tau_r_nm: float, tau_l_nm: float) -> None: ...
+
+    def update(self, m: Measurement, ref: Reference, dt_s: float) -> WheelTorques: ...
+
+
+@dataclass(frozen=True, slots=True)
+class SimSetup:
+    trajectory: Trajectory
+    slip: SlipProfile
+    duration_s: float = 10.0
+    dt_s: float = 0.001
+    initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)  # P: x, y, phi
+    initial_velocity: tuple[float, float] = (0.0, 0.0)  # zeta: v, w
+    plant_params: RobotParams = PAPER_ROBOT
+    load_torque_nm: tuple[float, float] = (0.0, 0.0)
+    load_ripple_nm: tuple[float, float] = (0.0, 0.0)
+    load_ripple_hz: float = 0.0
+    torque_limit_nm: float = math.inf
+    max_substep_s: float = 0.001
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.duration_s) and self.duration_s > 0.0):
+            raise ValueError(f"duration_s must be > 0, got {self.duration_s!r}")
+        if not (math.isfinite(self.dt_s) and 0.0 < self.dt_s <= 0.1):
+            raise ValueError(f"dt_s must be in (0, 0.1], got {self.dt_s!r}")
+        if not self.torque_limit_nm > 0.0:
+            raise ValueError(f"torque_limit_nm must be > 0, got {self.torque_limit_nm!r}")
+
+
+@dataclass(slots=True)
+class SimResult:
+    controller: str
+    dt_s: float
+    signals: dict[str, Array] = field(default_factory=dict)
+    metrics: TrackingMetrics | None = None
+    invalid_steps: int = 0
+
+    @property
+    def steps(self) -> int:
+        return int(self.signals["t"].size) - 1
+
+
+SIGNALS = (
+    "t", "x", "y", "phi", "x_d", "y_d", "phi_d", "v", "w", "v_d", "w_d", "v_c", "w_c",
+    "v_body", "w_body", "tau_r", "tau_l", "psi_r_dot", "psi_l_dot", "d_hat_v", "d_hat_w", "mu_v", "mu_w",
+)
+
+
+def simulate(setup: SimSetup, controller: TrackingController) -> SimResult:
+    """Run the closed loop for duration_s at dt_s; sample k holds the state at t_k and the torque over [t_k, t_k+1)."""
+    plant = Plant(setup.plant_params, setup.slip, load_torque_nm=setup.load_torque_nm,
+                  load_ripple_nm=setup.load_ripple_nm, load_ripple_hz=setup.load_ripple_hz,
+                  max_substep_s=setup.max_substep_s)
+    x0, y0, phi0 = setup.initial_pose
+    v0, w0 = setup.initial_velocity
+    plant.reset(x0, y0, phi0, v0, w0)
+    controller.reset(v0, w0)
+    n = int(round(setup.duration_s / setup.dt_s))
+    dt = setup.dt_s
+    lim = setup.torque_limit_nm
+    rows: list[tuple[float, ...]] = []
+    append = rows.append
+    sample = setup.trajectory.sample
+    invalid = 0
+    ctl_d_v = getattr(controller, "d_hat_v", None) is not None
+    for k in range(n + 1):
+        st = plant.state()
+        ref = sample(st.t_s)
+        meas = Measurement(st.x_p_m, st.y_p_m, st.phi_rad, st.v_mps, st.w_radps)
+        cmd = controller.update(meas, ref, dt)
+        if not cmd.valid:
+            invalid += 1
+        tr = min(lim, max(-lim, cmd.right_nm))
+        tl = min(lim, max(-lim, cmd.left_nm))
+        controller.applied(tr, tl)
+        c = controller
+        append((
+            st.t_s, st.x_p_m, st.y_p_m, st.phi_rad, ref.x_m, ref.y_m, ref.phi_rad, st.v_mps, st.w_radps,
+            ref.v_mps, ref.w_radps, getattr(c, "v_c", 0.0), getattr(c, "w_c", 0.0), st.forward_mps,
+            st.yaw_rate_radps, tr, tl, st.psi_r_dot, st.psi_l_dot,
+            getattr(c, "d_hat_v", 0.0) if ctl_d_v else 0.0, getattr(c, "d_hat_w", 0.0) if ctl_d_v else 0.0,
+            getattr(c, "mu_hat_v", 0.0), getattr(c, "mu_hat_w", 0.0),
+        ))
+        if k < n:
+            plant.step(tr, tl, dt)
+    data = np.array(rows, dtype=np.float64)
+    signals = {name: data[:, i].copy() for i, name in enumerate(SIGNALS)}
+    s = signals
+    metrics = compute_metrics(
+        s["t"], s["x"], s["y"], s["x_d"], s["y_d"], s["v_c"] - s["v"], s["w_c"] - s["w"],
+        s["tau_r"], s["tau_l"], s["psi_r_dot"], s["psi_l_dot"],
+    )
+    return SimResult(controller.name, dt, signals, metrics, invalid)

@@ -1,0 +1,78 @@
+"""Small value types shared by the control layer (immutable, cheap to build on the hot path)."""
+
+from __future__ import annotations
+
+from typing import NamedTuple, Protocol
+
+
+class Reference(NamedTuple):
+    """A trajectory sample at time t for the tracked point (the axle midpoint P).
+
+    x_m, y_m: position; phi_rad: heading; v_mps, w_radps: reference forward and yaw rates;
+    v_dot, w_dot: their time derivatives (needed by (14) when the reference velocity varies).
+    """
+
+    x_m: float
+    y_m: float
+    phi_rad: float
+    v_mps: float
+    w_radps: float
+    v_dot: float
+    w_dot: float
+
+
+class SlipSample(NamedTuple):
+    """Skid and slip at time t, the paper's p0 = (u, theta_r, theta_l) and its time derivative.
+
+    u_mps: lateral skid velocity; theta_r/theta_l_radps: wheel slip rates (the wheel spins this much
+    faster than rolling without slip would need); *_dot: time derivatives.
+    """
+
+    u_mps: float
+    theta_r_radps: float
+    theta_l_radps: float
+    u_dot: float
+    theta_r_dot: float
+    theta_l_dot: float
+
+
+NO_SLIP = SlipSample(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+class Trajectory(Protocol):
+    """A reference trajectory: a pure function of time."""
+
+    @property
+    def name(self) -> str: ...
+
+    def sample(self, t_s: float) -> Reference: ...
+
+
+class SlipProfile(Protocol):
+    """A skid/slip profile: a pure function of time (bounded, with bounded derivative)."""
+
+    @property
+    def name(self) -> str: ...
+
+    def sample(self, t_s: float) -> SlipSample: ...
+
+
+class Measurement(NamedTuple):
+    """What the controller sees each tick: pose of the tracked point P and zeta = (v, w) from the encoders."""
+
+    x_m: float
+    y_m: float
+    phi_rad: float
+    v_mps: float
+    w_radps: float
+
+
+class WheelTorques(NamedTuple):
+    """Wheel torque command (right, left) in N m; ``valid`` is False when the controller refused its input."""
+
+    right_nm: float
+    left_nm: float
+    valid: bool = True
+
+
+ZERO_TORQUE_INVALID = WheelTorques(0.0, 0.0, False)

@@ -1,0 +1,40 @@
+"""The ``wmr`` command: one entry point, a subcommand per job. Exit codes: 0 ok, 1 runtime failure, 2 usage/config."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from runtime import sim_cli
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="wmr", description="wmr-runtime: ESO-ASMC trajectory tracking for a skidding, slipping robot"
+    )
+    from runtime import __version__
+
+    parser.add_argument("--version", action="version", version=f"wmr-runtime {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sim_cli.add_parser(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not hasattr(args, "func"):
+        parser.print_help(sys.stderr)
+        return 2
+    try:
+        code: int = args.func(args)
+    except KeyboardInterrupt:
+        return 130
+    except BrokenPipeError:
+        return 0
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

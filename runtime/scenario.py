@@ -1,0 +1,159 @@
+"""Scenario files for ``wmr sim``: YAML -> a validated, frozen Scenario (schema in docs/scenarios.md).
+
+A scenario names a trajectory, a slip profile, the nominal robot model, the controller gains, and
+overrides that apply to the simulated plant alone (model mismatch, load torques), so that the same
+controller can be run against a robot that differs from its model.
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from control.params import PAPER_ROBOT, RobotParams
+from control.simulation import SimSetup
+from control.slip import make_slip, parse_slip_csv
+from control.trajectories import make_trajectory, parse_trajectory_csv
+from control.types import SlipProfile, Trajectory
+from runtime.configtools import ConfigError, Section, load_yaml_file
+from runtime.controller_config import ControllerConfig, check_observer_rate, parse_controller, parse_robot
+
+
+@dataclass(frozen=True, slots=True)
+class Scenario:
+    name: str
+    description: str
+    setup: SimSetup
+    model: RobotParams  # what the controller believes
+    controller: ControllerConfig
+    source: str
+
+
+def scenario_dir() -> Path:
+    """The scenarios shipped with the package (configs/scenarios)."""
+    return Path(str(importlib.resources.files("configs.scenarios")))
+
+
+def list_scenarios() -> list[str]:
+    return sorted(p.stem for p in scenario_dir().glob("*.yaml"))
+
+
+def resolve_scenario(name_or_path: str) -> Path:
+    """A file path, or the name of a shipped scenario (``paper-line``)."""
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml") or path.exists():
+        return path
+    shipped = scenario_dir() / f"{name_or_path}.yaml"
+    if shipped.exists():
+        return shipped
+    raise ConfigError(
+        name_or_path, f"no such scenario file or name; shipped scenarios: {', '.join(list_scenarios())}"
+    )
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    path = resolve_scenario(name_or_path)
+    return parse_scenario(load_yaml_file(path), path)
+
+
+def _params(sec: Section, exclude: tuple[str, ...]) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for key in sec.keys():
+        if key in exclude:
+            continue
+        out[key] = sec.float(key)
+    return out
+
+
+def _trajectory(sec: Section, base_dir: Path) -> Trajectory:
+    kind = sec.str("kind")
+    if kind == "csv":
+        file = base_dir / sec.str("file")
+        sec.finish()
+        try:
+            return parse_trajectory_csv(file.read_text(encoding="utf-8"), name=file.stem)
+        except OSError as exc:
+            raise ConfigError(sec.key_path("file"), f"cannot read {file}: {exc.strerror or exc}") from None
+        except ValueError as exc:
+            raise ConfigError(f"{file}", str(exc)) from None
+    params = _params(sec, ("kind",))
+    sec.finish()
+    try:
+        return make_trajectory(kind, params)
+    except ValueError as exc:
+        raise ConfigError(sec.path, str(exc)) from None
+
+
+def _slip(sec: Section, base_dir: Path) -> SlipProfile:
+    kind = sec.str("kind", "none")
+    if kind == "csv":
+        file = base_dir / sec.str("file")
+        sec.finish()
+        try:
+            return parse_slip_csv(file.read_text(encoding="utf-8"), name=file.stem)
+        except OSError as exc:
+            raise ConfigError(sec.key_path("file"), f"cannot read {file}: {exc.strerror or exc}") from None
+        except ValueError as exc:
+            raise ConfigError(f"{file}", str(exc)) from None
+    params = _params(sec, ("kind",))
+    sec.finish()
+    try:
+        return make_slip(kind, params)
+    except ValueError as exc:
+        raise ConfigError(sec.path, str(exc)) from None
+
+
+def parse_scenario(data: Any, path: Path) -> Scenario:
+    top = Section(data, "")
+    name = top.str("name", path.stem)
+    description = top.str("description", "")
+    duration = top.float("duration_s", 10.0, gt=0.0, max=3600.0, unit="s")
+    dt = top.float("dt_s", 0.001, gt=0.0, max=0.1, unit="s")
+    model = parse_robot(top.section("robot"))
+    trajectory = _trajectory(top.section("trajectory"), path.parent)
+    slip = _slip(top.section("slip"), path.parent)
+
+    plant_sec = top.section("plant")
+    mass_scale = plant_sec.float("mass_scale", 1.0, gt=0.0, max=10.0)
+    inertia_scale = plant_sec.float("inertia_scale", 1.0, gt=0.0, max=10.0)
+    plant_params = parse_robot(plant_sec.section("params"), model).scaled(mass_scale, inertia_scale)
+    load = plant_sec.floats("load_torque_nm", (0.0, 0.0), length=2, unit="N m")
+    ripple = plant_sec.floats("load_ripple_nm", (0.0, 0.0), length=2, unit="N m")
+    ripple_hz = plant_sec.float("load_ripple_hz", 0.0, min=0.0, max=100.0, unit="Hz")
+    torque_limit = (plant_sec.float("torque_limit_nm", gt=0.0, unit="N m") if plant_sec.has("torque_limit_nm")
+                    else math.inf)
+    substep = plant_sec.float("max_substep_s", 0.001, gt=0.0, max=0.01, unit="s")
+    plant_sec.finish()
+
+    init_raw = top.raw("initial", {})
+    if init_raw == "reference":
+        ref0 = trajectory.sample(0.0)
+        pose = (ref0.x_m, ref0.y_m, ref0.phi_rad)
+        velocity = (ref0.v_mps, ref0.w_radps)
+    else:
+        init = Section(init_raw, "initial")
+        pose = (init.float("x_m", 0.0, unit="m"), init.float("y_m", 0.0, unit="m"),
+                init.float("phi_rad", 0.0, unit="rad"))
+        velocity = (init.float("v_mps", 0.0, unit="m/s"), init.float("w_radps", 0.0, unit="rad/s"))
+        init.finish()
+
+    controller = parse_controller(top.section("controller"))
+    check_observer_rate(controller, dt, "controller.observer.bandwidth_radps")
+    top.finish()
+    setup = SimSetup(
+        trajectory=trajectory, slip=slip, duration_s=duration, dt_s=dt, initial_pose=pose,
+        initial_velocity=velocity, plant_params=plant_params, load_torque_nm=(load[0], load[1]),
+        load_ripple_nm=(ripple[0], ripple[1]), load_ripple_hz=ripple_hz, torque_limit_nm=torque_limit,
+        max_substep_s=substep,
+    )
+    return Scenario(name, description, setup, model, controller, str(path))
+
+
+def with_controller(s: Scenario, kind: str) -> Scenario:
+    return replace(s, controller=replace(s.controller, kind=kind))
+
+
+PAPER_MODEL = PAPER_ROBOT

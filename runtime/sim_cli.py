@@ -1,0 +1,165 @@
+"""``wmr sim``: closed-loop simulation of scenarios, and the paper's study beside its Table 3."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from control.simulation import SimResult, simulate
+from runtime.configtools import ConfigError
+from runtime.controller_config import CONTROLLER_KINDS, build_controller
+from runtime.scenario import Scenario, list_scenarios, load_scenario, with_controller
+
+#: Table 3 of the paper (simulation): RMSE, max and min of e = sqrt(ex^2 + ey^2), metres.
+PAPER_TABLE_3: dict[tuple[str, str], tuple[float, float, float]] = {
+    ("paper-line", "asmc"): (0.1400, 0.4431, 0.0),
+    ("paper-line", "eso-asmc"): (0.1267, 0.4197, 0.0),
+    ("paper-circle", "asmc"): (0.2957, 1.0, 0.0),
+    ("paper-circle", "eso-asmc"): (0.2819, 1.0, 0.0),
+}
+
+
+@dataclass(frozen=True, slots=True)
+class Run:
+    scenario: Scenario
+    result: SimResult
+    wall_s: float
+
+    def as_json(self) -> dict[str, Any]:
+        m = self.result.metrics
+        assert m is not None
+        return {
+            "scenario": self.scenario.name,
+            "controller": self.result.controller,
+            "duration_s": self.scenario.setup.duration_s,
+            "dt_s": self.result.dt_s,
+            **m.as_dict(),
+            "steps": self.result.steps,
+            "invalid_steps": self.result.invalid_steps,
+            "wall_s": round(self.wall_s, 4),
+            "realtime_factor": round(self.scenario.setup.duration_s / self.wall_s, 1) if self.wall_s > 0 else None,
+        }
+
+
+def run_one(scenario: Scenario, kind: str) -> Run:
+    s = with_controller(scenario, kind)
+    controller = build_controller(s.controller, s.model)
+    t0 = time.perf_counter()
+    result = simulate(s.setup, controller)
+    return Run(s, result, time.perf_counter() - t0)
+
+
+def _progress(msg: str) -> None:
+    if sys.stderr.isatty():
+        print(msg, file=sys.stderr, flush=True)
+
+
+def _fmt(v: float | None, digits: int = 4) -> str:
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
+def comparison_table(runs: list[Run], with_paper: bool) -> str:
+    headers = ["scenario", "controller", "RMSE m", "max m", "min m", "final m", "vel RMSE", "tau RMS",
+               "tau TV/s", "energy J"]
+    if with_paper:
+        headers[2:2] = []
+        headers = ["scenario", "controller", "RMSE", "paper", "max", "paper", "min", "paper", "final m",
+                   "vel RMSE", "tau RMS", "tau TV/s", "energy J"]
+    rows: list[list[str]] = []
+    for r in runs:
+        m = r.result.metrics
+        assert m is not None
+        tail = [_fmt(m.final_error_m), _fmt(m.velocity_rmse, 3), _fmt(m.torque_rms_nm, 2),
+                _fmt(m.torque_tv, 0), _fmt(m.energy_j, 0)]
+        if with_paper:
+            paper = PAPER_TABLE_3.get((r.scenario.name, r.result.controller))
+            pv = paper if paper is not None else (None, None, None)
+            rows.append([r.scenario.name, r.result.controller, _fmt(m.rmse_m), _fmt(pv[0]), _fmt(m.max_error_m),
+                         _fmt(pv[1]), _fmt(m.min_error_m), _fmt(pv[2]), *tail])
+        else:
+            rows.append([r.scenario.name, r.result.controller, _fmt(m.rmse_m), _fmt(m.max_error_m),
+                         _fmt(m.min_error_m), *tail])
+    widths = [max(len(h), *(len(row[i]) for row in rows)) for i, h in enumerate(headers)]
+    lines = ["  ".join(h.ljust(w) for h, w in zip(headers, widths, strict=True))]
+    lines.append("  ".join("-" * w for w in widths))
+    lines += ["  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)) for row in rows]
+    return "\n".join(lines)
+
+
+def _plot(runs: list[Run], out_dir: Path) -> list[Path]:
+    from runtime.plots import write_comparison_figures, write_disturbance_figure
+
+    written: list[Path] = []
+    by_scenario: dict[str, list[Run]] = {}
+    for r in runs:
+        by_scenario.setdefault(r.scenario.name, []).append(r)
+    for name, group in by_scenario.items():
+        written += write_comparison_figures([r.result for r in group], out_dir, name)
+        for r in group:
+            if r.result.controller == "eso-asmc":
+                written += write_disturbance_figure(r.result, out_dir, name)
+    return written
+
+
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser("sim", help="closed-loop simulation of scenarios (no real time, no drivers)",
+                       description="Simulate a scenario, or the paper's study with --paper.")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--paper", action="store_true",
+                     help="both Table 2 trajectories with asmc, eso-asmc and pi, beside the paper's Table 3")
+    src.add_argument("--scenario", metavar="FILE|NAME", help="a scenario file or a shipped scenario name")
+    src.add_argument("--list", action="store_true", help="list the shipped scenarios")
+    p.add_argument("--controller", default=None, choices=[*CONTROLLER_KINDS, "all"],
+                   help="controller to run (default: the scenario's; 'all' compares the three)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.add_argument("--plot", metavar="DIR", type=Path, help="write Figure 3/4-style PNGs into DIR")
+    p.set_defaults(func=main_sim)
+
+
+def main_sim(args: argparse.Namespace) -> int:
+    if args.list:
+        for name in list_scenarios():
+            print(name)
+        return 0
+    if args.paper:
+        names = ["paper-line", "paper-circle"]
+        kinds = list(CONTROLLER_KINDS) if args.controller in (None, "all") else [args.controller]
+    elif args.scenario:
+        names = [args.scenario]
+        kinds = list(CONTROLLER_KINDS) if args.controller == "all" else [args.controller]
+    else:
+        print("wmr sim: give --paper, --scenario FILE|NAME or --list", file=sys.stderr)
+        return 2
+    runs: list[Run] = []
+    try:
+        for name in names:
+            scenario = load_scenario(name)
+            for kind in kinds:
+                kind = kind or scenario.controller.kind
+                _progress(f"simulating {scenario.name} with {kind} ...")
+                runs.append(run_one(scenario, kind))
+    except ConfigError as exc:
+        print(f"wmr sim: configuration error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        objs = [r.as_json() for r in runs]
+        print(json.dumps(objs[0] if len(objs) == 1 else {"runs": objs}, indent=None))
+    else:
+        print(comparison_table(runs, with_paper=args.paper))
+        if args.paper:
+            print("\npaper = Table 3 of Gao et al. 2019 (simulation); docs/model.md explains the differences.")
+    if args.plot:
+        try:
+            for path in _plot(runs, args.plot):
+                _progress(f"wrote {path}")
+        except RuntimeError as exc:
+            print(f"wmr sim: {exc}", file=sys.stderr)
+            return 1
+        if not args.json:
+            print(f"figures written to {args.plot}/")
+    return 0
