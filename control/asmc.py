@@ -49,8 +49,17 @@ class AsmcGains:
     integral_limit: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("lambda_v", "lambda_w", "mu_v", "mu_w", "eta", "mu_min", "mu_max", "boundary_layer",
-                     "integral_limit"):
+        for name in (
+            "lambda_v",
+            "lambda_w",
+            "mu_v",
+            "mu_w",
+            "eta",
+            "mu_min",
+            "mu_max",
+            "boundary_layer",
+            "integral_limit",
+        ):
             v = getattr(self, name)
             if not (isinstance(v, float | int) and math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"ASMC gain {name} must be finite and >= 0, got {v!r}")
@@ -121,9 +130,12 @@ class AsmcController:
 
     def update(self, m: Measurement, ref: Reference, dt_s: float) -> WheelTorques:
         if not (
-            dt_s > 0.0 and math.isfinite(dt_s)
+            dt_s > 0.0
+            and math.isfinite(dt_s)
             and math.isfinite(m.x_m + m.y_m + m.phi_rad + m.v_mps + m.w_radps)
-            and math.isfinite(ref.x_m + ref.y_m + ref.phi_rad + ref.v_mps + ref.w_radps + ref.v_dot + ref.w_dot)
+            and math.isfinite(
+                ref.x_m + ref.y_m + ref.phi_rad + ref.v_mps + ref.w_radps + ref.v_dot + ref.w_dot
+            )
         ):
             return ZERO_TORQUE_INVALID
         v, w = m.v_mps, m.w_radps
@@ -157,8 +169,8 @@ class AsmcController:
 
         sw = g.switching
         if sw is Switching.SIGN:
-            sw_v = (s_v > 0.0) - (s_v < 0.0)
-            sw_w = (s_w > 0.0) - (s_w < 0.0)
+            sw_v = float((s_v > 0.0) - (s_v < 0.0))
+            sw_w = float((s_w > 0.0) - (s_w < 0.0))
         elif sw is Switching.TANH:
             sw_v = math.tanh(s_v / g.boundary_layer)
             sw_w = math.tanh(s_w / g.boundary_layer)

@@ -25,8 +25,8 @@ def fal(e: float, alpha: float, sigma: float) -> float:
     """Han's fal(): |e|^alpha sign(e) outside the linear zone |e| <= sigma, e / sigma^(1-alpha) inside."""
     ae = abs(e)
     if ae <= sigma:
-        return e / sigma ** (1.0 - alpha)
-    return math.copysign(ae**alpha, e)
+        return e / float(sigma ** (1.0 - alpha))
+    return math.copysign(float(ae**alpha), e)
 
 
 def _check_positive(name: str, value: float) -> None:

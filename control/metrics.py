@@ -38,8 +38,17 @@ def position_error(x: Array, y: Array, x_d: Array, y_d: Array) -> Array:
 
 
 def compute_metrics(
-    t: Array, x: Array, y: Array, x_d: Array, y_d: Array, v_err: Array, w_err: Array,
-    tau_r: Array, tau_l: Array, psi_r_dot: Array, psi_l_dot: Array,
+    t: Array,
+    x: Array,
+    y: Array,
+    x_d: Array,
+    y_d: Array,
+    v_err: Array,
+    w_err: Array,
+    tau_r: Array,
+    tau_l: Array,
+    psi_r_dot: Array,
+    psi_l_dot: Array,
 ) -> TrackingMetrics:
     """Metrics of sampled signals; the torque at index k is the one held over [t_k, t_k+1)."""
     if t.size < 2:

@@ -93,9 +93,7 @@ def reduced_inertia(p: RobotParams) -> Matrix:
 def reduced_coriolis(p: RobotParams, phi: float, phi_dot: float) -> Matrix:
     """V_bar = J^T (M J_dot + V J) = [[0, -m d phi_dot], [m d phi_dot, 0]]."""
     j = null_space_matrix(p, phi)
-    out: Matrix = j.T @ (
-        inertia_matrix(p) @ null_space_matrix_dot(p, phi, phi_dot) + coriolis_matrix(p) @ j
-    )
+    out: Matrix = j.T @ (inertia_matrix(p) @ null_space_matrix_dot(p, phi, phi_dot) + coriolis_matrix(p) @ j)
     return out
 
 
@@ -113,7 +111,7 @@ def s1(p: RobotParams) -> Matrix:
     is M_bar symmetric positive definite with M_bar_dot - 2 V_bar skew-symmetric; that is S1 for the
     generalised input T_bar tau (see ``s1_generalised``). docs/model.md records this.
     """
-    out: Matrix = np.linalg.solve(reduced_input(p), reduced_inertia(p))
+    out: Matrix = np.asarray(np.linalg.solve(reduced_input(p), reduced_inertia(p)), dtype=np.float64)
     return out
 
 
@@ -124,19 +122,17 @@ def s1_generalised(p: RobotParams) -> Matrix:
 
 def s2(p: RobotParams) -> Matrix:
     """S2 = S1^-1 = M_bar^-1 T_bar: acceleration of zeta per unit wheel torque."""
-    out: Matrix = np.linalg.solve(reduced_inertia(p), reduced_input(p))
+    out: Matrix = np.asarray(np.linalg.solve(reduced_inertia(p), reduced_input(p)), dtype=np.float64)
     return out
 
 
 def u2(p: RobotParams, phi: float, phi_dot: float) -> Matrix:
     """U2 = -S1^-1 U1 = -M_bar^-1 V_bar, so f(zeta) = U2 zeta."""
-    out: Matrix = -np.linalg.solve(reduced_inertia(p), reduced_coriolis(p, phi, phi_dot))
+    out: Matrix = -np.asarray(np.linalg.solve(reduced_inertia(p), reduced_coriolis(p, phi, phi_dot)), dtype=np.float64)
     return out
 
 
-def lumped_disturbance(
-    p: RobotParams, phi: float, zeta: Matrix, slip: SlipSample, tau: Matrix
-) -> Matrix:
+def lumped_disturbance(p: RobotParams, phi: float, zeta: Matrix, slip: SlipSample, tau: Matrix) -> Matrix:
     """D of (9)-(10) for the paper's model with no parameter error and no external torque.
 
     D = -U2 delta + delta_dot - S2 [P1 p0_dot + P2 p0] + (U2(true phi_dot) - U2(w)) zeta,

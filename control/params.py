@@ -45,8 +45,10 @@ class RobotParams:
     def m22(self) -> float:
         """Reduced inertia of the yaw channel about P, M_bar[1,1] = I + m d^2 + 2 I_w b^2 / r^2 (kg m^2)."""
         p = self
-        return p.inertia_kgm2 + p.mass_kg * p.centroid_offset_m**2 + (
-            2.0 * p.wheel_inertia_kgm2 * p.half_track_m**2 / p.wheel_radius_m**2
+        return (
+            p.inertia_kgm2
+            + p.mass_kg * p.centroid_offset_m**2
+            + (2.0 * p.wheel_inertia_kgm2 * p.half_track_m**2 / p.wheel_radius_m**2)
         )
 
     def scaled(self, mass: float = 1.0, inertia: float = 1.0) -> RobotParams:

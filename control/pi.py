@@ -33,7 +33,9 @@ class PiGains:
 
     @staticmethod
     def from_bandwidth(
-        params: RobotParams = PAPER_ROBOT, natural_freq_radps: float = 10.0, damping: float = 1.0,
+        params: RobotParams = PAPER_ROBOT,
+        natural_freq_radps: float = 10.0,
+        damping: float = 1.0,
         torque_limit_nm: float = 50.0,
     ) -> PiGains:
         j = params.m11 * params.wheel_radius_m**2 / 2.0
@@ -46,7 +48,9 @@ class PiController:
     name = "pi"
 
     def __init__(
-        self, params: RobotParams = PAPER_ROBOT, kinematic: KinematicGains | None = None,
+        self,
+        params: RobotParams = PAPER_ROBOT,
+        kinematic: KinematicGains | None = None,
         gains: PiGains | None = None,
     ) -> None:
         self.params = params
@@ -70,7 +74,8 @@ class PiController:
 
     def update(self, m: Measurement, ref: Reference, dt_s: float) -> WheelTorques:
         if not (
-            dt_s > 0.0 and math.isfinite(dt_s)
+            dt_s > 0.0
+            and math.isfinite(dt_s)
             and math.isfinite(m.x_m + m.y_m + m.phi_rad + m.v_mps + m.w_radps)
             and math.isfinite(ref.x_m + ref.y_m + ref.phi_rad + ref.v_mps + ref.w_radps)
         ):

@@ -71,8 +71,11 @@ class Plant:
             raise ValueError("load_torque_nm must be finite")
         self.params = params
         self.slip: SlipProfile = slip if slip is not None else _NoSlip()
-        if not (all(math.isfinite(x) for x in load_ripple_nm) and math.isfinite(load_ripple_hz)
-                and load_ripple_hz >= 0.0):
+        if not (
+            all(math.isfinite(x) for x in load_ripple_nm)
+            and math.isfinite(load_ripple_hz)
+            and load_ripple_hz >= 0.0
+        ):
             raise ValueError("load_ripple_nm and load_ripple_hz must be finite, load_ripple_hz >= 0")
         self.load_torque_nm = load_torque_nm
         self.load_ripple_nm = load_ripple_nm
@@ -88,18 +91,30 @@ class Plant:
         self._d = p.centroid_offset_m
         self._iw_r = p.wheel_inertia_kgm2 / p.wheel_radius_m
         self.t = 0.0
-        self._s = (0.0,) * 7
+        self._s: tuple[float, ...] = (0.0,) * 7
         self.reset()
 
     def reset(
-        self, x_p_m: float = 0.0, y_p_m: float = 0.0, phi_rad: float = 0.0, v_mps: float = 0.0,
-        w_radps: float = 0.0, t_s: float = 0.0,
+        self,
+        x_p_m: float = 0.0,
+        y_p_m: float = 0.0,
+        phi_rad: float = 0.0,
+        v_mps: float = 0.0,
+        w_radps: float = 0.0,
+        t_s: float = 0.0,
     ) -> None:
         """Place the robot with its axle midpoint P at (x_p, y_p), heading phi, wheel rates giving (v, w)."""
         d = self._d
         self.t = t_s
-        self._s = (x_p_m + d * math.cos(phi_rad), y_p_m + d * math.sin(phi_rad), phi_rad, 0.0, 0.0,
-                   v_mps, w_radps)
+        self._s = (
+            x_p_m + d * math.cos(phi_rad),
+            y_p_m + d * math.sin(phi_rad),
+            phi_rad,
+            0.0,
+            0.0,
+            v_mps,
+            w_radps,
+        )
 
     # The derivative, written out in floats: this is the inner loop of every simulation.
     def _deriv(
@@ -117,18 +132,29 @@ class Plant:
         wb = w - dw  # phi_dot
         x_dot = vb * c - (d * wb + u) * sn
         y_dot = vb * sn + (d * wb + u) * c
-        v_dot = ddv + (
-            (tau_r + tau_l) / r + self._md * wb * wb - self._iw_r * (thr_dot + thl_dot) + self._m * wb * u
-        ) * self._inv_m11
-        w_dot = ddw + (
-            b * (tau_r - tau_l) / r - self._md * wb * vb - self._md * u_dot - self._iw_r * b * (thr_dot - thl_dot)
-        ) * self._inv_m22
+        v_dot = (
+            ddv
+            + ((tau_r + tau_l) / r + self._md * wb * wb - self._iw_r * (thr_dot + thl_dot) + self._m * wb * u)
+            * self._inv_m11
+        )
+        w_dot = (
+            ddw
+            + (
+                b * (tau_r - tau_l) / r
+                - self._md * wb * vb
+                - self._md * u_dot
+                - self._iw_r * b * (thr_dot - thl_dot)
+            )
+            * self._inv_m22
+        )
         return x_dot, y_dot, wb, (v + b * w) / r, (v - b * w) / r, v_dot, w_dot
 
     def step(self, tau_r_nm: float, tau_l_nm: float, dt_s: float) -> None:
         """Advance by dt with the wheel torques held; non-finite torques are refused (ValueError)."""
         if not (math.isfinite(tau_r_nm) and math.isfinite(tau_l_nm) and math.isfinite(dt_s) and dt_s >= 0.0):
-            raise ValueError(f"plant step needs finite torques and dt >= 0, got {tau_r_nm}, {tau_l_nm}, {dt_s}")
+            raise ValueError(
+                f"plant step needs finite torques and dt >= 0, got {tau_r_nm}, {tau_l_nm}, {dt_s}"
+            )
         if dt_s == 0.0:
             return
         n = max(1, math.ceil(dt_s / self.max_substep_s - 1e-9))
@@ -149,8 +175,12 @@ class Plant:
             k3 = deriv(tuple([a + 0.5 * h * k for a, k in zip(s, k2, strict=True)]), slm, tr, tl)
             k4 = deriv(tuple([a + h * k for a, k in zip(s, k3, strict=True)]), sl1, tr, tl)
             h6 = h / 6.0
-            s = tuple([a + h6 * (q1 + 2.0 * q2 + 2.0 * q3 + q4)
-                       for a, q1, q2, q3, q4 in zip(s, k1, k2, k3, k4, strict=True)])
+            s = tuple(
+                [
+                    a + h6 * (q1 + 2.0 * q2 + 2.0 * q3 + q4)
+                    for a, q1, q2, q3, q4 in zip(s, k1, k2, k3, k4, strict=True)
+                ]
+            )
             t += h
             sl0 = sl1
         self._s = s
@@ -159,8 +189,10 @@ class Plant:
     def load_torque(self, t_s: float) -> tuple[float, float]:
         """The matched disturbance on each wheel at t: a constant plus a sinusoidal ripple (N m)."""
         ripple = math.sin(self._ripple_w * t_s)
-        return (self.load_torque_nm[0] + self.load_ripple_nm[0] * ripple,
-                self.load_torque_nm[1] + self.load_ripple_nm[1] * ripple)
+        return (
+            self.load_torque_nm[0] + self.load_ripple_nm[0] * ripple,
+            self.load_torque_nm[1] + self.load_ripple_nm[1] * ripple,
+        )
 
     def state(self) -> PlantState:
         x, y, phi, psr, psl, v, w = self._s
@@ -170,8 +202,21 @@ class Plant:
         dw = r * (sl.theta_r_radps - sl.theta_l_radps) / (2.0 * b)
         c, sn = math.cos(phi), math.sin(phi)
         return PlantState(
-            self.t, x, y, phi, psr, psl, v, w, (v + b * w) / r, (v - b * w) / r,
-            x - d * c, y - d * sn, v - dv, sl.u_mps, w - dw,
+            self.t,
+            x,
+            y,
+            phi,
+            psr,
+            psl,
+            v,
+            w,
+            (v + b * w) / r,
+            (v - b * w) / r,
+            x - d * c,
+            y - d * sn,
+            v - dv,
+            sl.u_mps,
+            w - dw,
         )
 
     def kinetic_energy(self) -> float:

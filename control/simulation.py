@@ -68,21 +68,47 @@ class SimResult:
 
 
 SIGNALS = (
-    "t", "x", "y", "phi", "x_d", "y_d", "phi_d", "v", "w", "v_d", "w_d", "v_c", "w_c",
-    "v_body", "w_body", "tau_r", "tau_l", "psi_r_dot", "psi_l_dot", "d_hat_v", "d_hat_w", "mu_v", "mu_w",
+    "t",
+    "x",
+    "y",
+    "phi",
+    "x_d",
+    "y_d",
+    "phi_d",
+    "v",
+    "w",
+    "v_d",
+    "w_d",
+    "v_c",
+    "w_c",
+    "v_body",
+    "w_body",
+    "tau_r",
+    "tau_l",
+    "psi_r_dot",
+    "psi_l_dot",
+    "d_hat_v",
+    "d_hat_w",
+    "mu_v",
+    "mu_w",
 )
 
 
 def simulate(setup: SimSetup, controller: TrackingController) -> SimResult:
     """Run the closed loop for duration_s at dt_s; sample k holds the state at t_k and the torque over [t_k, t_k+1)."""
-    plant = Plant(setup.plant_params, setup.slip, load_torque_nm=setup.load_torque_nm,
-                  load_ripple_nm=setup.load_ripple_nm, load_ripple_hz=setup.load_ripple_hz,
-                  max_substep_s=setup.max_substep_s)
+    plant = Plant(
+        setup.plant_params,
+        setup.slip,
+        load_torque_nm=setup.load_torque_nm,
+        load_ripple_nm=setup.load_ripple_nm,
+        load_ripple_hz=setup.load_ripple_hz,
+        max_substep_s=setup.max_substep_s,
+    )
     x0, y0, phi0 = setup.initial_pose
     v0, w0 = setup.initial_velocity
     plant.reset(x0, y0, phi0, v0, w0)
     controller.reset(v0, w0)
-    n = int(round(setup.duration_s / setup.dt_s))
+    n = round(setup.duration_s / setup.dt_s)
     dt = setup.dt_s
     lim = setup.torque_limit_nm
     rows: list[tuple[float, ...]] = []
@@ -101,20 +127,49 @@ def simulate(setup: SimSetup, controller: TrackingController) -> SimResult:
         tl = min(lim, max(-lim, cmd.left_nm))
         controller.applied(tr, tl)
         c = controller
-        append((
-            st.t_s, st.x_p_m, st.y_p_m, st.phi_rad, ref.x_m, ref.y_m, ref.phi_rad, st.v_mps, st.w_radps,
-            ref.v_mps, ref.w_radps, getattr(c, "v_c", 0.0), getattr(c, "w_c", 0.0), st.forward_mps,
-            st.yaw_rate_radps, tr, tl, st.psi_r_dot, st.psi_l_dot,
-            getattr(c, "d_hat_v", 0.0) if ctl_d_v else 0.0, getattr(c, "d_hat_w", 0.0) if ctl_d_v else 0.0,
-            getattr(c, "mu_hat_v", 0.0), getattr(c, "mu_hat_w", 0.0),
-        ))
+        append(
+            (
+                st.t_s,
+                st.x_p_m,
+                st.y_p_m,
+                st.phi_rad,
+                ref.x_m,
+                ref.y_m,
+                ref.phi_rad,
+                st.v_mps,
+                st.w_radps,
+                ref.v_mps,
+                ref.w_radps,
+                getattr(c, "v_c", 0.0),
+                getattr(c, "w_c", 0.0),
+                st.forward_mps,
+                st.yaw_rate_radps,
+                tr,
+                tl,
+                st.psi_r_dot,
+                st.psi_l_dot,
+                getattr(c, "d_hat_v", 0.0) if ctl_d_v else 0.0,
+                getattr(c, "d_hat_w", 0.0) if ctl_d_v else 0.0,
+                getattr(c, "mu_hat_v", 0.0),
+                getattr(c, "mu_hat_w", 0.0),
+            )
+        )
         if k < n:
             plant.step(tr, tl, dt)
     data = np.array(rows, dtype=np.float64)
     signals = {name: data[:, i].copy() for i, name in enumerate(SIGNALS)}
     s = signals
     metrics = compute_metrics(
-        s["t"], s["x"], s["y"], s["x_d"], s["y_d"], s["v_c"] - s["v"], s["w_c"] - s["w"],
-        s["tau_r"], s["tau_l"], s["psi_r_dot"], s["psi_l_dot"],
+        s["t"],
+        s["x"],
+        s["y"],
+        s["x_d"],
+        s["y_d"],
+        s["v_c"] - s["v"],
+        s["w_c"] - s["w"],
+        s["tau_r"],
+        s["tau_l"],
+        s["psi_r_dot"],
+        s["psi_l_dot"],
     )
     return SimResult(controller.name, dt, signals, metrics, invalid)

@@ -92,15 +92,22 @@ class Section:
 
     def raw(self, key: str, default: Any = REQUIRED) -> Any:
         self._read.add(key)
-        if key not in self._data or self._data[key] is None and default is not REQUIRED:
+        if key not in self._data or (self._data[key] is None and default is not REQUIRED):
             if default is REQUIRED:
                 raise ConfigError(self.key_path(key), "is required")
             return default
         return self._data[key]
 
-    def float(
-        self, key: str, default: float | _Required = REQUIRED, *, min: float | None = None,
-        max: float | None = None, gt: float | None = None, lt: float | None = None, unit: str = "",
+    def get_float(
+        self,
+        key: str,
+        default: float | _Required = REQUIRED,
+        *,
+        min: float | None = None,
+        max: float | None = None,
+        gt: float | None = None,
+        lt: float | None = None,
+        unit: str = "",
     ) -> float:
         value = self.raw(key, default)
         path = self.key_path(key)
@@ -113,8 +120,13 @@ class Section:
         _check_range(path, out, min, max, gt, lt, unit)
         return out
 
-    def int(
-        self, key: str, default: int | _Required = REQUIRED, *, min: int | None = None, max: int | None = None,
+    def get_int(
+        self,
+        key: str,
+        default: int | _Required = REQUIRED,
+        *,
+        min: int | None = None,
+        max: int | None = None,
     ) -> int:
         value = self.raw(key, default)
         path = self.key_path(key)
@@ -123,13 +135,17 @@ class Section:
         _check_range(path, float(value), min, max, None, None, "")
         return value
 
-    def bool(self, key: str, default: bool | _Required = REQUIRED) -> bool:
+    def get_bool(self, key: str, default: bool | _Required = REQUIRED) -> bool:
         value = self.raw(key, default)
         if not isinstance(value, bool):
-            raise ConfigError(self.key_path(key), f"expected true or false, got {_type_name(value)} {value!r}")
+            raise ConfigError(
+                self.key_path(key), f"expected true or false, got {_type_name(value)} {value!r}"
+            )
         return value
 
-    def str(self, key: str, default: str | _Required = REQUIRED, *, choices: Iterable[str] | None = None) -> str:
+    def get_str(
+        self, key: str, default: str | _Required = REQUIRED, *, choices: Iterable[str] | None = None
+    ) -> str:
         value = self.raw(key, default)
         path = self.key_path(key)
         if not isinstance(value, str):
@@ -140,15 +156,19 @@ class Section:
                 raise ConfigError(path, f"expected one of {', '.join(allowed)}; got {value!r}")
         return value
 
-    def floats(self, key: str, default: tuple[float, ...] | _Required = REQUIRED, *, length: int,
-               unit: str = "") -> tuple[float, ...]:
+    def get_floats(
+        self, key: str, default: tuple[float, ...] | _Required = REQUIRED, *, length: int, unit: str = ""
+    ) -> tuple[float, ...]:
         value = self.raw(key, default)
         path = self.key_path(key)
         if isinstance(value, tuple):
             value = list(value)
         if not isinstance(value, list) or len(value) != length:
-            raise ConfigError(path, f"expected a list of {length} numbers{f' in {unit}' if unit else ''}, "
-                              f"got {_type_name(value)} {value!r}")
+            raise ConfigError(
+                path,
+                f"expected a list of {length} numbers{f' in {unit}' if unit else ''}, "
+                f"got {_type_name(value)} {value!r}",
+            )
         out = []
         for i, item in enumerate(value):
             if isinstance(item, bool) or not isinstance(item, int | float) or not math.isfinite(float(item)):
@@ -160,7 +180,7 @@ class Section:
         """A sub-mapping (empty when the key is absent)."""
         return Section(self.raw(key, {}), self.key_path(key))
 
-    def list(self, key: str) -> list[Any]:
+    def get_list(self, key: str) -> list[Any]:
         value = self.raw(key, [])
         if not isinstance(value, list):
             raise ConfigError(self.key_path(key), f"expected a list, got {_type_name(value)}")

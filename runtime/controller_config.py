@@ -21,12 +21,16 @@ CONTROLLER_KINDS = ("asmc", "eso-asmc", "pi")
 
 def parse_robot(sec: Section, base: RobotParams = PAPER_ROBOT) -> RobotParams:
     p = RobotParams(
-        mass_kg=sec.float("mass_kg", base.mass_kg, gt=0.0, unit="kg"),
-        inertia_kgm2=sec.float("inertia_kgm2", base.inertia_kgm2, gt=0.0, unit="kg m^2"),
-        wheel_inertia_kgm2=sec.float("wheel_inertia_kgm2", base.wheel_inertia_kgm2, min=0.0, unit="kg m^2"),
-        wheel_radius_m=sec.float("wheel_radius_m", base.wheel_radius_m, gt=0.0, max=2.0, unit="m"),
-        half_track_m=sec.float("half_track_m", base.half_track_m, gt=0.0, max=5.0, unit="m"),
-        centroid_offset_m=sec.float("centroid_offset_m", base.centroid_offset_m, min=0.0, max=5.0, unit="m"),
+        mass_kg=sec.get_float("mass_kg", base.mass_kg, gt=0.0, unit="kg"),
+        inertia_kgm2=sec.get_float("inertia_kgm2", base.inertia_kgm2, gt=0.0, unit="kg m^2"),
+        wheel_inertia_kgm2=sec.get_float(
+            "wheel_inertia_kgm2", base.wheel_inertia_kgm2, min=0.0, unit="kg m^2"
+        ),
+        wheel_radius_m=sec.get_float("wheel_radius_m", base.wheel_radius_m, gt=0.0, max=2.0, unit="m"),
+        half_track_m=sec.get_float("half_track_m", base.half_track_m, gt=0.0, max=5.0, unit="m"),
+        centroid_offset_m=sec.get_float(
+            "centroid_offset_m", base.centroid_offset_m, min=0.0, max=5.0, unit="m"
+        ),
     )
     sec.finish()
     return p
@@ -57,44 +61,46 @@ class ControllerConfig:
 
 
 def parse_controller(sec: Section, default_kind: str = "eso-asmc") -> ControllerConfig:
-    kind = sec.str("kind", default_kind, choices=CONTROLLER_KINDS)
+    kind = sec.get_str("kind", default_kind, choices=CONTROLLER_KINDS)
     k = sec.section("kinematic")
     kin = KinematicGains(
-        k1=k.float("k1", 1.0, gt=0.0), k2=k.float("k2", 1.5, gt=0.0), k3=k.float("k3", 2.2, gt=0.0)
+        k1=k.get_float("k1", 1.0, gt=0.0),
+        k2=k.get_float("k2", 1.5, gt=0.0),
+        k3=k.get_float("k3", 2.2, gt=0.0),
     )
     k.finish()
     a = sec.section("asmc")
     d = AsmcGains()
-    sw = a.str("switching", d.switching.value, choices=[s.value for s in Switching])
+    sw = a.get_str("switching", d.switching.value, choices=[s.value for s in Switching])
     try:
         asmc = AsmcGains(
-            lambda_v=a.float("lambda_v", d.lambda_v, gt=0.0),
-            lambda_w=a.float("lambda_w", d.lambda_w, gt=0.0),
-            mu_v=a.float("mu_v", d.mu_v, min=0.0),
-            mu_w=a.float("mu_w", d.mu_w, min=0.0),
-            eta=a.float("eta", d.eta, min=0.0),
-            mu_min=a.float("mu_min", d.mu_min, min=0.0),
-            mu_max=a.float("mu_max", d.mu_max, min=0.0),
+            lambda_v=a.get_float("lambda_v", d.lambda_v, gt=0.0),
+            lambda_w=a.get_float("lambda_w", d.lambda_w, gt=0.0),
+            mu_v=a.get_float("mu_v", d.mu_v, min=0.0),
+            mu_w=a.get_float("mu_w", d.mu_w, min=0.0),
+            eta=a.get_float("eta", d.eta, min=0.0),
+            mu_min=a.get_float("mu_min", d.mu_min, min=0.0),
+            mu_max=a.get_float("mu_max", d.mu_max, min=0.0),
             switching=Switching(sw),
-            boundary_layer=a.float("boundary_layer", d.boundary_layer, gt=0.0),
-            integral_limit=a.float("integral_limit", d.integral_limit, min=0.0),
+            boundary_layer=a.get_float("boundary_layer", d.boundary_layer, gt=0.0),
+            integral_limit=a.get_float("integral_limit", d.integral_limit, min=0.0),
         )
     except ValueError as exc:
         raise ConfigError(a.path, str(exc)) from None
     a.finish()
     o = sec.section("observer")
     obs = ObserverConfig(
-        kind=o.str("kind", "linear", choices=("linear", "fal")),
-        bandwidth_radps=o.float("bandwidth_radps", 20.0, gt=0.0, unit="rad/s"),
-        alpha=o.float("alpha", 0.5, gt=0.0, max=1.0),
-        sigma=o.float("sigma", 0.01, gt=0.0),
+        kind=o.get_str("kind", "linear", choices=("linear", "fal")),
+        bandwidth_radps=o.get_float("bandwidth_radps", 20.0, gt=0.0, unit="rad/s"),
+        alpha=o.get_float("alpha", 0.5, gt=0.0, max=1.0),
+        sigma=o.get_float("sigma", 0.01, gt=0.0),
     )
     o.finish()
     p = sec.section("pi")
     pi = PiConfig(
-        natural_freq_radps=p.float("natural_freq_radps", 10.0, gt=0.0, unit="rad/s"),
-        damping=p.float("damping", 1.0, gt=0.0),
-        torque_limit_nm=p.float("torque_limit_nm", 50.0, gt=0.0, unit="N m"),
+        natural_freq_radps=p.get_float("natural_freq_radps", 10.0, gt=0.0, unit="rad/s"),
+        damping=p.get_float("damping", 1.0, gt=0.0),
+        torque_limit_nm=p.get_float("torque_limit_nm", 50.0, gt=0.0, unit="N m"),
     )
     p.finish()
     sec.finish()
@@ -111,7 +117,9 @@ def check_observer_rate(cfg: ControllerConfig, dt_s: float, path: str) -> None:
         raise ConfigError(path, str(exc)) from None
 
 
-def build_controller(cfg: ControllerConfig, model: RobotParams, kind: str | None = None) -> TrackingController:
+def build_controller(
+    cfg: ControllerConfig, model: RobotParams, kind: str | None = None
+) -> TrackingController:
     """The controller of ``kind`` (default cfg.kind) on the nominal model."""
     kind = kind or cfg.kind
     if kind == "pi":
@@ -122,7 +130,9 @@ def build_controller(cfg: ControllerConfig, model: RobotParams, kind: str | None
         return AsmcController(model, cfg.kinematic, cfg.asmc)
     if kind == "eso-asmc":
         o = cfg.observer
-        observers = (make_eso(o.kind, o.bandwidth_radps, o.alpha, o.sigma),
-                     make_eso(o.kind, o.bandwidth_radps, o.alpha, o.sigma))
+        observers = (
+            make_eso(o.kind, o.bandwidth_radps, o.alpha, o.sigma),
+            make_eso(o.kind, o.bandwidth_radps, o.alpha, o.sigma),
+        )
         return AsmcController(model, cfg.kinematic, cfg.asmc, observers)
     raise ValueError(f"unknown controller kind {kind!r}; expected one of {', '.join(CONTROLLER_KINDS)}")

@@ -61,17 +61,17 @@ def load_scenario(name_or_path: str) -> Scenario:
 
 def _params(sec: Section, exclude: tuple[str, ...]) -> dict[str, float]:
     out: dict[str, float] = {}
-    for key in sec.keys():
+    for key in sec.keys():  # noqa: SIM118 (Section is not a dict)
         if key in exclude:
             continue
-        out[key] = sec.float(key)
+        out[key] = sec.get_float(key)
     return out
 
 
 def _trajectory(sec: Section, base_dir: Path) -> Trajectory:
-    kind = sec.str("kind")
+    kind = sec.get_str("kind")
     if kind == "csv":
-        file = base_dir / sec.str("file")
+        file = base_dir / sec.get_str("file")
         sec.finish()
         try:
             return parse_trajectory_csv(file.read_text(encoding="utf-8"), name=file.stem)
@@ -88,9 +88,9 @@ def _trajectory(sec: Section, base_dir: Path) -> Trajectory:
 
 
 def _slip(sec: Section, base_dir: Path) -> SlipProfile:
-    kind = sec.str("kind", "none")
+    kind = sec.get_str("kind", "none")
     if kind == "csv":
-        file = base_dir / sec.str("file")
+        file = base_dir / sec.get_str("file")
         sec.finish()
         try:
             return parse_slip_csv(file.read_text(encoding="utf-8"), name=file.stem)
@@ -108,24 +108,27 @@ def _slip(sec: Section, base_dir: Path) -> SlipProfile:
 
 def parse_scenario(data: Any, path: Path) -> Scenario:
     top = Section(data, "")
-    name = top.str("name", path.stem)
-    description = top.str("description", "")
-    duration = top.float("duration_s", 10.0, gt=0.0, max=3600.0, unit="s")
-    dt = top.float("dt_s", 0.001, gt=0.0, max=0.1, unit="s")
+    name = top.get_str("name", path.stem)
+    description = top.get_str("description", "")
+    duration = top.get_float("duration_s", 10.0, gt=0.0, max=3600.0, unit="s")
+    dt = top.get_float("dt_s", 0.001, gt=0.0, max=0.1, unit="s")
     model = parse_robot(top.section("robot"))
     trajectory = _trajectory(top.section("trajectory"), path.parent)
     slip = _slip(top.section("slip"), path.parent)
 
     plant_sec = top.section("plant")
-    mass_scale = plant_sec.float("mass_scale", 1.0, gt=0.0, max=10.0)
-    inertia_scale = plant_sec.float("inertia_scale", 1.0, gt=0.0, max=10.0)
+    mass_scale = plant_sec.get_float("mass_scale", 1.0, gt=0.0, max=10.0)
+    inertia_scale = plant_sec.get_float("inertia_scale", 1.0, gt=0.0, max=10.0)
     plant_params = parse_robot(plant_sec.section("params"), model).scaled(mass_scale, inertia_scale)
-    load = plant_sec.floats("load_torque_nm", (0.0, 0.0), length=2, unit="N m")
-    ripple = plant_sec.floats("load_ripple_nm", (0.0, 0.0), length=2, unit="N m")
-    ripple_hz = plant_sec.float("load_ripple_hz", 0.0, min=0.0, max=100.0, unit="Hz")
-    torque_limit = (plant_sec.float("torque_limit_nm", gt=0.0, unit="N m") if plant_sec.has("torque_limit_nm")
-                    else math.inf)
-    substep = plant_sec.float("max_substep_s", 0.001, gt=0.0, max=0.01, unit="s")
+    load = plant_sec.get_floats("load_torque_nm", (0.0, 0.0), length=2, unit="N m")
+    ripple = plant_sec.get_floats("load_ripple_nm", (0.0, 0.0), length=2, unit="N m")
+    ripple_hz = plant_sec.get_float("load_ripple_hz", 0.0, min=0.0, max=100.0, unit="Hz")
+    torque_limit = (
+        plant_sec.get_float("torque_limit_nm", gt=0.0, unit="N m")
+        if plant_sec.has("torque_limit_nm")
+        else math.inf
+    )
+    substep = plant_sec.get_float("max_substep_s", 0.001, gt=0.0, max=0.01, unit="s")
     plant_sec.finish()
 
     init_raw = top.raw("initial", {})
@@ -135,18 +138,29 @@ def parse_scenario(data: Any, path: Path) -> Scenario:
         velocity = (ref0.v_mps, ref0.w_radps)
     else:
         init = Section(init_raw, "initial")
-        pose = (init.float("x_m", 0.0, unit="m"), init.float("y_m", 0.0, unit="m"),
-                init.float("phi_rad", 0.0, unit="rad"))
-        velocity = (init.float("v_mps", 0.0, unit="m/s"), init.float("w_radps", 0.0, unit="rad/s"))
+        pose = (
+            init.get_float("x_m", 0.0, unit="m"),
+            init.get_float("y_m", 0.0, unit="m"),
+            init.get_float("phi_rad", 0.0, unit="rad"),
+        )
+        velocity = (init.get_float("v_mps", 0.0, unit="m/s"), init.get_float("w_radps", 0.0, unit="rad/s"))
         init.finish()
 
     controller = parse_controller(top.section("controller"))
     check_observer_rate(controller, dt, "controller.observer.bandwidth_radps")
     top.finish()
     setup = SimSetup(
-        trajectory=trajectory, slip=slip, duration_s=duration, dt_s=dt, initial_pose=pose,
-        initial_velocity=velocity, plant_params=plant_params, load_torque_nm=(load[0], load[1]),
-        load_ripple_nm=(ripple[0], ripple[1]), load_ripple_hz=ripple_hz, torque_limit_nm=torque_limit,
+        trajectory=trajectory,
+        slip=slip,
+        duration_s=duration,
+        dt_s=dt,
+        initial_pose=pose,
+        initial_velocity=velocity,
+        plant_params=plant_params,
+        load_torque_nm=(load[0], load[1]),
+        load_ripple_nm=(ripple[0], ripple[1]),
+        load_ripple_hz=ripple_hz,
+        torque_limit_nm=torque_limit,
         max_substep_s=substep,
     )
     return Scenario(name, description, setup, model, controller, str(path))

@@ -42,7 +42,9 @@ class Run:
             "steps": self.result.steps,
             "invalid_steps": self.result.invalid_steps,
             "wall_s": round(self.wall_s, 4),
-            "realtime_factor": round(self.scenario.setup.duration_s / self.wall_s, 1) if self.wall_s > 0 else None,
+            "realtime_factor": round(self.scenario.setup.duration_s / self.wall_s, 1)
+            if self.wall_s > 0
+            else None,
         }
 
 
@@ -64,26 +66,73 @@ def _fmt(v: float | None, digits: int = 4) -> str:
 
 
 def comparison_table(runs: list[Run], with_paper: bool) -> str:
-    headers = ["scenario", "controller", "RMSE m", "max m", "min m", "final m", "vel RMSE", "tau RMS",
-               "tau TV/s", "energy J"]
+    headers = [
+        "scenario",
+        "controller",
+        "RMSE m",
+        "max m",
+        "min m",
+        "final m",
+        "vel RMSE",
+        "tau RMS",
+        "tau TV/s",
+        "energy J",
+    ]
     if with_paper:
         headers[2:2] = []
-        headers = ["scenario", "controller", "RMSE", "paper", "max", "paper", "min", "paper", "final m",
-                   "vel RMSE", "tau RMS", "tau TV/s", "energy J"]
+        headers = [
+            "scenario",
+            "controller",
+            "RMSE",
+            "paper",
+            "max",
+            "paper",
+            "min",
+            "paper",
+            "final m",
+            "vel RMSE",
+            "tau RMS",
+            "tau TV/s",
+            "energy J",
+        ]
     rows: list[list[str]] = []
     for r in runs:
         m = r.result.metrics
         assert m is not None
-        tail = [_fmt(m.final_error_m), _fmt(m.velocity_rmse, 3), _fmt(m.torque_rms_nm, 2),
-                _fmt(m.torque_tv, 0), _fmt(m.energy_j, 0)]
+        tail = [
+            _fmt(m.final_error_m),
+            _fmt(m.velocity_rmse, 3),
+            _fmt(m.torque_rms_nm, 2),
+            _fmt(m.torque_tv, 0),
+            _fmt(m.energy_j, 0),
+        ]
         if with_paper:
             paper = PAPER_TABLE_3.get((r.scenario.name, r.result.controller))
             pv = paper if paper is not None else (None, None, None)
-            rows.append([r.scenario.name, r.result.controller, _fmt(m.rmse_m), _fmt(pv[0]), _fmt(m.max_error_m),
-                         _fmt(pv[1]), _fmt(m.min_error_m), _fmt(pv[2]), *tail])
+            rows.append(
+                [
+                    r.scenario.name,
+                    r.result.controller,
+                    _fmt(m.rmse_m),
+                    _fmt(pv[0]),
+                    _fmt(m.max_error_m),
+                    _fmt(pv[1]),
+                    _fmt(m.min_error_m),
+                    _fmt(pv[2]),
+                    *tail,
+                ]
+            )
         else:
-            rows.append([r.scenario.name, r.result.controller, _fmt(m.rmse_m), _fmt(m.max_error_m),
-                         _fmt(m.min_error_m), *tail])
+            rows.append(
+                [
+                    r.scenario.name,
+                    r.result.controller,
+                    _fmt(m.rmse_m),
+                    _fmt(m.max_error_m),
+                    _fmt(m.min_error_m),
+                    *tail,
+                ]
+            )
     widths = [max(len(h), *(len(row[i]) for row in rows)) for i, h in enumerate(headers)]
     lines = ["  ".join(h.ljust(w) for h, w in zip(headers, widths, strict=True))]
     lines.append("  ".join("-" * w for w in widths))
@@ -101,21 +150,32 @@ def _plot(runs: list[Run], out_dir: Path) -> list[Path]:
     for name, group in by_scenario.items():
         written += write_comparison_figures([r.result for r in group], out_dir, name)
         for r in group:
-            if r.result.controller == "eso-asmc":
-                written += write_disturbance_figure(r.result, out_dir, name)
+            extra = write_disturbance_figure(r.result, out_dir, name)
+            if extra is not None:
+                written.append(extra)
     return written
 
 
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    p = sub.add_parser("sim", help="closed-loop simulation of scenarios (no real time, no drivers)",
-                       description="Simulate a scenario, or the paper's study with --paper.")
+    p = sub.add_parser(
+        "sim",
+        help="closed-loop simulation of scenarios (no real time, no drivers)",
+        description="Simulate a scenario, or the paper's study with --paper.",
+    )
     src = p.add_mutually_exclusive_group()
-    src.add_argument("--paper", action="store_true",
-                     help="both Table 2 trajectories with asmc, eso-asmc and pi, beside the paper's Table 3")
+    src.add_argument(
+        "--paper",
+        action="store_true",
+        help="both Table 2 trajectories with asmc, eso-asmc and pi, beside the paper's Table 3",
+    )
     src.add_argument("--scenario", metavar="FILE|NAME", help="a scenario file or a shipped scenario name")
     src.add_argument("--list", action="store_true", help="list the shipped scenarios")
-    p.add_argument("--controller", default=None, choices=[*CONTROLLER_KINDS, "all"],
-                   help="controller to run (default: the scenario's; 'all' compares the three)")
+    p.add_argument(
+        "--controller",
+        default=None,
+        choices=[*CONTROLLER_KINDS, "all"],
+        help="controller to run (default: the scenario's; 'all' compares the three)",
+    )
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.add_argument("--plot", metavar="DIR", type=Path, help="write Figure 3/4-style PNGs into DIR")
     p.set_defaults(func=main_sim)
@@ -152,7 +212,9 @@ def main_sim(args: argparse.Namespace) -> int:
     else:
         print(comparison_table(runs, with_paper=args.paper))
         if args.paper:
-            print("\npaper = Table 3 of Gao et al. 2019 (simulation); docs/model.md explains the differences.")
+            print(
+                "\npaper = Table 3 of Gao et al. 2019 (simulation); docs/model.md explains the differences."
+            )
     if args.plot:
         try:
             for path in _plot(runs, args.plot):
