@@ -8,8 +8,10 @@ each call bracketed by ``time.perf_counter_ns`` (so the figures include one time
 reset. The inputs are built before any timing: the measured pose and velocity of two closed-loop runs
 (PAPER_LINE and PAPER_CIRCLE under PaperSlip, 10 s each at 1 kHz), cycled, each step with fresh
 deterministic pseudo-random sensor noise, so that every call sees a different input and the sliding
-surfaces change sign as they do in a real loop. The garbage collector is off while timing (it is the
-compute time that is measured, not the collector's pauses).
+surfaces change sign as they do in a real loop. After each call the controller is told the torque the
+recorded run applied (``applied()``, untimed), as the runtime does, so the observers see a consistent
+plant response. The garbage collector is off while timing (it is the compute time that is measured,
+not the collector's pauses).
 
 In the same run: ``NumpyEsoAsmc``, the same law written with numpy arrays (q_e by a 3x3 rotation,
 zeta_c_dot by Jacobian products, both ESO channels stacked as Phi @ Z + Gamma @ U with Phi, Gamma from a
@@ -55,7 +57,7 @@ from control.trajectories import PAPER_CIRCLE, PAPER_LINE
 from control.types import ZERO_TORQUE_INVALID, Measurement, Reference, WheelTorques
 
 Array = NDArray[np.float64]
-Inputs = list[tuple[Measurement, Reference]]
+Inputs = list[tuple[Measurement, Reference, float, float]]
 
 TARGET_US = 5.0
 DT_S = 0.001
@@ -198,8 +200,12 @@ def eso_asmc() -> AsmcController:
 
 
 def build_inputs(steps: int, seed: int) -> Inputs:
-    """Measurement/Reference pairs from two recorded closed-loop runs, cycled, with fresh noise each step."""
-    base: list[tuple[float, float, float, float, float, Reference]] = []
+    """(Measurement, Reference, applied tau_r, tau_l) from two recorded closed-loop runs, cycled.
+
+    Each step gets fresh sensor noise. The recorded torque is what the replay tells the controller was
+    applied (as the runtime does after each update), so the observer sees a consistent plant response.
+    """
+    base: list[tuple[float, float, float, float, float, Reference, float, float]] = []
     for traj in (PAPER_LINE, PAPER_CIRCLE):
         s = simulate(SimSetup(traj, PaperSlip(), duration_s=10.0, dt_s=DT_S), eso_asmc()).signals
         for k in range(s["t"].size):
@@ -212,6 +218,8 @@ def build_inputs(steps: int, seed: int) -> Inputs:
                     float(s["v"][k]),
                     float(s["w"][k]),
                     ref,
+                    float(s["tau_r"][k]),
+                    float(s["tau_l"][k]),
                 )
             )
     rng = random.Random(seed)
@@ -220,7 +228,7 @@ def build_inputs(steps: int, seed: int) -> Inputs:
     n = len(base)
     out: Inputs = []
     for i in range(steps):
-        x, y, phi, v, w, ref = base[i % n]
+        x, y, phi, v, w, ref, tau_r, tau_l = base[i % n]
         m = Measurement(
             x + gauss(0.0, nx),
             y + gauss(0.0, ny),
@@ -228,18 +236,20 @@ def build_inputs(steps: int, seed: int) -> Inputs:
             v + gauss(0.0, nv),
             w + gauss(0.0, nw),
         )
-        out.append((m, ref))
+        out.append((m, ref, tau_r, tau_l))
     return out
 
 
 def time_controller(
     ctl: TrackingController, inputs: Inputs, warmup: int
 ) -> tuple[list[int], list[WheelTorques]]:
-    """Warm up, reset, then time every update() call; returns durations (ns) and the torques."""
+    """Warm up, reset, then time every update() call (applied() untimed); returns durations (ns), torques."""
     upd = ctl.update
     dt = DT_S
-    for m, r in inputs[:warmup]:
+    told = ctl.applied
+    for m, r, tr, tl in inputs[:warmup]:
         upd(m, r, dt)
+        told(tr, tl)
     ctl.reset()
     n = len(inputs)
     durations = [0] * n
@@ -249,10 +259,11 @@ def time_controller(
     was_enabled = gc.isenabled()
     gc.disable()
     try:
-        for i, (m, r) in enumerate(inputs):
+        for i, (m, r, tr, tl) in enumerate(inputs):
             t0 = pc()
             tq = upd(m, r, dt)
             t1 = pc()
+            told(tr, tl)
             durations[i] = t1 - t0
             torques[i] = tq
     finally:
