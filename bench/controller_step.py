@@ -68,26 +68,12 @@ ATOL_NM = 1e-9
 NOISE = (0.5e-3, 0.5e-3, 1e-3, 2e-3, 1e-2)
 
 
-def _expm(a: Array) -> Array:
-    """Matrix exponential by scaling and squaring with a Taylor series (small, well-scaled matrices)."""
-    norm = float(np.linalg.norm(a, np.inf))
-    squarings = max(0, math.ceil(math.log2(norm)) + 1) if norm > 0.5 else 0
-    scaled = a / 2.0**squarings
-    eye = np.eye(a.shape[0])
-    term = eye.copy()
-    out = eye.copy()
-    for i in range(1, 20):
-        term = term @ scaled / i
-        out = out + term
-    for _ in range(squarings):
-        out = out @ out
-    return out
-
-
 class NumpyEsoAsmc:
     """The ESO-ASMC law of control/asmc.py (sign switching, no integral limit), written with numpy arrays."""
 
     name = "eso-asmc-numpy"
+    # Diagnostics of the TrackingController protocol (not used by the benchmark).
+    v_c = w_c = d_hat_v = d_hat_w = mu_hat_v = mu_hat_w = 0.0
 
     def __init__(
         self,
@@ -109,12 +95,10 @@ class NumpyEsoAsmc:
         self.lam = np.array([g.lambda_v, g.lambda_w])
         self.mu0 = np.array([g.mu_v, g.mu_w])
         self.eta, self.mu_min, self.mu_max = g.eta, g.mu_min, g.mu_max
-        wo = bandwidth_radps
-        self.a_eso = np.array([[-2.0 * wo, 1.0], [-wo * wo, 0.0]])
-        self.b_eso = np.array([[1.0, 2.0 * wo], [0.0, wo * wo]])  # columns: inputs g, y
+        self.wo = bandwidth_radps
         self._dt = -1.0
-        self.phi_d = np.eye(2)
-        self.gamma_d = np.zeros((2, 2))
+        self.a_d = np.eye(2)
+        self.gain = np.zeros(2)
         self.reset()
 
     def reset(self, v_mps: float = 0.0, w_radps: float = 0.0) -> None:
@@ -131,11 +115,11 @@ class NumpyEsoAsmc:
             self.tau_prev = np.array([tau_r_nm, tau_l_nm])
 
     def _discretise(self, dt: float) -> None:
-        aug = np.zeros((4, 4))
-        aug[:2, :2] = self.a_eso
-        aug[:2, 2:] = self.b_eso
-        e = _expm(aug * dt)
-        self.phi_d, self.gamma_d = e[:2, :2], e[:2, 2:]
+        # Exact channel model x = (zeta, D): x[k+1] = A x[k] + B g[k]; current estimator gain L.
+        p = np.exp(-self.wo * dt)
+        self.a_d = np.array([[1.0, dt], [0.0, 1.0]])
+        self.b_d = np.array([dt, 0.0])
+        self.gain = np.array([1.0 - p * p, (1.0 - p) ** 2 / dt])
         self._dt = dt
 
     def update(self, m: Measurement, ref: Reference, dt_s: float) -> WheelTorques:
@@ -157,8 +141,9 @@ class NumpyEsoAsmc:
         if dt_s != self._dt:
             self._discretise(dt_s)
         if self.started:
-            u = np.vstack((self.f_prev + self.s2 @ self.tau_prev, zeta))  # rows: inputs g, y
-            z = self.phi_d @ self.z + self.gamma_d @ u
+            g_in = self.f_prev + self.s2 @ self.tau_prev
+            predicted = self.a_d @ self.z + np.outer(self.b_d, g_in)
+            z = predicted + np.outer(self.gain, zeta - predicted[0])
         else:
             z = np.vstack((zeta, np.zeros(2)))
         d_hat = z[1]

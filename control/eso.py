@@ -5,8 +5,8 @@ lumped disturbance D_i (z2). (10) is first order in zeta, so the consistent obse
 per channel; the paper's (19)-(20) write a third-order one (docs/model.md, "Observer").
 
 Two forms:
-- ``LinearEso``: Gao's bandwidth parameterisation, beta1 = 2 w_o, beta2 = w_o^2 (double pole at -w_o),
-  discretised exactly (zero-order hold on g and y), so it is stable at any loop period.
+- ``LinearEso``: Gao's bandwidth parameterisation (double pole at -w_o), designed in discrete time on
+  the exact discrete model of the channel, so it is stable at any loop period and unbiased.
 - ``FalEso``: Han's fal() form as in (20), beta2 fal(e, alpha, sigma), forward Euler. Its linear zone has
   the same gains as LinearEso; the discrete update is checked for stability at construction and at
   every new dt (ObserverUnstable names the limit).
@@ -35,7 +35,15 @@ def _check_positive(name: str, value: float) -> None:
 
 
 class LinearEso:
-    """Two-state linear ESO for one channel, exact ZOH discretisation."""
+    """Two-state linear ESO for one channel, designed in discrete time on the exact channel model.
+
+    With g held over the period and D constant, the channel is exactly
+    zeta[k+1] = zeta[k] + h (g[k] + D[k]), D[k+1] = D[k]. The observer is a current estimator on that
+    model (predict with g, correct with the new measurement) whose two error poles are those of Gao's
+    continuous bandwidth design mapped by z = e^{s h}: a double pole at p = e^{-w_o h}. That needs
+    l1 = 1 - p^2, l2 = (1 - p)^2 / h; as h -> 0 these tend to 2 w_o h and w_o^2 h (beta1 = 2 w_o,
+    beta2 = w_o^2). Stable for any period, and unbiased: a constant D is recovered exactly.
+    """
 
     def __init__(self, bandwidth_radps: float) -> None:
         _check_positive("bandwidth_radps", bandwidth_radps)
@@ -43,36 +51,31 @@ class LinearEso:
         self.z1 = 0.0
         self.z2 = 0.0
         self._dt = -1.0
-        self._coef = (0.0,) * 8
+        self._l1 = 0.0
+        self._l2 = 0.0
 
     def reset(self, zeta: float, disturbance: float = 0.0) -> None:
         self.z1 = zeta
         self.z2 = disturbance
 
     def _discretise(self, dt: float) -> None:
-        # A = [[-2w, 1], [-w^2, 0]], N = A + wI, N^2 = 0, so exp(A t) = e^{-wt} (I + N t).
-        w = self.bandwidth_radps
-        e = math.exp(-w * dt)
-        phi11, phi12 = e * (1.0 - w * dt), e * dt
-        phi21, phi22 = -e * w * w * dt, e * (1.0 + w * dt)
-        c0 = (1.0 - e) / w
-        c1 = (1.0 - e * (1.0 + w * dt)) / (w * w)
-        # G = c0 I + c1 N, then Gamma = G B with B = [[1, 2w], [0, w^2]] for inputs (g, y).
-        g11, g12, g21, g22 = c0 - c1 * w, c1, -c1 * w * w, c0 + c1 * w
-        gam_g1, gam_g2 = g11, g21
-        gam_y1 = g11 * 2.0 * w + g12 * w * w
-        gam_y2 = g21 * 2.0 * w + g22 * w * w
-        self._coef = (phi11, phi12, phi21, phi22, gam_g1, gam_g2, gam_y1, gam_y2)
+        p = math.exp(-self.bandwidth_radps * dt)
+        self._l1 = 1.0 - p * p
+        self._l2 = (1.0 - p) ** 2 / dt
         self._dt = dt
 
     def update(self, y: float, g: float, dt: float) -> float:
-        """Advance by dt with the known input g held; y is the new measurement. Returns D_hat."""
+        """Advance by dt with the known input g held over the past period; y is the new measurement.
+
+        Returns D_hat.
+        """
         if dt != self._dt:
             self._discretise(dt)
-        p11, p12, p21, p22, gg1, gg2, gy1, gy2 = self._coef
-        z1, z2 = self.z1, self.z2
-        self.z1 = p11 * z1 + p12 * z2 + gg1 * g + gy1 * y
-        self.z2 = p21 * z1 + p22 * z2 + gg2 * g + gy2 * y
+        d = self.z2
+        predicted = self.z1 + dt * (g + d)
+        innovation = y - predicted
+        self.z1 = predicted + self._l1 * innovation
+        self.z2 = d + self._l2 * innovation
         return self.z2
 
 

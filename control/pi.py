@@ -46,6 +46,11 @@ class PiController:
     """Per-wheel PI on the wheel-rate error; the set-points come from the kinematic law."""
 
     name = "pi"
+    # No observer, no adaptive gain: reported as zeros so every controller has the same diagnostics.
+    d_hat_v = 0.0
+    d_hat_w = 0.0
+    mu_hat_v = 0.0
+    mu_hat_w = 0.0
 
     def __init__(
         self,

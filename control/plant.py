@@ -92,6 +92,7 @@ class Plant:
         self._iw_r = p.wheel_inertia_kgm2 / p.wheel_radius_m
         self.t = 0.0
         self._s: tuple[float, ...] = (0.0,) * 7
+        self._slip_at: tuple[float, SlipSample] = (math.nan, _NO_SLIP_SAMPLE)
         self.reset()
 
     def reset(
@@ -170,21 +171,31 @@ class Plant:
         for _ in range(n):
             slm = slip(t + 0.5 * h)
             sl1 = slip(t + h)
+            hh = 0.5 * h
+            # Unrolled RK4 over the 7 states (tuple comprehensions cost ~2x here).
+            x, y, p, a, c, v, w = s
             k1 = deriv(s, sl0, tr, tl)
-            k2 = deriv(tuple([a + 0.5 * h * k for a, k in zip(s, k1, strict=True)]), slm, tr, tl)
-            k3 = deriv(tuple([a + 0.5 * h * k for a, k in zip(s, k2, strict=True)]), slm, tr, tl)
-            k4 = deriv(tuple([a + h * k for a, k in zip(s, k3, strict=True)]), sl1, tr, tl)
+            k2 = deriv((x + hh * k1[0], y + hh * k1[1], p + hh * k1[2], a + hh * k1[3], c + hh * k1[4],
+                        v + hh * k1[5], w + hh * k1[6]), slm, tr, tl)
+            k3 = deriv((x + hh * k2[0], y + hh * k2[1], p + hh * k2[2], a + hh * k2[3], c + hh * k2[4],
+                        v + hh * k2[5], w + hh * k2[6]), slm, tr, tl)
+            k4 = deriv((x + h * k3[0], y + h * k3[1], p + h * k3[2], a + h * k3[3], c + h * k3[4],
+                        v + h * k3[5], w + h * k3[6]), sl1, tr, tl)
             h6 = h / 6.0
-            s = tuple(
-                [
-                    a + h6 * (q1 + 2.0 * q2 + 2.0 * q3 + q4)
-                    for a, q1, q2, q3, q4 in zip(s, k1, k2, k3, k4, strict=True)
-                ]
+            s = (
+                x + h6 * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0]),
+                y + h6 * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1]),
+                p + h6 * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2]),
+                a + h6 * (k1[3] + 2.0 * (k2[3] + k3[3]) + k4[3]),
+                c + h6 * (k1[4] + 2.0 * (k2[4] + k3[4]) + k4[4]),
+                v + h6 * (k1[5] + 2.0 * (k2[5] + k3[5]) + k4[5]),
+                w + h6 * (k1[6] + 2.0 * (k2[6] + k3[6]) + k4[6]),
             )
             t += h
             sl0 = sl1
         self._s = s
         self.t = t
+        self._slip_at = (t, sl0)
 
     def load_torque(self, t_s: float) -> tuple[float, float]:
         """The matched disturbance on each wheel at t: a constant plus a sinusoidal ripple (N m)."""
@@ -197,7 +208,10 @@ class Plant:
     def state(self) -> PlantState:
         x, y, phi, psr, psl, v, w = self._s
         r, b, d = self._r, self._b, self._d
-        sl = self.slip.sample(self.t)
+        t_cached, sl = self._slip_at
+        if t_cached != self.t:
+            sl = self.slip.sample(self.t)
+            self._slip_at = (self.t, sl)
         dv = r * (sl.theta_r_radps + sl.theta_l_radps) * 0.5
         dw = r * (sl.theta_r_radps - sl.theta_l_radps) / (2.0 * b)
         c, sn = math.cos(phi), math.sin(phi)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from operator import attrgetter
 from typing import Protocol
 
 import numpy as np
@@ -21,7 +22,15 @@ from control.types import Measurement, Reference, SlipProfile, Trajectory, Wheel
 
 
 class TrackingController(Protocol):
+    """What the loop needs of a controller; the diagnostics feed telemetry, plots and metrics."""
+
     name: str
+    v_c: float
+    w_c: float
+    d_hat_v: float
+    d_hat_w: float
+    mu_hat_v: float
+    mu_hat_w: float
 
     def reset(self, v_mps: float = 0.0, w_radps: float = 0.0) -> None: ...
 
@@ -115,7 +124,8 @@ def simulate(setup: SimSetup, controller: TrackingController) -> SimResult:
     append = rows.append
     sample = setup.trajectory.sample
     invalid = 0
-    ctl_d_v = getattr(controller, "d_hat_v", None) is not None
+    # Diagnostics every controller exposes (PI reports zeros for the ESO and adaptive-gain signals).
+    diagnostics = attrgetter("v_c", "w_c", "d_hat_v", "d_hat_w", "mu_hat_v", "mu_hat_w")
     for k in range(n + 1):
         st = plant.state()
         ref = sample(st.t_s)
@@ -126,34 +136,12 @@ def simulate(setup: SimSetup, controller: TrackingController) -> SimResult:
         tr = min(lim, max(-lim, cmd.right_nm))
         tl = min(lim, max(-lim, cmd.left_nm))
         controller.applied(tr, tl)
-        c = controller
-        append(
-            (
-                st.t_s,
-                st.x_p_m,
-                st.y_p_m,
-                st.phi_rad,
-                ref.x_m,
-                ref.y_m,
-                ref.phi_rad,
-                st.v_mps,
-                st.w_radps,
-                ref.v_mps,
-                ref.w_radps,
-                getattr(c, "v_c", 0.0),
-                getattr(c, "w_c", 0.0),
-                st.forward_mps,
-                st.yaw_rate_radps,
-                tr,
-                tl,
-                st.psi_r_dot,
-                st.psi_l_dot,
-                getattr(c, "d_hat_v", 0.0) if ctl_d_v else 0.0,
-                getattr(c, "d_hat_w", 0.0) if ctl_d_v else 0.0,
-                getattr(c, "mu_hat_v", 0.0),
-                getattr(c, "mu_hat_w", 0.0),
-            )
-        )
+        v_c, w_c, d_v, d_w, mu_v, mu_w = diagnostics(controller)
+        append((
+            st.t_s, st.x_p_m, st.y_p_m, st.phi_rad, ref.x_m, ref.y_m, ref.phi_rad, st.v_mps, st.w_radps,
+            ref.v_mps, ref.w_radps, v_c, w_c, st.forward_mps, st.yaw_rate_radps, tr, tl, st.psi_r_dot,
+            st.psi_l_dot, d_v, d_w, mu_v, mu_w,
+        ))  # fmt: skip
         if k < n:
             plant.step(tr, tl, dt)
     data = np.array(rows, dtype=np.float64)

@@ -40,8 +40,14 @@ params_st = st.one_of(st.just(PAPER_ROBOT), robot_params())
 
 
 def _expected_mbar(p: RobotParams) -> np.ndarray:
-    m, i, iw, r, b, d = (p.mass_kg, p.inertia_kgm2, p.wheel_inertia_kgm2, p.wheel_radius_m, p.half_track_m,
-                         p.centroid_offset_m)
+    m, i, iw, r, b, d = (
+        p.mass_kg,
+        p.inertia_kgm2,
+        p.wheel_inertia_kgm2,
+        p.wheel_radius_m,
+        p.half_track_m,
+        p.centroid_offset_m,
+    )
     return np.diag([m + 2.0 * iw / r**2, i + m * d**2 + 2.0 * iw * b**2 / r**2])
 
 
@@ -154,8 +160,11 @@ def test_s1_generalised_is_spd_and_s2_inverts_s1(p: RobotParams) -> None:
 @given(p=params_st, phi=angles, phi_dot=rates)
 def test_u2_is_minus_mbar_inverse_vbar(p: RobotParams, phi: float, phi_dot: float) -> None:
     u2 = model.u2(p, phi, phi_dot)
-    np.testing.assert_allclose(model.reduced_inertia(p) @ u2, -model.reduced_coriolis(p, phi, phi_dot),
-                               atol=1e-10 * max(1.0, abs(phi_dot) * p.mass_kg))
+    np.testing.assert_allclose(
+        model.reduced_inertia(p) @ u2,
+        -model.reduced_coriolis(p, phi, phi_dot),
+        atol=1e-10 * max(1.0, abs(phi_dot) * p.mass_kg),
+    )
 
 
 # --- closed forms against the matrices ------------------------------------------------------------

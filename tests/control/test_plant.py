@@ -221,7 +221,9 @@ def test_lateral_skid_moves_p_sideways(phi: float) -> None:
 # --- integrator -----------------------------------------------------------------------------------
 
 
-SINE_SLIP = SinusoidSlip(freq_hz=0.7, u_amp=0.2, theta_r_amp=1.0, theta_l_amp=-0.5, u_offset=0.1, phase_rad=0.4)
+SINE_SLIP = SinusoidSlip(
+    freq_hz=0.7, u_amp=0.2, theta_r_amp=1.0, theta_l_amp=-0.5, u_offset=0.1, phase_rad=0.4
+)
 
 
 @pytest.mark.parametrize("slip", [None, SINE_SLIP], ids=["no-slip", "sine-slip"])
@@ -249,7 +251,13 @@ def test_substeps_cover_dt_exactly() -> None:
 
 @pytest.mark.parametrize(
     ("tr", "tl", "dt"),
-    [(math.nan, 0.0, 0.01), (0.0, math.inf, 0.01), (-math.inf, 0.0, 0.01), (0.0, 0.0, -0.01), (0.0, 0.0, math.nan)],
+    [
+        (math.nan, 0.0, 0.01),
+        (0.0, math.inf, 0.01),
+        (-math.inf, 0.0, 0.01),
+        (0.0, 0.0, -0.01),
+        (0.0, 0.0, math.nan),
+    ],
 )
 def test_step_refuses_non_finite_input(tr: float, tl: float, dt: float) -> None:
     plant = Plant(P)
@@ -262,8 +270,13 @@ def test_step_refuses_non_finite_input(tr: float, tl: float, dt: float) -> None:
 
 @pytest.mark.parametrize(
     "kwargs",
-    [{"max_substep_s": 0.0}, {"max_substep_s": math.inf}, {"load_torque_nm": (math.nan, 0.0)},
-     {"load_ripple_nm": (0.0, math.inf)}, {"load_ripple_hz": -1.0}],
+    [
+        {"max_substep_s": 0.0},
+        {"max_substep_s": math.inf},
+        {"load_torque_nm": (math.nan, 0.0)},
+        {"load_ripple_nm": (0.0, math.inf)},
+        {"load_ripple_hz": -1.0},
+    ],
 )
 def test_constructor_validation(kwargs: dict[str, object]) -> None:
     with pytest.raises(ValueError):
