@@ -17,8 +17,9 @@ _TWO_PI = 2.0 * math.pi
 
 
 def wrap_angle(a: float) -> float:
-    """Wrap to [-pi, pi)."""
-    return (a + math.pi) % _TWO_PI - math.pi
+    """Wrap to [-pi, pi). (a + pi) % 2pi can round up to 2pi just below -pi: that maps to -pi too."""
+    w = (a + math.pi) % _TWO_PI - math.pi
+    return -math.pi if w >= math.pi else w
 
 
 class KinematicOutput(NamedTuple):
@@ -50,7 +51,7 @@ class KinematicLaw:
         dy = ref.y_m - m.y_m
         xe = c * dx + s * dy
         ye = c * dy - s * dx
-        pe = (ref.phi_rad - phi + math.pi) % _TWO_PI - math.pi
+        pe = wrap_angle(ref.phi_rad - phi)
         vd, wd = ref.v_mps, ref.w_radps
         cpe, spe = math.cos(pe), math.sin(pe)
         w = m.w_radps

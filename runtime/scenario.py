@@ -15,11 +15,9 @@ from typing import Any
 
 from control.params import PAPER_ROBOT, RobotParams
 from control.simulation import SimSetup
-from control.slip import make_slip, parse_slip_csv
-from control.trajectories import make_trajectory, parse_trajectory_csv
-from control.types import SlipProfile, Trajectory
 from runtime.configtools import ConfigError, Section, load_yaml_file
 from runtime.controller_config import ControllerConfig, check_observer_rate, parse_controller, parse_robot
+from runtime.profiles_config import parse_slip, parse_trajectory
 
 
 @dataclass(frozen=True, slots=True)
@@ -59,53 +57,6 @@ def load_scenario(name_or_path: str) -> Scenario:
     return parse_scenario(load_yaml_file(path), path)
 
 
-def _params(sec: Section, exclude: tuple[str, ...]) -> dict[str, float]:
-    out: dict[str, float] = {}
-    for key in sec.keys():  # noqa: SIM118 (Section is not a dict)
-        if key in exclude:
-            continue
-        out[key] = sec.get_float(key)
-    return out
-
-
-def _trajectory(sec: Section, base_dir: Path) -> Trajectory:
-    kind = sec.get_str("kind")
-    if kind == "csv":
-        file = base_dir / sec.get_str("file")
-        sec.finish()
-        try:
-            return parse_trajectory_csv(file.read_text(encoding="utf-8"), name=file.stem)
-        except OSError as exc:
-            raise ConfigError(sec.key_path("file"), f"cannot read {file}: {exc.strerror or exc}") from None
-        except ValueError as exc:
-            raise ConfigError(f"{file}", str(exc)) from None
-    params = _params(sec, ("kind",))
-    sec.finish()
-    try:
-        return make_trajectory(kind, params)
-    except ValueError as exc:
-        raise ConfigError(sec.path, str(exc)) from None
-
-
-def _slip(sec: Section, base_dir: Path) -> SlipProfile:
-    kind = sec.get_str("kind", "none")
-    if kind == "csv":
-        file = base_dir / sec.get_str("file")
-        sec.finish()
-        try:
-            return parse_slip_csv(file.read_text(encoding="utf-8"), name=file.stem)
-        except OSError as exc:
-            raise ConfigError(sec.key_path("file"), f"cannot read {file}: {exc.strerror or exc}") from None
-        except ValueError as exc:
-            raise ConfigError(f"{file}", str(exc)) from None
-    params = _params(sec, ("kind",))
-    sec.finish()
-    try:
-        return make_slip(kind, params)
-    except ValueError as exc:
-        raise ConfigError(sec.path, str(exc)) from None
-
-
 def parse_scenario(data: Any, path: Path) -> Scenario:
     top = Section(data, "")
     name = top.get_str("name", path.stem)
@@ -113,8 +64,8 @@ def parse_scenario(data: Any, path: Path) -> Scenario:
     duration = top.get_float("duration_s", 10.0, gt=0.0, max=3600.0, unit="s")
     dt = top.get_float("dt_s", 0.001, gt=0.0, max=0.1, unit="s")
     model = parse_robot(top.section("robot"))
-    trajectory = _trajectory(top.section("trajectory"), path.parent)
-    slip = _slip(top.section("slip"), path.parent)
+    trajectory = parse_trajectory(top.section("trajectory"), path.parent)
+    slip = parse_slip(top.section("slip"), path.parent)
 
     plant_sec = top.section("plant")
     mass_scale = plant_sec.get_float("mass_scale", 1.0, gt=0.0, max=10.0)

@@ -177,11 +177,6 @@ def test_wrap_angle_values() -> None:
     assert wrap_angle(-7.0) == pytest.approx(-7.0 + 2 * math.pi)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG control/kinematic.py:21 (and the inline copy at :53): (a + pi) % 2pi rounds to 2pi for a "
-    "just below -pi, so wrap_angle returns +pi, outside the documented [-pi, pi)",
-)
 def test_wrap_angle_half_open_just_below_minus_pi() -> None:
     a = math.nextafter(-math.pi, -math.inf)
     assert -math.pi <= wrap_angle(a) < math.pi
@@ -276,12 +271,6 @@ def test_invalid_input_refused_and_state_unchanged(idx: int) -> None:
     assert c.update(GOOD_M, GOOD_REF, 0.01) == twin.update(GOOD_M, GOOD_REF, 0.01)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="control/pi.py:78-81 PiController.update validates ref.x..w_radps but not ref.v_dot/w_dot, so a "
-    "non-finite reference is accepted (valid=True) where AsmcController refuses it (minor inconsistency: "
-    "PI does not use the derivatives, its torque stays finite)",
-)
 @pytest.mark.parametrize("field", ["v_dot", "w_dot"])
 def test_pi_refuses_non_finite_reference_rates(field: str) -> None:
     cmd = PiController(P).update(GOOD_M, GOOD_REF._replace(**{field: math.nan}), 0.01)

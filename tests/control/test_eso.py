@@ -123,7 +123,7 @@ def test_measurement_noise_bounded_and_grows_with_bandwidth(kind: str) -> None:
 
 
 def test_linear_eso_stable_where_forward_euler_diverges() -> None:
-    """w_o dt = 5: forward Euler's error pole 1 - w_o dt = -4 diverges; the exact discretisation does not."""
+    """w_o dt = 5: forward Euler's error pole 1 - w_o dt = -4 diverges; the discrete design does not."""
     w_o, dt, d = 50.0, 0.1, 1.0
     # Forward Euler of the same observer blows up.
     z1 = z2 = y = 0.0
@@ -146,35 +146,40 @@ def test_linear_eso_stable_where_forward_euler_diverges() -> None:
     assert abs(eso.z1 - y) < 0.1
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG control/eso.py LinearEso._discretise/update: the 'exact ZOH' holds the measurement y "
-    "constant over the period, but y ramps at g + D; the fixed point is biased, "
-    "D_hat_ss - D ~ -(g + D) (w_o dt)^2 / 12 for small w_o dt, and -83 % of (g + D) at w_o dt = 5",
-)
-@pytest.mark.parametrize(("w_o", "dt"), [(50.0, 0.1), (20.0, 0.05)])
-@pytest.mark.parametrize("g", [0.0, 1.0])
-def test_linear_eso_large_step_converges_to_disturbance(w_o: float, dt: float, g: float) -> None:
+@pytest.mark.parametrize(("w_o", "dt"), [(50.0, 0.1), (20.0, 0.05), (20.0, 0.001)])
+@pytest.mark.parametrize("g", [0.0, 1.0, -2.0])
+def test_linear_eso_unbiased_at_any_period(w_o: float, dt: float, g: float) -> None:
+    """Regression: the first LinearEso ("exact ZOH" of the continuous observer, y held over the period)
+    settled at D_hat = D - (g + D) beta(w_o dt), beta ~ (w_o dt)^2 / 12, 0.08 at w_o dt = 1, 0.83 at 5.
+    The discrete current-estimator design recovers a constant D exactly, whatever g and dt."""
     d = 1.0
     eso = LinearEso(w_o)
     eso.reset(0.0)
     y = 0.0
     d_hat = 0.0
-    for _ in range(round(5.0 / dt)):
+    for _ in range(round(max(2.0, 30.0 / w_o) / dt)):
         y += (g + d) * dt
         d_hat = eso.update(y, g, dt)
-    assert d_hat == pytest.approx(d, rel=0.01)
+    assert d_hat == pytest.approx(d, abs=1e-6)
+    assert eso.z1 == pytest.approx(y, abs=1e-6)
 
 
-def test_linear_eso_small_step_bias_is_negligible() -> None:
-    """At the paper's loop (1 kHz, w_o = 20) the bias above is (w_o dt)^2 / 12 ~ 3e-5: harmless."""
-    eso = LinearEso(20.0)
+@pytest.mark.parametrize(("w_o", "dt"), [(20.0, 0.001), (20.0, 0.05), (50.0, 0.1)])
+def test_linear_eso_error_has_double_pole_at_exp_minus_w_dt(w_o: float, dt: float) -> None:
+    """Noise-free constant D: the error obeys e[k+2] - 2 p e[k+1] + p^2 e[k] = 0 with p = e^{-w_o dt}."""
+    p = math.exp(-w_o * dt)
+    d = 1.0
+    eso = LinearEso(w_o)
     eso.reset(0.0)
-    y = d_hat = 0.0
-    for _ in range(3000):
-        y += 1.0 * 0.001
-        d_hat = eso.update(y, 0.0, 0.001)
-    assert d_hat == pytest.approx(1.0, abs=1e-4)
+    y = 0.0
+    errs = []
+    for _ in range(12):
+        y += (0.5 + d) * dt
+        errs.append(eso.update(y, 0.5, dt) - d)
+    e = np.array(errs)
+    residual = e[2:] - 2.0 * p * e[1:-1] + p * p * e[:-2]
+    assert np.abs(residual).max() < 1e-12
+    assert abs(e[0]) > 1e-3  # a real transient to check
 
 
 def test_linear_eso_rediscretises_on_new_dt() -> None:

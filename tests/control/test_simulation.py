@@ -143,6 +143,7 @@ def test_initial_velocity_and_pose() -> None:
     )
     run = simulate(setup, make_controller("eso-asmc"))
     # Starting on the reference at its velocity: essentially no error.
+    assert run.metrics is not None
     assert run.metrics.max_error_m < 1e-3
     assert run.signals["v"][0] == 1.0 and run.signals["w"][0] == -1.0
 

@@ -1,0 +1,215 @@
+"""Backend settings: frozen dataclasses whose bounds, units and docs live in field metadata.
+
+Why metadata: the runtime's config layer builds any backend's settings generically from YAML (it
+reads ``describe_settings`` and names the key path in its errors), and every settings class checks
+itself in ``__post_init__`` with ``check_settings``, so a bad value is refused however it was built.
+
+Allowed field types: float, int, bool, str, tuple[float, ...] and tuple[tuple[float, ...], ...]
+(lists of points or rectangles). Floats must be finite (use 0 or a flag for "none"), ints are not
+bools, and the bounds of a tuple field apply to each number in it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import typing
+from collections.abc import Sequence
+from typing import Any, NamedTuple
+
+from drivers.errors import DriverConfigError
+
+#: The metadata keys ``setting`` writes (all present on every setting field).
+SETTING_KEYS = ("unit", "min", "max", "gt", "lt", "choices", "doc")
+
+#: Field kinds, by annotation.
+_KINDS: dict[Any, str] = {
+    float: "float",
+    int: "int",
+    bool: "bool",
+    str: "str",
+    tuple[float, ...]: "floats",
+    tuple[tuple[float, ...], ...]: "float_rows",
+}
+
+
+class SettingError(DriverConfigError):
+    """A setting out of its bounds or of the wrong type; ``field`` is the (indexed) field name and
+    ``expected`` what was expected, so the config layer can prefix its own key path."""
+
+    def __init__(self, field: str, expected: str, got: object) -> None:
+        super().__init__(f"{field}: expected {expected}, got {_fmt(got)}")
+        self.field = field
+        self.expected = expected
+        self.got = got
+
+
+class SettingInfo(NamedTuple):
+    """One setting field, as the config layer needs it."""
+
+    name: str
+    kind: str  # "float", "int", "bool", "str", "floats" or "float_rows"
+    default: Any
+    unit: str
+    min: float | None
+    max: float | None
+    gt: float | None
+    lt: float | None
+    choices: tuple[Any, ...] | None
+    doc: str
+
+
+def setting(
+    default: Any,
+    *,
+    unit: str = "",
+    min: float | None = None,
+    max: float | None = None,
+    gt: float | None = None,
+    lt: float | None = None,
+    choices: Sequence[Any] | None = None,
+    doc: str = "",
+) -> Any:
+    """A dataclass field with its default and its bounds, unit and doc in the metadata."""
+    if isinstance(default, list):
+        raise TypeError("setting defaults must be immutable: pass a tuple, not a list")
+    meta = {
+        "unit": unit,
+        "min": min,
+        "max": max,
+        "gt": gt,
+        "lt": lt,
+        "choices": tuple(choices) if choices is not None else None,
+        "doc": doc,
+    }
+    return dataclasses.field(default=default, metadata=meta)
+
+
+@functools.cache
+def _kinds(cls: type) -> dict[str, str]:
+    hints = typing.get_type_hints(cls)
+    out: dict[str, str] = {}
+    for f in dataclasses.fields(cls):
+        kind = _KINDS.get(hints[f.name])
+        if kind is None:
+            raise TypeError(f"{cls.__name__}.{f.name}: settings fields cannot be {hints[f.name]!r}")
+        out[f.name] = kind
+    return out
+
+
+def describe_settings(cls: type) -> tuple[SettingInfo, ...]:
+    """The fields of a settings class with their kind, default, bounds, unit and doc."""
+    kinds = _kinds(cls)
+    out = []
+    for f in dataclasses.fields(cls):
+        m = f.metadata
+        out.append(
+            SettingInfo(
+                f.name,
+                kinds[f.name],
+                f.default,
+                m.get("unit", ""),
+                m.get("min"),
+                m.get("max"),
+                m.get("gt"),
+                m.get("lt"),
+                m.get("choices"),
+                m.get("doc", ""),
+            )
+        )
+    return tuple(out)
+
+
+def check_settings(obj: Any) -> None:
+    """Validate a settings instance against its metadata; raise SettingError naming the field.
+
+    Also normalises in place (a frozen dataclass is only written here, from ``__post_init__``):
+    ints become floats in float fields and lists become tuples, as YAML gives lists.
+    """
+    if not dataclasses.is_dataclass(obj) or isinstance(obj, type):
+        raise TypeError(f"check_settings needs a dataclass instance, got {obj!r}")
+    kinds = _kinds(type(obj))
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        checked = _check_value(f.name, kinds[f.name], value, f.metadata)
+        if checked is not value:
+            object.__setattr__(obj, f.name, checked)
+
+
+def _check_value(name: str, kind: str, value: Any, meta: typing.Mapping[str, Any]) -> Any:
+    unit = meta.get("unit", "")
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise SettingError(name, "a boolean (true/false)", value)
+        return value
+    if kind == "str":
+        if not isinstance(value, str):
+            raise SettingError(name, "a string", value)
+        _check_choices(name, value, meta)
+        return value
+    if kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise SettingError(name, "an integer", value)
+        _check_bounds(name, value, meta, unit)
+        _check_choices(name, value, meta)
+        return value
+    if kind == "float":
+        return _check_float(name, value, meta, unit)
+    if kind == "floats":
+        if not isinstance(value, (tuple, list)):
+            raise SettingError(name, "a list of numbers", value)
+        items = tuple(_check_float(f"{name}[{i}]", v, meta, unit) for i, v in enumerate(value))
+        return value if isinstance(value, tuple) and items == value else items
+    # float_rows
+    if not isinstance(value, (tuple, list)):
+        raise SettingError(name, "a list of lists of numbers", value)
+    rows = []
+    for i, row in enumerate(value):
+        if not isinstance(row, (tuple, list)):
+            raise SettingError(f"{name}[{i}]", "a list of numbers", row)
+        rows.append(tuple(_check_float(f"{name}[{i}][{j}]", v, meta, unit) for j, v in enumerate(row)))
+    out = tuple(rows)
+    return value if isinstance(value, tuple) and out == value else out
+
+
+def _check_float(name: str, value: Any, meta: typing.Mapping[str, Any], unit: str) -> Any:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise SettingError(name, f"a number{' in ' + unit if unit else ''}", value)
+    if not math.isfinite(value):
+        raise SettingError(name, "a finite number", value)
+    _check_bounds(name, value, meta, unit)
+    _check_choices(name, value, meta)
+    return value if isinstance(value, float) else float(value)
+
+
+def _check_bounds(name: str, value: float, meta: typing.Mapping[str, Any], unit: str) -> None:
+    lo, gt, hi, lt = meta.get("min"), meta.get("gt"), meta.get("max"), meta.get("lt")
+    if (
+        (lo is None or value >= lo)
+        and (gt is None or value > gt)
+        and (hi is None or value <= hi)
+        and (lt is None or value < lt)
+    ):
+        return
+    parts = [f"{op} {_fmt(b)}" for op, b in ((">=", lo), (">", gt), ("<=", hi), ("<", lt)) if b is not None]
+    raise SettingError(name, " and ".join(parts) + (f" {unit}" if unit else ""), value)
+
+
+def _check_choices(name: str, value: object, meta: typing.Mapping[str, Any]) -> None:
+    choices = meta.get("choices")
+    if choices is not None and value not in choices:
+        raise SettingError(name, "one of " + ", ".join(repr(c) for c in choices), value)
+
+
+def _fmt(value: object) -> str:
+    if isinstance(value, float):
+        return f"{value:g}"
+    return repr(value)
+
+
+def check_rows(name: str, rows: tuple[tuple[float, ...], ...], width: int, what: str) -> None:
+    """Refuse rows of the wrong length (``what`` names the row layout, e.g. "(x0, y0, x1, y1)")."""
+    for i, row in enumerate(rows):
+        if len(row) != width:
+            raise SettingError(f"{name}[{i}]", f"{width} numbers {what}", list(row))

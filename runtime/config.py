@@ -1,0 +1,224 @@
+"""The runtime's configuration: YAML -> one typed, frozen object per component, checked before start.
+
+Top-level sections (docs/configuration.md documents every key):
+robot_id, robot, loop, trajectory, controller, estimator, drivers, sim, safety, systemd.
+Inconsistent settings are rejected here too: an observer unstable at the loop rate, a fake driver
+without a ``sim`` section to feed it, a CAN bus loaded over 80 % at this rate and bitrate.
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from control.estimator import EstimatorSettings
+from control.params import RobotParams
+from control.types import SlipProfile, Trajectory
+from drivers import registry
+from drivers.errors import DriverConfigError
+from runtime.configtools import ConfigError, Section, load_yaml_file
+from runtime.controller_config import ControllerConfig, check_observer_rate, parse_controller, parse_robot
+from runtime.profiles_config import parse_slip, parse_trajectory
+from runtime.realtime import RealtimeConfig
+from runtime.settings_builder import build_settings
+
+DRIVER_KINDS = ("drives", "position", "imu", "ranges", "obstacle", "touch")
+_ROBOT_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+
+
+@dataclass(frozen=True, slots=True)
+class LoopConfig:
+    rate_hz: float = 500.0
+    dt_clamp_factor: float = 3.0  # measured dt is clamped to [period / factor, period * factor]
+    overrun_warn_interval_s: float = 1.0
+    status_interval_s: float = 0.2
+    startup_timeout_s: float = 3.0  # drivers up and a first position fix before READY
+    realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+
+@dataclass(frozen=True, slots=True)
+class DriverConfig:
+    kind: str
+    backend: str
+    settings: Any
+    seed: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class SimConfig:
+    """The simulated robot that fake drivers are fed from."""
+
+    slip: SlipProfile
+    plant_params: RobotParams
+    load_torque_nm: tuple[float, float] = (0.0, 0.0)
+    load_ripple_nm: tuple[float, float] = (0.0, 0.0)
+    load_ripple_hz: float = 0.0
+    initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    initial_velocity: tuple[float, float] = (0.0, 0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyConfig:
+    torque_limit_nm: float = 20.0
+    wheel_speed_limit_radps: float = 40.0
+    max_tracking_error_m: float = 1.5
+
+
+@dataclass(frozen=True, slots=True)
+class SystemdConfig:
+    watchdog: bool = True
+    status_interval_s: float = 1.0
+    max_overrun_streak: int = 50  # consecutive overruns after which the loop counts as unhealthy
+
+
+@dataclass(frozen=True, slots=True)
+class RuntimeConfig:
+    robot_id: str
+    model: RobotParams
+    loop: LoopConfig
+    trajectory: Trajectory
+    trajectory_kind: str
+    controller: ControllerConfig
+    estimator: EstimatorSettings
+    drivers: dict[str, DriverConfig]
+    sim: SimConfig | None
+    safety: SafetyConfig
+    systemd: SystemdConfig
+    source: str
+
+    def summary(self) -> dict[str, object]:
+        return {
+            "robot_id": self.robot_id,
+            "source": self.source,
+            "rate_hz": self.loop.rate_hz,
+            "controller": self.controller.kind,
+            "trajectory": self.trajectory_kind,
+            "drivers": {k: d.backend for k, d in self.drivers.items()},
+            "simulated": self.sim is not None,
+        }
+
+
+def default_config_path() -> Path:
+    return Path(str(importlib.resources.files("configs"))) / "sim.yaml"
+
+
+def load_config(path: Path | None = None) -> RuntimeConfig:
+    path = path if path is not None else default_config_path()
+    return parse_config(load_yaml_file(path), path)
+
+
+def _parse_loop(sec: Section) -> LoopConfig:
+    rate = sec.get_float("rate_hz", 500.0, min=10.0, max=2000.0, unit="Hz")
+    rt = sec.section("realtime")
+    affinity_raw = rt.get_list("cpu_affinity")
+    affinity: list[int] = []
+    for i, cpu in enumerate(affinity_raw):
+        if isinstance(cpu, bool) or not isinstance(cpu, int) or cpu < 0:
+            raise ConfigError(f"{rt.key_path('cpu_affinity')}[{i}]", f"expected a CPU number >= 0, got {cpu!r}")
+        affinity.append(cpu)
+    realtime = RealtimeConfig(
+        sched_fifo_priority=rt.get_int("sched_fifo_priority", 0, min=0, max=99),
+        cpu_affinity=tuple(affinity),
+        mlockall=rt.get_bool("mlockall", False),
+        gc_freeze=rt.get_bool("gc_freeze", True),
+        gc_collect_interval_s=rt.get_float("gc_collect_interval_s", 1.0, gt=0.0, unit="s"),
+    )
+    rt.finish()
+    cfg = LoopConfig(
+        rate_hz=rate,
+        dt_clamp_factor=sec.get_float("dt_clamp_factor", 3.0, min=1.0, max=100.0),
+        overrun_warn_interval_s=sec.get_float("overrun_warn_interval_s", 1.0, gt=0.0, unit="s"),
+        status_interval_s=sec.get_float("status_interval_s", 0.2, gt=0.0, unit="s"),
+        startup_timeout_s=sec.get_float("startup_timeout_s", 3.0, gt=0.0, max=120.0, unit="s"),
+        realtime=realtime,
+    )
+    sec.finish()
+    return cfg
+
+
+def _parse_drivers(sec: Section) -> dict[str, DriverConfig]:
+    out: dict[str, DriverConfig] = {}
+    for kind in DRIVER_KINDS:
+        if not sec.has(kind):
+            if kind == "drives":
+                raise ConfigError(sec.key_path(kind), "is required (the wheel drives)")
+            sec.raw(kind, None)
+            continue
+        d = sec.section(kind)
+        known = registry.known_backends(kind)
+        backend = d.get_str("backend", choices=known)
+        seed = d.get_int("seed", 0, min=0)
+        try:
+            settings_cls = registry.settings_type(kind, backend)
+        except DriverConfigError as exc:
+            raise ConfigError(d.key_path("backend"), str(exc)) from None
+        settings = build_settings(settings_cls, d.section("settings"))
+        d.finish()
+        out[kind] = DriverConfig(kind, backend, settings, seed)
+    sec.finish()
+    return out
+
+
+def _parse_sim(sec: Section, model: RobotParams, base_dir: Path) -> SimConfig:
+    slip = parse_slip(sec.section("slip"), base_dir)
+    plant = sec.section("plant")
+    params = parse_robot(plant.section("params"), model).scaled(
+        plant.get_float("mass_scale", 1.0, gt=0.0, max=10.0), plant.get_float("inertia_scale", 1.0, gt=0.0, max=10.0)
+    )
+    load = plant.get_floats("load_torque_nm", (0.0, 0.0), length=2, unit="N m")
+    ripple = plant.get_floats("load_ripple_nm", (0.0, 0.0), length=2, unit="N m")
+    ripple_hz = plant.get_float("load_ripple_hz", 0.0, min=0.0, max=100.0, unit="Hz")
+    plant.finish()
+    init = sec.section("initial")
+    pose = (init.get_float("x_m", 0.0), init.get_float("y_m", 0.0), init.get_float("phi_rad", 0.0))
+    vel = (init.get_float("v_mps", 0.0), init.get_float("w_radps", 0.0))
+    init.finish()
+    sec.finish()
+    return SimConfig(slip, params, (load[0], load[1]), (ripple[0], ripple[1]), ripple_hz, pose, vel)
+
+
+def parse_config(data: Any, path: Path) -> RuntimeConfig:
+    top = Section(data, "")
+    robot_id = top.get_str("robot_id", "wmr")
+    if not _ROBOT_ID.match(robot_id):
+        raise ConfigError("robot_id", f"expected 1-64 letters, digits, '-' or '_' (a zenoh key chunk), got {robot_id!r}")
+    model = parse_robot(top.section("robot"))
+    loop = _parse_loop(top.section("loop"))
+    traj_sec = top.section("trajectory")
+    trajectory_kind = traj_sec.get_str("kind") if traj_sec.has("kind") else "?"
+    trajectory = parse_trajectory(Section(top.raw("trajectory", {}), "trajectory"), path.parent)
+    controller = parse_controller(top.section("controller"))
+    check_observer_rate(controller, loop.period_s, "controller.observer.bandwidth_radps")
+    estimator = build_settings(EstimatorSettings, top.section("estimator"))
+    drivers = _parse_drivers(top.section("drivers"))
+    sim = _parse_sim(top.section("sim"), model, path.parent) if top.has("sim") else None
+    fakes = [k for k, d in drivers.items() if d.backend == "fake"]
+    if fakes and sim is None:
+        raise ConfigError("sim", f"is required: drivers {', '.join(fakes)} use the fake backend, fed from the simulated robot")
+    s = top.section("safety")
+    safety = SafetyConfig(
+        torque_limit_nm=s.get_float("torque_limit_nm", 20.0, gt=0.0, max=1000.0, unit="N m"),
+        wheel_speed_limit_radps=s.get_float("wheel_speed_limit_radps", 40.0, gt=0.0, unit="rad/s"),
+        max_tracking_error_m=s.get_float("max_tracking_error_m", 1.5, gt=0.0, unit="m"),
+    )
+    s.finish()
+    sd = top.section("systemd")
+    systemd = SystemdConfig(
+        watchdog=sd.get_bool("watchdog", True),
+        status_interval_s=sd.get_float("status_interval_s", 1.0, gt=0.0, unit="s"),
+        max_overrun_streak=sd.get_int("max_overrun_streak", 50, min=1),
+    )
+    sd.finish()
+    top.finish()
+    if not math.isfinite(loop.period_s):
+        raise ConfigError("loop.rate_hz", "expected a finite rate")
+    return RuntimeConfig(robot_id, model, loop, trajectory, trajectory_kind, controller, estimator, drivers, sim,
+                         safety, systemd, str(path))
