@@ -4,6 +4,7 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+RUN_ARGS ?= --duration 20
 
 .PHONY: run sim test lint bench clean
 
@@ -15,7 +16,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/wmr run
+	$(BIN)/wmr run $(RUN_ARGS)
 
 sim: $(STAMP)
 	$(BIN)/wmr sim --paper

@@ -39,7 +39,7 @@ class SettingError(DriverConfigError):
     ``expected`` what was expected, so the config layer can prefix its own key path."""
 
     def __init__(self, field: str, expected: str, got: object) -> None:
-        super().__init__(f"{field}: expected {expected}, got {_fmt(got)}")
+        super().__init__(f"{field}: expected {expected}, got {got!r}")
         self.field = field
         self.expected = expected
         self.got = got

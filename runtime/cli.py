@@ -6,7 +6,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from runtime import sim_cli
+from runtime import run_cli, sim_cli
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -17,6 +17,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser.add_argument("--version", action="version", version=f"wmr-runtime {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    run_cli.add_parsers(sub)
     sim_cli.add_parser(sub)
     return parser
 

@@ -122,7 +122,9 @@ def _parse_loop(sec: Section) -> LoopConfig:
     affinity: list[int] = []
     for i, cpu in enumerate(affinity_raw):
         if isinstance(cpu, bool) or not isinstance(cpu, int) or cpu < 0:
-            raise ConfigError(f"{rt.key_path('cpu_affinity')}[{i}]", f"expected a CPU number >= 0, got {cpu!r}")
+            raise ConfigError(
+                f"{rt.key_path('cpu_affinity')}[{i}]", f"expected a CPU number >= 0, got {cpu!r}"
+            )
         affinity.append(cpu)
     realtime = RealtimeConfig(
         sched_fifo_priority=rt.get_int("sched_fifo_priority", 0, min=0, max=99),
@@ -171,7 +173,8 @@ def _parse_sim(sec: Section, model: RobotParams, base_dir: Path) -> SimConfig:
     slip = parse_slip(sec.section("slip"), base_dir)
     plant = sec.section("plant")
     params = parse_robot(plant.section("params"), model).scaled(
-        plant.get_float("mass_scale", 1.0, gt=0.0, max=10.0), plant.get_float("inertia_scale", 1.0, gt=0.0, max=10.0)
+        plant.get_float("mass_scale", 1.0, gt=0.0, max=10.0),
+        plant.get_float("inertia_scale", 1.0, gt=0.0, max=10.0),
     )
     load = plant.get_floats("load_torque_nm", (0.0, 0.0), length=2, unit="N m")
     ripple = plant.get_floats("load_ripple_nm", (0.0, 0.0), length=2, unit="N m")
@@ -189,7 +192,9 @@ def parse_config(data: Any, path: Path) -> RuntimeConfig:
     top = Section(data, "")
     robot_id = top.get_str("robot_id", "wmr")
     if not _ROBOT_ID.match(robot_id):
-        raise ConfigError("robot_id", f"expected 1-64 letters, digits, '-' or '_' (a zenoh key chunk), got {robot_id!r}")
+        raise ConfigError(
+            "robot_id", f"expected 1-64 letters, digits, '-' or '_' (a zenoh key chunk), got {robot_id!r}"
+        )
     model = parse_robot(top.section("robot"))
     loop = _parse_loop(top.section("loop"))
     traj_sec = top.section("trajectory")
@@ -202,7 +207,10 @@ def parse_config(data: Any, path: Path) -> RuntimeConfig:
     sim = _parse_sim(top.section("sim"), model, path.parent) if top.has("sim") else None
     fakes = [k for k, d in drivers.items() if d.backend == "fake"]
     if fakes and sim is None:
-        raise ConfigError("sim", f"is required: drivers {', '.join(fakes)} use the fake backend, fed from the simulated robot")
+        raise ConfigError(
+            "sim",
+            f"is required: drivers {', '.join(fakes)} use the fake backend, fed from the simulated robot",
+        )
     s = top.section("safety")
     safety = SafetyConfig(
         torque_limit_nm=s.get_float("torque_limit_nm", 20.0, gt=0.0, max=1000.0, unit="N m"),
@@ -220,5 +228,17 @@ def parse_config(data: Any, path: Path) -> RuntimeConfig:
     top.finish()
     if not math.isfinite(loop.period_s):
         raise ConfigError("loop.rate_hz", "expected a finite rate")
-    return RuntimeConfig(robot_id, model, loop, trajectory, trajectory_kind, controller, estimator, drivers, sim,
-                         safety, systemd, str(path))
+    return RuntimeConfig(
+        robot_id,
+        model,
+        loop,
+        trajectory,
+        trajectory_kind,
+        controller,
+        estimator,
+        drivers,
+        sim,
+        safety,
+        systemd,
+        str(path),
+    )

@@ -7,7 +7,7 @@ one index and one increment; percentiles come from the cumulative counts at the 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 BIN_NS = 1_000
 N_BINS = 20_000
@@ -84,11 +84,9 @@ class LoopStats:
     dt_clamped: int = 0
     max_overrun_streak: int = 0
     overrun_streak: int = 0
-
-    def __post_init__(self) -> None:
-        self.wake = Histogram("wake_latency")
-        self.tick = Histogram("tick_compute")
-        self.stages = {name: Histogram(name) for name in STAGES}
+    wake: Histogram = field(default_factory=lambda: Histogram("wake_latency"))
+    tick: Histogram = field(default_factory=lambda: Histogram("tick_compute"))
+    stages: dict[str, Histogram] = field(default_factory=lambda: {name: Histogram(name) for name in STAGES})
 
     def summary(self) -> dict[str, object]:
         return {

@@ -1,0 +1,414 @@
+"""The loop process: drivers, estimator, controller and limits, run tick by tick at a fixed rate.
+
+The tick pipeline (DESIGN.md), single-threaded, nothing blocking:
+read -> estimate -> reference -> control -> safety gate -> write -> publish.
+dt is measured from the monotonic clock, checked, clamped to [period / f, period * f] and passed in.
+Start-up: open every driver, wait (ticking, zero torque) until the drives report and a first position
+fix has arrived, initialise the estimator at it, activate the drives, then READY=1.
+Shutdown (SIGTERM/SIGINT, --duration, a fault): zero torque, drives disabled, drivers closed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import math
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TextIO
+
+from control.estimator import PoseEstimator
+from control.metrics import RunningMetrics, TrackingMetrics
+from control.model import body_rates
+from control.types import Measurement
+from drivers import registry
+from drivers.errors import DriverError
+from drivers.fake.world import SimWorld
+from drivers.interfaces import Driver, DriverSet
+from runtime.clock import monotonic_ns
+from runtime.config import RuntimeConfig
+from runtime.controller_config import build_controller
+from runtime.limits import limit_torques, overspeed_brake
+from runtime.log import Throttle, log
+from runtime.realtime import apply_realtime, freeze_heap, restore_gc
+from runtime.scheduler import FixedRateScheduler
+from runtime.sdnotify import SdNotifier
+from runtime.timing import STAGES, LoopStats
+
+
+class StartupError(RuntimeError):
+    """The robot could not be brought up (a driver failed to open, no position fix in time)."""
+
+
+@dataclass(slots=True)
+class RunSummary:
+    ticks: int
+    duration_s: float
+    stats: LoopStats
+    metrics: TrackingMetrics | None
+    estimation_rms_m: float | None
+    reason: str
+    realtime: list[tuple[str, str, str]]
+    invalid_commands: int
+    limited_ticks: int
+
+
+class Runtime:
+    """One robot's loop process. ``run()`` blocks until stopped; ``request_stop()`` is signal-safe."""
+
+    def __init__(
+        self,
+        cfg: RuntimeConfig,
+        *,
+        notifier: SdNotifier | None = None,
+        status_stream: TextIO | None = None,
+        clock: Callable[[], int] = monotonic_ns,
+        record_metrics: bool = True,
+    ) -> None:
+        self.cfg = cfg
+        self.notifier = notifier if notifier is not None else SdNotifier.from_env()
+        self.status_stream = status_stream
+        self.clock = clock
+        self.record_metrics = record_metrics
+        self.stats = LoopStats()
+        self.world: SimWorld | None = None
+        self.drivers: DriverSet | None = None
+        self.estimator = PoseEstimator(cfg.estimator)
+        self.controller = build_controller(cfg.controller, cfg.model)
+        self.stop_reason = ""
+        self._stop = False
+        self.metrics = RunningMetrics()
+        self._est_err2 = 0.0
+        self._est_n = 0
+        self.invalid_commands = 0
+        self.limited_ticks = 0
+        self.hooks: list[Callable[[Runtime, float], None]] = []  # fault injection in tests, events later
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def request_stop(self, reason: str = "stop requested") -> None:
+        if not self._stop:
+            self.stop_reason = reason
+        self._stop = True
+
+    def _build_drivers(self) -> DriverSet:
+        cfg = self.cfg
+        if cfg.sim is not None:
+            s = cfg.sim
+            self.world = SimWorld(
+                s.plant_params,
+                s.slip,
+                load_torque_nm=s.load_torque_nm,
+                load_ripple_nm=s.load_ripple_nm,
+                load_ripple_hz=s.load_ripple_hz,
+            )
+            self.world.reset(*s.initial_pose, *s.initial_velocity)
+        made: dict[str, Driver] = {}
+        for kind, d in cfg.drivers.items():
+            made[kind] = registry.create(kind, d.backend, d.settings, world=self.world, seed=d.seed)
+        return DriverSet(
+            drives=made["drives"],  # type: ignore[arg-type]
+            position=made.get("position"),  # type: ignore[arg-type]
+            imu=made.get("imu"),  # type: ignore[arg-type]
+            ranges=made.get("ranges"),  # type: ignore[arg-type]
+            obstacle=made.get("obstacle"),  # type: ignore[arg-type]
+            touch=made.get("touch"),  # type: ignore[arg-type]
+        )
+
+    def _open(self) -> None:
+        try:
+            self.drivers = self._build_drivers()
+            for d in self.drivers.all():
+                d.open()
+        except DriverError as exc:
+            raise StartupError(f"driver start-up failed: {exc}") from exc
+
+    def _shutdown(self, now_s: float) -> None:
+        """Commanded stop: zero torque, drives disabled, everything closed. Never raises."""
+        ds = self.drivers
+        if ds is None:
+            return
+        try:
+            ds.drives.command(0.0, 0.0)
+            ds.drives.write(now_s)
+        except DriverError as exc:
+            log("error", "shutdown_write_failed", error=str(exc))
+        for d in ds.all():
+            try:
+                d.deactivate()
+            except DriverError as exc:
+                log("error", "deactivate_failed", driver=d.name, error=str(exc))
+        for d in ds.all():
+            try:
+                d.close()
+            except DriverError as exc:
+                log("error", "close_failed", driver=d.name, error=str(exc))
+
+    def _await_startup(self, sched: FixedRateScheduler, t0_ns: int) -> float:
+        """Tick with zero torque until the drives report and (if configured) a position fix arrived."""
+        ds = self.drivers
+        assert ds is not None
+        timeout_s = self.cfg.loop.startup_timeout_s
+        while not self._stop:
+            deadline, _, _ = sched.wait()
+            now_s = (self.clock() - t0_ns) / 1e9
+            for d in ds.all():
+                d.poll(now_s)
+            ds.drives.command(0.0, 0.0)
+            ds.drives.write(now_s)
+            wheels = ds.drives.latest()
+            fix = ds.position.take_fix() if ds.position is not None else None
+            if wheels is not None and (ds.position is None or fix is not None):
+                if fix is not None:
+                    self.estimator.reset(fix.x_m, fix.y_m, fix.yaw_rad, fix.t_s)
+                else:
+                    self.estimator.reset(0.0, 0.0, 0.0, now_s)
+                return now_s
+            if now_s > timeout_s:
+                what = "wheel drive feedback" if wheels is None else "a position fix"
+                raise StartupError(f"no {what} within loop.startup_timeout_s = {timeout_s:g} s")
+        return (self.clock() - t0_ns) / 1e9
+
+    # ------------------------------------------------------------------ the loop
+
+    def run(self, duration_s: float | None = None) -> RunSummary:
+        cfg = self.cfg
+        period_ns = round(1e9 / cfg.loop.rate_hz)
+        period_s = period_ns / 1e9
+        rt_results = apply_realtime(cfg.loop.realtime)
+        for setting, outcome, detail in rt_results:
+            log(
+                "info" if outcome == "applied" else "warn",
+                "realtime",
+                setting=setting,
+                outcome=outcome,
+                detail=detail,
+            )
+        self._open()
+        ds = self.drivers
+        assert ds is not None
+        sched = FixedRateScheduler(period_ns, clock=self.clock)
+        t0_ns = sched.start()
+        now_s = 0.0
+        try:
+            self.notifier.status("starting: waiting for drives and a position fix")
+            start_s = self._await_startup(sched, t0_ns)
+            for d in ds.all():
+                d.activate()
+            self.controller.reset(0.0, 0.0)
+            if cfg.loop.realtime.gc_freeze:
+                freeze_heap()
+            now_s = self._loop(sched, t0_ns, start_s, period_s, duration_s)
+        except DriverError as exc:
+            self.stop_reason = f"driver fault: {exc}"
+            log("error", "driver_fault", error=str(exc))
+            raise
+        finally:
+            self.notifier.stopping()
+            self._shutdown(now_s)
+            if cfg.loop.realtime.gc_freeze:
+                restore_gc()
+        return self._summary(rt_results)
+
+    def _loop(
+        self, sched: FixedRateScheduler, t0_ns: int, start_s: float, period_s: float, duration_s: float | None
+    ) -> float:
+        cfg = self.cfg
+        ds = self.drivers
+        assert ds is not None
+        drives, position, imu = ds.drives, ds.position, ds.imu
+        polled = ds.all()
+        est = self.estimator
+        ctl = self.controller
+        traj = cfg.trajectory.sample
+        stats = self.stats
+        st_hist = [stats.stages[name] for name in STAGES]
+        metrics = self.metrics
+        model = cfg.model
+        torque_limit = cfg.safety.torque_limit_nm
+        speed_limit = cfg.safety.wheel_speed_limit_radps
+        clamp_lo, clamp_hi = period_s / cfg.loop.dt_clamp_factor, period_s * cfg.loop.dt_clamp_factor
+        overrun_log = Throttle(cfg.loop.overrun_warn_interval_s)
+        status_every = cfg.loop.status_interval_s
+        next_status = 0.0
+        sd_status_every = cfg.systemd.status_interval_s
+        next_sd_status = 0.0
+        notifier = self.notifier
+        watchdog_on = cfg.systemd.watchdog and notifier.watchdog_interval_s is not None
+        gc_every = cfg.loop.realtime.gc_collect_interval_s
+        next_gc = gc_every
+        gc_frozen = cfg.loop.realtime.gc_freeze
+        world = self.world
+        clock = self.clock
+        ready_sent = False
+        prev_ns = clock()
+        now_s = (prev_ns - t0_ns) / 1e9
+        end_s = start_s + duration_s if duration_s is not None else math.inf
+        period_ns = sched.period_ns
+        hooks = self.hooks
+        while not self._stop:
+            deadline, wake_ns, skipped = sched.wait()
+            t_ns = clock()
+            stats.wake.record(wake_ns)
+            if skipped:
+                stats.missed_ticks += skipped
+            dt = (t_ns - prev_ns) / 1e9
+            prev_ns = t_ns
+            if dt < clamp_lo or dt > clamp_hi:
+                stats.dt_clamped += 1
+                dt = clamp_lo if dt < clamp_lo else clamp_hi
+            now_s = (t_ns - t0_ns) / 1e9
+            t_traj = now_s - start_s
+            if now_s >= end_s:
+                self.request_stop("duration reached")
+                break
+            for hook in hooks:
+                hook(self, now_s)
+
+            # read
+            for d in polled:
+                d.poll(now_s)
+            t1 = clock()
+            # estimate
+            wheels = drives.latest()
+            if wheels is None:
+                raise DriverError("wheel drives stopped reporting")
+            v, w = body_rates(model, wheels.psi_r_dot, wheels.psi_l_dot)
+            sample = imu.latest() if imu is not None else None
+            gyro = sample.gyro_z if sample is not None else None
+            est.predict(now_s, v, w, gyro)
+            if position is not None:
+                fix = position.take_fix()
+                if fix is not None:
+                    est.update_fix(fix.t_s, fix.x_m, fix.y_m, fix.yaw_rad)
+            x, y, yaw = est.pose()
+            t2 = clock()
+            # reference
+            ref = traj(t_traj)
+            t3 = clock()
+            # control
+            cmd = ctl.update(Measurement(x, y, yaw, v, w), ref, dt)
+            t4 = clock()
+            # safety gate: limits always apply; the applied torque goes back to the ESO
+            tau_r, tau_l = cmd.right_nm, cmd.left_nm
+            if not cmd.valid:
+                self.invalid_commands += 1
+                tau_r = tau_l = 0.0
+            tau_r, tau_l, lim1 = limit_torques(tau_r, tau_l, torque_limit)
+            tau_r, tau_l, lim2 = overspeed_brake(
+                tau_r, tau_l, wheels.psi_r_dot, wheels.psi_l_dot, speed_limit
+            )
+            if lim1 or lim2:
+                self.limited_ticks += 1
+            ctl.applied(tau_r, tau_l)
+            t5 = clock()
+            # write
+            drives.command(tau_r, tau_l)
+            drives.write(now_s)
+            t6 = clock()
+            # publish (stats, metrics record, watchdog, status)
+            if self.record_metrics:
+                metrics.add(
+                    t_traj,
+                    math.hypot(ref.x_m - x, ref.y_m - y),
+                    ctl.v_c - v,
+                    ctl.w_c - w,
+                    tau_r,
+                    tau_l,
+                    wheels.psi_r_dot,
+                    wheels.psi_l_dot,
+                )
+                if world is not None:
+                    truth = world.state()
+                    ee = math.hypot(truth.x_p_m - x, truth.y_p_m - y)
+                    self._est_err2 += ee * ee
+                    self._est_n += 1
+            if not ready_sent:
+                notifier.ready()
+                ready_sent = True
+            healthy = stats.overrun_streak < cfg.systemd.max_overrun_streak and not drives.fault
+            if watchdog_on and healthy and notifier.watchdog_due(now_s):
+                notifier.watchdog()
+            if now_s >= next_sd_status and notifier.enabled:
+                next_sd_status = now_s + sd_status_every
+                notifier.status(self._status_text(t_traj, x, y, yaw, ref.x_m, ref.y_m))
+            if self.status_stream is not None and now_s >= next_status:
+                next_status = now_s + status_every
+                self._print_status(t_traj, x, y, yaw, ref.x_m, ref.y_m)
+            t7 = clock()
+
+            stats.ticks += 1
+            compute = t7 - t_ns
+            stats.tick.record(compute)
+            st_hist[0].record(t1 - t_ns)
+            st_hist[1].record(t2 - t1)
+            st_hist[2].record(t3 - t2)
+            st_hist[3].record(t4 - t3)
+            st_hist[4].record(t5 - t4)
+            st_hist[5].record(t6 - t5)
+            st_hist[6].record(t7 - t6)
+            if t7 > deadline + period_ns:
+                stats.overruns += 1
+                stats.overrun_streak += 1
+                if stats.overrun_streak > stats.max_overrun_streak:
+                    stats.max_overrun_streak = stats.overrun_streak
+                n = overrun_log.ready(now_s)
+                if n:
+                    log(
+                        "warn",
+                        "overrun",
+                        count=n,
+                        total=stats.overruns,
+                        compute_us=compute // 1000,
+                        missed_ticks=stats.missed_ticks,
+                    )
+            else:
+                stats.overrun_streak = 0
+                # A safe point: the tick finished with time to spare; collect young garbage there.
+                if gc_frozen and now_s >= next_gc and deadline + period_ns - t7 > period_ns // 2:
+                    next_gc = now_s + gc_every
+                    gc.collect(0)
+        return now_s
+
+    # ------------------------------------------------------------------ reporting
+
+    def _status_text(self, t: float, x: float, y: float, yaw: float, xd: float, yd: float) -> str:
+        s = self.stats
+        return (
+            f"t={t:7.2f}s ticks={s.ticks} pose=({x:+.3f},{y:+.3f},{math.degrees(yaw):+6.1f}deg) "
+            f"e={math.hypot(xd - x, yd - y):.3f}m wake_p99={s.wake.percentile_us(99):.0f}us "
+            f"overruns={s.overruns} missed={s.missed_ticks}"
+        )
+
+    def _print_status(self, t: float, x: float, y: float, yaw: float, xd: float, yd: float) -> None:
+        out = self.status_stream
+        assert out is not None
+        try:
+            out.write("\r\x1b[2K" + self._status_text(t, x, y, yaw, xd, yd))
+            out.flush()
+        except (OSError, ValueError):
+            self.status_stream = None
+
+    def _summary(self, rt: list[tuple[str, str, str]]) -> RunSummary:
+        metrics = self.metrics.result() if self.metrics.count >= 2 else None
+        est_rms = math.sqrt(self._est_err2 / self._est_n) if self._est_n else None
+        if self.status_stream is not None:
+            with contextlib.suppress(OSError, ValueError):
+                self.status_stream.write("\n")
+        duration = self.stats.ticks / self.cfg.loop.rate_hz
+        return RunSummary(
+            self.stats.ticks,
+            duration,
+            self.stats,
+            metrics,
+            est_rms,
+            self.stop_reason or "stopped",
+            rt,
+            self.invalid_commands,
+            self.limited_ticks,
+        )
+
+
+def status_stream_for_terminal() -> TextIO | None:
+    return sys.stderr if sys.stderr.isatty() else None
