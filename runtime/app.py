@@ -151,7 +151,7 @@ class Runtime:
         assert ds is not None
         timeout_s = self.cfg.loop.startup_timeout_s
         while not self._stop:
-            deadline, _, _ = sched.wait()
+            sched.wait()
             now_s = (self.clock() - t0_ns) / 1e9
             for d in ds.all():
                 d.poll(now_s)

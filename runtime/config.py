@@ -162,7 +162,7 @@ def _parse_drivers(sec: Section) -> dict[str, DriverConfig]:
             settings_cls = registry.settings_type(kind, backend)
         except DriverConfigError as exc:
             raise ConfigError(d.key_path("backend"), str(exc)) from None
-        settings = build_settings(settings_cls, d.section("settings"))
+        settings: object = build_settings(settings_cls, d.section("settings"))
         d.finish()
         out[kind] = DriverConfig(kind, backend, settings, seed)
     sec.finish()

@@ -6,6 +6,7 @@ builds it on the given SimWorld: every test of its kind then runs against it unc
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Callable, Iterator
@@ -71,6 +72,14 @@ def _run(driver: Driver, t0: float, t1: float) -> Iterator[float]:
         yield now
 
 
+def _poll_until(driver: Driver, t0: float, t1: float) -> float:
+    """Poll from t0 to t1 (exclusive); the time of the last poll."""
+    last = t0
+    for last in _run(driver, t0, t1):  # noqa: B007 - the last value is the point
+        pass
+    return last
+
+
 def _sample(driver: Driver) -> Any:
     """The driver's latest sample (for a position sensor: the fix taken now, if any)."""
     if isinstance(driver, PositionSensor):
@@ -81,7 +90,7 @@ def _sample(driver: Driver) -> Any:
 def _values(sample: Any) -> list[tuple[float, list[float]]]:
     """(t_s, numbers that must be finite) of a sample of any kind."""
     if isinstance(sample, tuple) and sample and not hasattr(sample, "_fields"):  # ranges: one per sensor
-        out = []
+        out: list[tuple[float, list[float]]] = []
         for r in sample:
             if r is not None:
                 assert not math.isnan(r.range_m) and r.range_m >= 0.0
@@ -114,9 +123,7 @@ def test_health_counters_move(case: BackendCase, world: SimWorld) -> None:
     driver = case.make(world, 0)
     driver.open()
     before = driver.health.messages
-    last = 0.0
-    for last in _run(driver, 0.0, 0.5):
-        pass
+    last = _poll_until(driver, 0.0, 0.5)
     assert driver.health.messages > before
     assert 0.0 <= driver.health.last_rx_s <= last
     assert driver.health.as_dict()["messages"] == driver.health.messages
@@ -127,9 +134,7 @@ def test_health_counters_move(case: BackendCase, world: SimWorld) -> None:
 def test_poll_without_new_data_is_quick_and_keeps_the_sample(case: BackendCase, world: SimWorld) -> None:
     driver = case.make(world, 0)
     driver.open()
-    now = 0.0
-    for now in _run(driver, 0.0, 0.3):
-        pass
+    now = _poll_until(driver, 0.0, 0.3)
     if isinstance(driver, PositionSensor):
         kept = driver.in_dead_zone
     else:
@@ -164,7 +169,7 @@ def test_samples_are_finite_with_increasing_times(case: BackendCase, world: SimW
             times.append(t)
     assert len(times) >= 2
     distinct = sorted(set(times))
-    assert distinct == sorted(distinct) and all(b > a for a, b in zip(distinct, distinct[1:], strict=False))
+    assert distinct == sorted(distinct) and all(b > a for a, b in itertools.pairwise(distinct))
     assert times == sorted(times)
     driver.close()
 
@@ -236,7 +241,7 @@ def test_take_fix_returns_each_fix_once(case: BackendCase, world: SimWorld) -> N
             assert sensor.take_fix() is None
     assert len(fixes) >= 3
     assert len(set(fixes)) == len(fixes)
-    assert all(b.t_s > a.t_s for a, b in zip(fixes, fixes[1:], strict=False))
+    assert all(b.t_s > a.t_s for a, b in itertools.pairwise(fixes))
     sensor.close()
 
 

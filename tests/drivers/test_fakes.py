@@ -327,10 +327,11 @@ def _ranges(world: SimWorld) -> FakeRangeSensors:
 def test_range_sees_an_obstacle_ahead_not_one_behind() -> None:
     w = SimWorld(obstacles=[Obstacle(2.0, 0.0, 0.3)])
     r = _ranges(w)
-    got = [x.range_m if x is not None else None for x in r.latest()]
+    got = [x.range_m for x in r.latest() if x is not None]
+    assert len(got) == 8
     assert got[0] == pytest.approx(2.0 - 0.3 - 0.35)
     assert math.isinf(got[4])  # the sensor facing backwards
-    assert sum(math.isfinite(g) for g in got if g is not None) == 1
+    assert sum(math.isfinite(g) for g in got) == 1
     geo = r.geometry()
     assert len(geo) == r.count == 8 and geo[2].yaw_rad == pytest.approx(math.pi / 2)
 
