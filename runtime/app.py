@@ -250,9 +250,6 @@ class Runtime:
         while not self._stop:
             deadline, wake_ns, skipped = sched.wait()
             t_ns = clock()
-            stats.wake.record(wake_ns)
-            if skipped:
-                stats.missed_ticks += skipped
             dt = (t_ns - prev_ns) / 1e9
             prev_ns = t_ns
             if dt < clamp_lo or dt > clamp_hi:
@@ -263,6 +260,9 @@ class Runtime:
             if now_s >= end_s:
                 self.request_stop("duration reached")
                 break
+            stats.wake.record(wake_ns)
+            if skipped:
+                stats.missed_ticks += skipped
             for hook in hooks:
                 hook(self, now_s)
 

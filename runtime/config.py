@@ -27,6 +27,18 @@ from runtime.realtime import RealtimeConfig
 from runtime.settings_builder import build_settings
 
 DRIVER_KINDS = ("drives", "position", "imu", "ranges", "obstacle", "touch")
+TOP_LEVEL_KEYS = (
+    "robot_id",
+    "robot",
+    "loop",
+    "trajectory",
+    "controller",
+    "estimator",
+    "drivers",
+    "sim",
+    "safety",
+    "systemd",
+)
 _ROBOT_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 
@@ -190,6 +202,7 @@ def _parse_sim(sec: Section, model: RobotParams, base_dir: Path) -> SimConfig:
 
 def parse_config(data: Any, path: Path) -> RuntimeConfig:
     top = Section(data, "")
+    top.expect(TOP_LEVEL_KEYS)
     robot_id = top.get_str("robot_id", "wmr")
     if not _ROBOT_ID.match(robot_id):
         raise ConfigError(

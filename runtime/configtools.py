@@ -186,6 +186,15 @@ class Section:
             raise ConfigError(self.key_path(key), f"expected a list, got {_type_name(value)}")
         return value
 
+    def expect(self, allowed: Iterable[str]) -> None:
+        """Reject unknown keys up front (a typo is reported before the errors it would cause)."""
+        known = list(allowed)
+        for key in self._data:
+            if key not in known:
+                raise ConfigError(
+                    self.key_path(key), f"unknown key; allowed here: {', '.join(sorted(known))}"
+                )
+
     def finish(self) -> None:
         """Reject keys that were never read."""
         unknown = [k for k in self._data if k not in self._read]

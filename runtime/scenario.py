@@ -59,6 +59,20 @@ def load_scenario(name_or_path: str) -> Scenario:
 
 def parse_scenario(data: Any, path: Path) -> Scenario:
     top = Section(data, "")
+    top.expect(
+        (
+            "name",
+            "description",
+            "duration_s",
+            "dt_s",
+            "robot",
+            "trajectory",
+            "slip",
+            "plant",
+            "initial",
+            "controller",
+        )
+    )
     name = top.get_str("name", path.stem)
     description = top.get_str("description", "")
     duration = top.get_float("duration_s", 10.0, gt=0.0, max=3600.0, unit="s")

@@ -18,8 +18,13 @@ def test_float_reads_and_checks_range() -> None:
 
 @pytest.mark.parametrize(
     ("value", "fragment"),
-    [("x", "expected a number, got a string 'x'"), (True, "expected a number"), (None, "got nothing (null)"),
-     (float("nan"), "finite"), ([1], "got a list")],
+    [
+        ("x", "expected a number, got a string 'x'"),
+        (True, "expected a number"),
+        (None, "got nothing (null)"),
+        (float("nan"), "finite"),
+        ([1], "got a list"),
+    ],
 )
 def test_float_rejects_wrong_types(value: object, fragment: str) -> None:
     with pytest.raises(ConfigError) as info:

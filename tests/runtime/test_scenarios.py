@@ -60,8 +60,11 @@ def _base() -> dict[str, object]:
         ({"plant": {"load_torque_nm": [1]}}, "plant.load_torque_nm", "list of 2 numbers"),
         ({"initial": {"x": 1}}, "initial.x", "unknown key"),
         ({"colour": "red"}, "colour", "unknown key"),
-        ({"dt_s": 0.1, "controller": {"observer": {"kind": "fal", "bandwidth_radps": 20}}},
-         "controller.observer.bandwidth_radps", "bandwidth * dt < 1"),
+        (
+            {"dt_s": 0.1, "controller": {"observer": {"kind": "fal", "bandwidth_radps": 20}}},
+            "controller.observer.bandwidth_radps",
+            "bandwidth * dt < 1",
+        ),
     ],
 )
 def test_bad_scenarios_name_the_key(patch: dict[str, object], path: str, fragment: str) -> None:
@@ -90,8 +93,22 @@ def test_unknown_scenario_name_lists_shipped() -> None:
 def test_wmr_sim_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["sim", "--scenario", "icy-patch-line", "--controller", "eso-asmc", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    for key in ("scenario", "controller", "duration_s", "dt_s", "rmse_m", "max_error_m", "min_error_m",
-                "final_error_m", "velocity_rmse", "torque_rms_nm", "torque_tv", "energy_j", "steps", "wall_s"):
+    for key in (
+        "scenario",
+        "controller",
+        "duration_s",
+        "dt_s",
+        "rmse_m",
+        "max_error_m",
+        "min_error_m",
+        "final_error_m",
+        "velocity_rmse",
+        "torque_rms_nm",
+        "torque_tv",
+        "energy_j",
+        "steps",
+        "wall_s",
+    ):
         assert key in out
     assert out["controller"] == "eso-asmc"
     assert out["steps"] == 6000
@@ -123,8 +140,12 @@ def test_paper_study_reproduces_table_3_shape(capsys: pytest.CaptureFixture[str]
         if scenario == "paper-circle":
             assert r["max_error_m"] == pytest.approx(1.0, abs=1e-9)
     # The paper's neighbourhood: within a factor of two of Table 3.
-    for key, paper in {("paper-line", "asmc"): 0.14, ("paper-line", "eso-asmc"): 0.1267,
-                       ("paper-circle", "asmc"): 0.2957, ("paper-circle", "eso-asmc"): 0.2819}.items():
+    for key, paper in {
+        ("paper-line", "asmc"): 0.14,
+        ("paper-line", "eso-asmc"): 0.1267,
+        ("paper-circle", "asmc"): 0.2957,
+        ("paper-circle", "eso-asmc"): 0.2819,
+    }.items():
         assert paper / 2 < runs[key]["rmse_m"] < paper * 2
 
 

@@ -1,0 +1,74 @@
+"""`wmr run` as a process: SIGTERM is a commanded stop (exit 0, fast), config errors exit 2."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+WMR = [sys.executable, "-m", "runtime.cli"]
+
+
+def test_sigterm_is_a_commanded_stop_within_100ms(tmp_path: Path) -> None:
+    path = tmp_path / "notify.sock"
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(str(path))
+    sock.settimeout(20.0)
+    env = {**os.environ, "NOTIFY_SOCKET": str(path)}
+    proc = subprocess.Popen(
+        [*WMR, "run", "--no-status"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        while sock.recv(4096) != b"READY=1":
+            pass
+        time.sleep(0.5)  # driving
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        while sock.recv(4096) != b"STOPPING=1":
+            pass
+        stop_latency = time.monotonic() - t0
+        out, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        sock.close()
+    assert proc.returncode == 0, err
+    assert stop_latency < 0.1, f"stop took {stop_latency * 1000:.0f} ms"
+    assert "SIGTERM received" in out
+
+
+def test_sigint_exit_0_with_summary() -> None:
+    proc = subprocess.Popen(
+        [*WMR, "run", "--no-status"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    time.sleep(3.0)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=20)
+    assert proc.returncode == 0, err
+    assert "SIGINT received" in out and "wake" in out and "tracking" in out
+
+
+@pytest.mark.parametrize(
+    ("content", "fragment"),
+    [("loop: {rate_hz: fast}\n", "loop.rate_hz: expected a number"), ("bogus: 1\n", "bogus: unknown key")],
+)
+def test_config_error_exit_2(tmp_path: Path, content: str, fragment: str) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(content)
+    r = subprocess.run([*WMR, "run", "--config", str(bad)], capture_output=True, text=True, timeout=30)
+    assert r.returncode == 2
+    assert fragment in r.stderr
+    r = subprocess.run([*WMR, "check-config", str(bad)], capture_output=True, text=True, timeout=30)
+    assert r.returncode == 2
+    assert fragment in r.stderr
+
+
+def test_usage_error_exit_2() -> None:
+    r = subprocess.run([*WMR, "run", "--duration", "-1"], capture_output=True, text=True, timeout=30)
+    assert r.returncode == 2
