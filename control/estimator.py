@@ -100,12 +100,12 @@ class EstimatorSettings:
     - ``max_position_std_m``: ``health()`` reports not ok when the position 1-sigma exceeds this.
     """
 
-    position_noise: float = 0.01
+    position_noise: float = 0.005
     gyro_noise: float = 0.002
     encoder_yaw_noise: float = 0.05
     gyro_bias_walk: float = 0.0005
-    v_slip_walk: float = 0.1
-    u_skid_walk: float = 0.1
+    v_slip_walk: float = 0.03
+    u_skid_walk: float = 0.05
     fix_std_xy_m: float = 0.01
     fix_std_yaw_rad: float = 0.01
     gate_chi2: float = 16.27
@@ -119,8 +119,8 @@ class EstimatorSettings:
     initial_position_std_m: float = 0.01
     initial_yaw_std_rad: float = 0.01
     initial_gyro_bias_std: float = 0.02
-    initial_v_slip_std: float = 0.3
-    initial_u_skid_std: float = 0.5
+    initial_v_slip_std: float = 0.1
+    initial_u_skid_std: float = 0.3
     use_imu_yaw: bool = False
     imu_yaw_std_rad: float = 0.05
     imu_yaw_offset_rad: float = 0.0
@@ -356,7 +356,9 @@ class PoseEstimator:
         The history is cleared; counters are kept. Non-finite arguments are refused (ValueError).
         """
         if not all(math.isfinite(a) for a in (x, y, yaw, t_s, gyro_bias)):
-            raise ValueError(f"reset needs finite x, y, yaw, t_s, gyro_bias, got {(x, y, yaw, t_s, gyro_bias)}")
+            raise ValueError(
+                f"reset needs finite x, y, yaw, t_s, gyro_bias, got {(x, y, yaw, t_s, gyro_bias)}"
+            )
         st = self.settings
         sd = (
             st.initial_position_std_m,
@@ -457,13 +459,9 @@ class PoseEstimator:
         d2 = res[0]
         self.last_mahalanobis2 = d2
         if d2 <= self.settings.gate_chi2:
-            self._commit(k, meas)
-            self.fixes_accepted += 1
-            self.reject_streak = 0
-            self._last_rejected = None
-            self._last_fix_t = max(self._last_fix_t, t_meas_s)
+            self._commit(k, meas, (res[1], res[2]))
+            self._fix_taken(t_meas_s)
             return True
-        self.fixes_rejected += 1
         if self._consistent_with_last_rejected(x, y, yaw, s_k):
             self.reject_streak += 1
         else:
@@ -471,14 +469,19 @@ class PoseEstimator:
         self._last_rejected = (x, y, yaw, s_k[0], s_k[1], s_k[2])
         n = self.settings.relocalise_after
         if n > 0 and self.reject_streak >= n:
+            # The n-th consistent fix in a row is not rejected: it re-localises the filter.
             self._commit(k, (_RELOC, x, y, yaw))
             self.relocalisations += 1
-            self.fixes_accepted += 1
-            self.reject_streak = 0
-            self._last_rejected = None
-            self._last_fix_t = max(self._last_fix_t, t_meas_s)
+            self._fix_taken(t_meas_s)
             return True
+        self.fixes_rejected += 1
         return False
+
+    def _fix_taken(self, t_meas_s: float) -> None:
+        self.fixes_accepted += 1
+        self.reject_streak = 0
+        self._last_rejected = None
+        self._last_fix_t = max(self._last_fix_t, t_meas_s)
 
     def update_imu_yaw(self, t_s: float, yaw: float) -> bool:
         """Fuse the IMU's absolute yaw (its frame + imu_yaw_offset_rad = map); True if it entered the state.
@@ -500,7 +503,7 @@ class PoseEstimator:
         if res is None or not res[0] <= self.settings.imu_yaw_gate_chi2:
             self.imu_yaw_rejected += 1
             return False
-        self._commit(k, meas)
+        self._commit(k, meas, (res[1], res[2]))
         self.imu_yaw_accepted += 1
         return True
 
@@ -648,12 +651,13 @@ class PoseEstimator:
         yaw = s[2] + wrap_angle(zyaw - s[2])
         return (zx, zy, yaw, s[3], s[4], s[5]), _pack(full)
 
-    def _commit(self, k: int, meas: Meas) -> None:
-        """Apply ``meas`` at history entry k, then re-propagate and re-apply later measurements to now."""
+    def _commit(self, k: int, meas: Meas, posterior: tuple[State, Cov] | None = None) -> None:
+        """Apply ``meas`` at history entry k (``posterior``: already computed), then re-propagate and
+        re-apply the measurements stored on later entries, up to now."""
         buf = self._buf
         before = self._s
         t, s, p, dt, v, w, g, ms = buf[k]
-        s, p = self._apply(s, p, meas)
+        s, p = self._apply(s, p, meas) if posterior is None else posterior
         buf[k] = (t, s, p, dt, v, w, g, (*ms, meas))
         q = self._q
         for j in range(k + 1, len(buf)):

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import random
+import threading
 from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -82,6 +83,8 @@ class SimWorld:
         self._now: float | None = None
         self._torque = (0.0, 0.0)
         self._state: PlantState | None = None
+        # Emulators run in threads of their own; they hold this lock around advance/apply/state.
+        self.lock = threading.RLock()
 
     # ------------------------------------------------------------------ time
 
@@ -104,6 +107,10 @@ class SimWorld:
         """Integrate the plant up to runtime time now_s with the held torques (never backwards)."""
         if not math.isfinite(now_s):
             raise ValueError(f"advance needs a finite time, got {now_s!r}")
+        with self.lock:
+            self._advance(now_s)
+
+    def _advance(self, now_s: float) -> None:
         if self._now is None:
             self._now = now_s
             return

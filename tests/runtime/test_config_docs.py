@@ -1,0 +1,286 @@
+"""docs/configuration.md stays honest: it names every key of configs/sim.yaml and every settings field,
+its defaults and units match the code, and the validation it describes is what ``wmr check-config`` does.
+
+How the doc is read: it is split at its ``##`` headings; the section of a top-level key is the one
+headed exactly `` `key` `` (subsections ``###`` included). A key is "mentioned" in a section when it
+appears in backticks, alone or as the last part of a dotted path (`` `gc_freeze` ``,
+`` `realtime.gc_freeze` ``), or as a bare table cell. Each backend's settings table is the ``###``
+subsection headed `` `drivers.<kind>`, backend `<backend>` ``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from control.estimator import EstimatorSettings
+from drivers import registry
+from drivers.settings import describe_settings
+from runtime.cli import main
+
+ROOT = Path(__file__).resolve().parents[2]
+DOC_PATH = ROOT / "docs" / "configuration.md"
+SIM_PATH = ROOT / "configs" / "sim.yaml"
+
+TOP_LEVEL = (
+    "robot_id",
+    "robot",
+    "loop",
+    "trajectory",
+    "controller",
+    "estimator",
+    "drivers",
+    "sim",
+    "safety",
+    "systemd",
+)
+
+# --------------------------------------------------------------------------- reading the doc
+
+
+def _sections(text: str, level: int) -> dict[str, str]:
+    """Heading text -> body (up to the next heading of this level or higher), fenced code ignored."""
+    out: dict[str, str] = {}
+    current: str | None = None
+    body: list[str] = []
+    fenced = False
+    for line in text.splitlines():
+        if line.lstrip().startswith("```"):
+            fenced = not fenced
+        m = None if fenced else re.match(r"^(#{1,6}) (.*)$", line)
+        if m is not None and len(m.group(1)) <= level:
+            if current is not None:
+                out[current] = "\n".join(body)
+            current = m.group(2).strip() if len(m.group(1)) == level else None
+            body = []
+        elif current is not None:
+            body.append(line)
+    if current is not None:
+        out[current] = "\n".join(body)
+    return out
+
+
+@pytest.fixture(scope="module")
+def doc() -> str:
+    return DOC_PATH.read_text(encoding="utf-8")
+
+
+def _top_section(doc: str, key: str) -> str:
+    sections = _sections(doc, 2)
+    heading = f"`{key}`"
+    assert heading in sections, f"docs/configuration.md has no section '## {heading}'"
+    return sections[heading]
+
+
+def _backend_section(doc: str, kind: str, backend: str) -> str:
+    sections = _sections(_top_section(doc, "drivers"), 3)
+    heading = f"`drivers.{kind}`, backend `{backend}`"
+    assert heading in sections, f"docs/configuration.md has no section '### {heading}' under drivers"
+    return sections[heading]
+
+
+def _mentions(section: str, key: str) -> bool:
+    k = re.escape(key)
+    return bool(
+        re.search(rf"`(?:[\w\-\[\]]+\.)*{k}`", section) or re.search(rf"^\|\s*{k}\s*\|", section, re.M)
+    )
+
+
+def _table_rows(section: str) -> dict[str, list[str]]:
+    """First cell (a backticked key) -> the row's cells, for every table row of the section."""
+    rows: dict[str, list[str]] = {}
+    for line in section.splitlines():
+        if not line.startswith("|"):
+            continue
+        cells = [c.strip() for c in re.split(r"(?<!\\)\|", line.strip())[1:-1]]
+        m = re.fullmatch(r"`([\w.]+)`", cells[0]) if cells else None
+        if m is not None:
+            rows[m.group(1)] = cells
+    return rows
+
+
+# Columns of every key table: key | type | default | unit | bounds | meaning.
+_DEFAULT, _UNIT = 2, 3
+
+
+def _check_default(cell: str, default: object, where: str) -> None:
+    """The default cell starts with the value (numbers compared to 4 significant digits)."""
+    if isinstance(default, bool):
+        assert cell.split()[0] == str(default).lower(), f"{where}: doc default {cell!r}, code {default!r}"
+        return
+    if isinstance(default, int | float):
+        m = re.match(r"-?\d+(?:\.\d+)?(?:e-?\d+)?", cell)
+        assert m is not None, f"{where}: doc default {cell!r} is not a number, code {default!r}"
+        assert math.isclose(float(m.group(0)), float(default), rel_tol=1e-4, abs_tol=1e-12), (
+            f"{where}: doc default {cell!r}, code {default!r}"
+        )
+        if isinstance(default, int):
+            assert "." not in m.group(0), f"{where}: an int field documented as {cell!r}"
+        return
+    if isinstance(default, tuple) and not default:
+        assert cell == "`[]`", f"{where}: doc default {cell!r}, code ()"
+
+
+# --------------------------------------------------------------------------- (1) sim.yaml keys
+
+
+def _key_paths(node: Any, prefix: tuple[str, ...] = ()) -> Iterator[tuple[str, ...]]:
+    if isinstance(node, dict):
+        for key, value in node.items():
+            path = (*prefix, str(key))
+            yield path
+            yield from _key_paths(value, path)
+
+
+SIM_KEYS = list(_key_paths(yaml.safe_load(SIM_PATH.read_text(encoding="utf-8"))))
+
+
+def test_sim_yaml_has_keys_to_check() -> None:
+    assert {p[0] for p in SIM_KEYS} == set(TOP_LEVEL)
+    assert ("loop", "realtime", "gc_freeze") in SIM_KEYS
+    assert ("drivers", "position", "settings", "latency_s") in SIM_KEYS
+
+
+@pytest.mark.parametrize("path", SIM_KEYS, ids=".".join)
+def test_every_sim_yaml_key_is_documented(doc: str, path: tuple[str, ...]) -> None:
+    section = _top_section(doc, path[0])
+    if len(path) > 1:
+        assert _mentions(section, path[-1]), (
+            f"{'.'.join(path)}: '{path[-1]}' is not mentioned in the '## `{path[0]}`' section"
+        )
+    if path[0] == "drivers" and len(path) == 4 and path[2] == "settings":
+        backend = yaml.safe_load(SIM_PATH.read_text(encoding="utf-8"))["drivers"][path[1]]["backend"]
+        assert _mentions(_backend_section(doc, path[1], backend), path[3]), (
+            f"{'.'.join(path)}: not in the table of backend {backend!r}"
+        )
+
+
+def test_every_top_level_key_has_a_section(doc: str) -> None:
+    for key in TOP_LEVEL:
+        _top_section(doc, key)
+
+
+def test_every_driver_kind_is_documented(doc: str) -> None:
+    section = _top_section(doc, "drivers")
+    for kind in registry.known_kinds():
+        assert _mentions(section, kind), kind
+
+
+# --------------------------------------------------------------------------- (2) settings fields
+
+
+BACKENDS = sorted(registry.BACKENDS)
+
+
+@pytest.mark.parametrize(("kind", "backend"), BACKENDS, ids=[f"{k}-{b}" for k, b in BACKENDS])
+def test_every_backend_setting_is_documented(doc: str, kind: str, backend: str) -> None:
+    section = _backend_section(doc, kind, backend)
+    rows = _table_rows(section)
+    for info in describe_settings(registry.settings_type(kind, backend)):
+        where = f"drivers.{kind}.settings.{info.name} ({backend})"
+        assert info.name in rows, f"{where}: no table row"
+        cells = rows[info.name]
+        _check_default(cells[_DEFAULT], info.default, where)
+        if info.unit:
+            assert info.unit in cells[_UNIT], f"{where}: unit {cells[_UNIT]!r}, code {info.unit!r}"
+    extra = set(rows) - {info.name for info in describe_settings(registry.settings_type(kind, backend))}
+    assert not extra, f"drivers.{kind} ({backend}): documented keys the backend does not have: {extra}"
+
+
+def test_every_estimator_setting_is_documented(doc: str) -> None:
+    rows = _table_rows(_top_section(doc, "estimator"))
+    fields = [f for f in dataclasses.fields(EstimatorSettings) if f.init]
+    for f in fields:
+        where = f"estimator.{f.name}"
+        assert f.name in rows, f"{where}: no table row"
+        _check_default(rows[f.name][_DEFAULT], f.default, where)
+    extra = set(rows) - {f.name for f in fields}
+    assert not extra, f"estimator: documented keys EstimatorSettings does not have: {extra}"
+
+
+# --------------------------------------------------------------------------- (3), (4) check-config
+
+
+def _check(path: Path, capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
+    code = main(["check-config", str(path)])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def test_check_config_accepts_the_embedded_default(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, err = _check(SIM_PATH, capsys)
+    assert code == 0, err
+    assert "OK" in out
+
+
+Mutation = Callable[[dict[str, Any]], None]
+
+
+def _fal(bandwidth_radps: float, rate_hz: float) -> Mutation:
+    def mutate(c: dict[str, Any]) -> None:
+        c["controller"]["observer"] = {"kind": "fal", "bandwidth_radps": bandwidth_radps}
+        c["loop"]["rate_hz"] = rate_hz
+
+    return mutate
+
+
+def _broken_copy(tmp_path: Path, mutate: Mutation) -> Path:
+    cfg = yaml.safe_load(SIM_PATH.read_text(encoding="utf-8"))
+    mutate(cfg)
+    path = tmp_path / "broken.yaml"
+    path.write_text(yaml.safe_dump(cfg, sort_keys=False), encoding="utf-8")
+    return path
+
+
+BROKEN: list[tuple[str, Mutation, str]] = [
+    ("unknown-key-in-loop", lambda c: c["loop"].update(rate=500), "loop.rate"),
+    ("unknown-top-level-key", lambda c: c.update(sims={}), "sims"),
+    ("rate-not-a-number", lambda c: c["loop"].update(rate_hz="fast"), "loop.rate_hz"),
+    (
+        "position-rate-negative",
+        lambda c: c["drivers"]["position"]["settings"].update(rate_hz=-1),
+        "drivers.position.settings.rate_hz",
+    ),
+    ("unknown-backend", lambda c: c["drivers"]["imu"].update(backend="witmotion"), "drivers.imu.backend"),
+    ("no-drives", lambda c: c["drivers"].pop("drives"), "drivers.drives"),
+    ("fake-without-sim", lambda c: c.pop("sim"), "sim"),
+    # bandwidth * dt = 600 * 0.002 = 1.2 and 1000 * 0.001 = 1: fal needs < 1.
+    ("fal-600-at-500hz", _fal(600.0, 500), "controller.observer.bandwidth_radps"),
+    ("fal-1000-at-1khz", _fal(1000.0, 1000), "controller.observer.bandwidth_radps"),
+    ("robot-id-with-space", lambda c: c.update(robot_id="my robot"), "robot_id"),
+]
+
+
+@pytest.mark.parametrize(("mutate", "key_path"), [b[1:] for b in BROKEN], ids=[b[0] for b in BROKEN])
+def test_check_config_rejects_with_key_path(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], mutate: Mutation, key_path: str
+) -> None:
+    code, _, err = _check(_broken_copy(tmp_path, mutate), capsys)
+    assert code == 2, err
+    assert f"configuration error: {key_path}: " in err
+
+
+def test_fal_observer_600_at_1khz_is_stable(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """600 rad/s * 1 ms = 0.6 < 1: accepted (the documented rule, not a rejection)."""
+    code, _, err = _check(_broken_copy(tmp_path, _fal(600.0, 1000)), capsys)
+    assert code == 0, err
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="runtime/config.py checks robot_id with re.match and '$', which also matches before a "
+    "trailing newline: 'sim\\n' is accepted",
+)
+def test_robot_id_with_trailing_newline_is_rejected(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, _, err = _check(_broken_copy(tmp_path, lambda c: c.update(robot_id="sim\n")), capsys)
+    assert code == 2
+    assert "configuration error: robot_id: " in err
