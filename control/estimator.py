@@ -14,8 +14,8 @@ squared Mahalanobis distance (chi-square, 3 dof); optionally the IMU's own yaw (
 Delayed measurements are applied where they belong: every tick appends (t, state, covariance, inputs,
 measurements applied) to a short history; a fix measured at t_meas is applied to the entry nearest
 t_meas and the filter is re-propagated to now through the stored inputs, re-applying the measurements
-stored on later entries. After N consecutive rejected fixes that agree with each other (they move as
-the odometry says the robot moved, up to one rigid offset) the filter re-localises onto the newest.
+stored on later entries. When N fixes in a row fail the gate and agree with each other (they move as
+the odometry says the robot moved, up to one rigid offset), the N-th re-localises the filter onto it.
 
 robot_localization's ekf_node is the anchor (same EKF, same Mahalanobis gate, same revert-and-replay
 idea as its ``smooth_lagged_data`` / ``history_length``); the differences and the reasons are in
@@ -84,8 +84,10 @@ class EstimatorSettings:
       (they are what lets the filter follow the slip that the encoders cannot see).
     - ``fix_std_xy_m``, ``fix_std_yaw_rad``: StarGazer fix noise (1 sigma).
     - ``gate_chi2``: squared-Mahalanobis gate on the 3-dof fix innovation (16.27 = chi-square 99.9 %).
-    - ``relocalise_after``: this many consecutive rejected, mutually consistent fixes make the filter
-      re-localise onto the newest one (0 disables); consistency tolerances ``relocalise_tol_m``/``_rad``.
+    - ``relocalise_after``: N. When N fixes in a row fail the gate and each agrees with the one before
+      (same rigid offset from the estimate, within ``relocalise_tol_m``/``_rad``), the N-th is not
+      rejected but taken as a re-localisation: the pose is reset onto it (N - 1 fixes were rejected).
+      0 disables it.
     - ``buffer_s``: history kept for delayed fixes (older fixes are dropped as stale).
     - ``fix_time_tolerance_s``: how far outside the history a fix time may lie and still be applied at
       the nearest entry.
@@ -432,8 +434,10 @@ class PoseEstimator:
 
         The fix is applied at the history entry nearest t_meas_s and the filter is re-propagated to the
         current time. Before the first reset the first fix initialises the filter. A fix failing the
-        gate is rejected and counted; after ``relocalise_after`` consecutive rejected fixes that agree
-        with each other the newest is accepted as a re-localisation (pose reset to it).
+        gate is rejected and counted; the ``relocalise_after``-th failing fix in a row that agrees with
+        the ones before is accepted as a re-localisation instead (pose reset to it, counted in
+        ``relocalisations`` and ``fixes_accepted``). Non-finite fixes are skipped and counted; fixes
+        older than the history are dropped (``fixes_stale``).
         """
         if not math.isfinite(t_meas_s + x + y + yaw):
             self.nonfinite_inputs += 1

@@ -247,6 +247,8 @@ class Runtime:
         end_s = start_s + duration_s if duration_s is not None else math.inf
         period_ns = sched.period_ns
         hooks = self.hooks
+        use_imu_yaw = cfg.estimator.use_imu_yaw
+        last_imu_yaw_t = -math.inf
         while not self._stop:
             deadline, wake_ns, skipped = sched.wait()
             t_ns = clock()
@@ -278,6 +280,14 @@ class Runtime:
             sample = imu.latest() if imu is not None else None
             gyro = sample.gyro_z if sample is not None else None
             est.predict(now_s, v, w, gyro)
+            if (
+                use_imu_yaw
+                and sample is not None
+                and sample.t_s > last_imu_yaw_t
+                and sample.yaw_rad == sample.yaw_rad
+            ):
+                last_imu_yaw_t = sample.t_s
+                est.update_imu_yaw(sample.t_s, sample.yaw_rad)
             if position is not None:
                 fix = position.take_fix()
                 if fix is not None:

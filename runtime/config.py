@@ -39,7 +39,7 @@ TOP_LEVEL_KEYS = (
     "safety",
     "systemd",
 )
-_ROBOT_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+_ROBOT_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -81,7 +81,6 @@ class SimConfig:
 class SafetyConfig:
     torque_limit_nm: float = 20.0
     wheel_speed_limit_radps: float = 40.0
-    max_tracking_error_m: float = 1.5
 
 
 @dataclass(frozen=True, slots=True)
@@ -204,7 +203,7 @@ def parse_config(data: Any, path: Path) -> RuntimeConfig:
     top = Section(data, "")
     top.expect(TOP_LEVEL_KEYS)
     robot_id = top.get_str("robot_id", "wmr")
-    if not _ROBOT_ID.match(robot_id):
+    if not _ROBOT_ID.fullmatch(robot_id):
         raise ConfigError(
             "robot_id", f"expected 1-64 letters, digits, '-' or '_' (a zenoh key chunk), got {robot_id!r}"
         )
@@ -228,7 +227,6 @@ def parse_config(data: Any, path: Path) -> RuntimeConfig:
     safety = SafetyConfig(
         torque_limit_nm=s.get_float("torque_limit_nm", 20.0, gt=0.0, max=1000.0, unit="N m"),
         wheel_speed_limit_radps=s.get_float("wheel_speed_limit_radps", 40.0, gt=0.0, unit="rad/s"),
-        max_tracking_error_m=s.get_float("max_tracking_error_m", 1.5, gt=0.0, unit="m"),
     )
     s.finish()
     sd = top.section("systemd")

@@ -61,9 +61,16 @@ def load_yaml_text(text: str, origin: str) -> Any:
 def _type_name(value: object) -> str:
     if value is None:
         return "nothing (null)"
-    return {dict: "a mapping", list: "a list", str: "a string", bool: "a boolean"}.get(
-        type(value), f"a {type(value).__name__}"
-    )
+    name = type(value).__name__
+    article = "an" if name[:1] in "aeiou" else "a"
+    return {
+        dict: "a mapping",
+        list: "a list",
+        str: "a string",
+        bool: "a boolean",
+        int: "an integer",
+        float: "a number",
+    }.get(type(value), f"{article} {name}")
 
 
 class Section:

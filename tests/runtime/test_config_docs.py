@@ -273,11 +273,6 @@ def test_fal_observer_600_at_1khz_is_stable(tmp_path: Path, capsys: pytest.Captu
     assert code == 0, err
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="runtime/config.py checks robot_id with re.match and '$', which also matches before a "
-    "trailing newline: 'sim\\n' is accepted",
-)
 def test_robot_id_with_trailing_newline_is_rejected(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
