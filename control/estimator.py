@@ -14,12 +14,14 @@ squared Mahalanobis distance (chi-square, 3 dof); optionally the IMU's own yaw (
 Delayed measurements are applied where they belong: every tick appends (t, state, covariance, inputs,
 measurements applied) to a short history; a fix measured at t_meas is applied to the entry nearest
 t_meas and the filter is re-propagated to now through the stored inputs, re-applying the measurements
-stored on later entries. When N fixes in a row fail the gate and agree with each other (they move as
-the odometry says the robot moved, up to one rigid offset), the N-th re-localises the filter onto it.
+stored on later entries. Fixes that fail the gate but agree with each other (they move as the odometry
+says the robot moved, up to one rigid offset) mean the filter, not the sensor, is wrong: at the second
+such fix in a row the slip covariance is raised and the fix gated again (a skid faster than the random
+walk); at the fifth the filter re-localises onto it (a kidnap).
 
-robot_localization's ekf_node is the anchor (same EKF, same Mahalanobis gate, same revert-and-replay
-idea as its ``smooth_lagged_data`` / ``history_length``); the differences and the reasons are in
-docs/estimation.md.
+robot_localization's ekf_node is the anchor (an EKF with a Mahalanobis gate per sensor and the same
+revert-and-replay idea as its ``smooth_lagged_data`` / ``history_length``); the differences and the
+reasons are in docs/estimation.md.
 
 Pure: no I/O, no clock, no threads. The per-tick path (``predict``) is plain float arithmetic with the
 covariance kept as its 21 upper-triangle entries and F P F^T written out for the sparse Jacobian.
@@ -54,6 +56,7 @@ _N_UPPER = N_STATES * (N_STATES + 1) // 2
 _FIX = 0  # measurement kinds stored in the history
 _YAW = 1
 _RELOC = 2
+_INFLATE = 3
 
 State = tuple[float, float, float, float, float, float]
 Cov = tuple[float, ...]  # 21 upper-triangle entries, row-major
@@ -84,6 +87,10 @@ class EstimatorSettings:
       (they are what lets the filter follow the slip that the encoders cannot see).
     - ``fix_std_xy_m``, ``fix_std_yaw_rad``: StarGazer fix noise (1 sigma).
     - ``gate_chi2``: squared-Mahalanobis gate on the 3-dof fix innovation (16.27 = chi-square 99.9 %).
+    - ``inflate_after``: when this many fixes in a row fail the gate and agree with each other (see
+      below), the filter is taken to have diverged (locked onto a wrong slip, e.g. a skid changing
+      faster than the random walk allows) rather than to see outliers: the slip covariance is raised
+      by its initial value at the first of them and the newest is gated again (0 disables).
     - ``relocalise_after``: N. When N fixes in a row fail the gate and each agrees with the one before
       (same rigid offset from the estimate, within ``relocalise_tol_m``/``_rad``), the N-th is not
       rejected but taken as a re-localisation: the pose is reset onto it (N - 1 fixes were rejected).
@@ -106,11 +113,12 @@ class EstimatorSettings:
     gyro_noise: float = 0.002
     encoder_yaw_noise: float = 0.05
     gyro_bias_walk: float = 0.0005
-    v_slip_walk: float = 0.03
-    u_skid_walk: float = 0.05
+    v_slip_walk: float = 0.02
+    u_skid_walk: float = 0.04
     fix_std_xy_m: float = 0.01
     fix_std_yaw_rad: float = 0.01
     gate_chi2: float = 16.27
+    inflate_after: int = 2
     relocalise_after: int = 5
     relocalise_tol_m: float = 0.15
     relocalise_tol_rad: float = 0.15
@@ -136,9 +144,9 @@ class EstimatorSettings:
                 if not isinstance(value, bool):
                     raise ValueError(f"use_imu_yaw must be a bool, got {value!r}")
                 continue
-            if f.name == "relocalise_after":
+            if f.name in ("relocalise_after", "inflate_after"):
                 if not (isinstance(value, int) and not isinstance(value, bool) and value >= 0):
-                    raise ValueError(f"relocalise_after must be an integer >= 0, got {value!r}")
+                    raise ValueError(f"{f.name} must be an integer >= 0, got {value!r}")
                 continue
             if isinstance(value, bool) or not isinstance(value, float | int) or not math.isfinite(value):
                 raise ValueError(f"{f.name} must be a finite number, got {value!r}")
@@ -337,6 +345,7 @@ class PoseEstimator:
         self.fixes_rejected = 0
         self.fixes_stale = 0
         self.relocalisations = 0
+        self.slip_inflations = 0  # divergence suspected: slip covariance raised (see inflate_after)
         self.imu_yaw_accepted = 0
         self.imu_yaw_rejected = 0
         self.nonfinite_inputs = 0
@@ -348,7 +357,7 @@ class PoseEstimator:
         self.last_correction_m = 0.0  # how far the current position moved on the last accepted fix
         self.reject_streak = 0
         self._last_fix_t = -math.inf
-        self._last_rejected: tuple[float, float, float, float, float, float] | None = None
+        self._last_rejected: tuple[float, float, float, float, float, float, float] | None = None
 
     # ------------------------------------------------------------------ set-up
 
@@ -389,8 +398,9 @@ class PoseEstimator:
     def predict(self, t_s: float, v_enc: float, w_enc: float, gyro_z: float | None = None) -> None:
         """Propagate to the tick time t_s with the encoders' zeta = (v, w) and a new gyro sample, if any.
 
-        dt is taken from the previous call and clamped to [0, dt_max_s]. A gyro sample is used until it
-        is gyro_hold_s old, then the encoder w. Non-finite t, v or w skip the tick (counted); a
+        dt is taken from the previous call and clamped to [0, dt_max_s]. ``gyro_z`` is a sample that
+        arrived since the last tick, else None (passing an old sample again would restart its hold); a
+        sample is used until it is gyro_hold_s old, then the encoder w. Non-finite t, v or w skip the tick (counted); a
         non-finite gyro sample is ignored (counted).
         """
         if not math.isfinite(t_s + v_enc + w_enc):
@@ -466,11 +476,24 @@ class PoseEstimator:
             self._commit(k, meas, (res[1], res[2]))
             self._fix_taken(t_meas_s)
             return True
-        if self._consistent_with_last_rejected(x, y, yaw, s_k):
-            self.reject_streak += 1
-        else:
-            self.reject_streak = 1
-        self._last_rejected = (x, y, yaw, s_k[0], s_k[1], s_k[2])
+        last = self._last_rejected
+        consistent = last is not None and self._consistent(last, x, y, yaw, s_k)
+        self.reject_streak = self.reject_streak + 1 if consistent else 1
+        self._last_rejected = (t_meas_s, x, y, yaw, s_k[0], s_k[1], s_k[2])
+        if last is not None and consistent and self.reject_streak == self.settings.inflate_after:
+            k_first = self._locate(last[0])
+            if k_first >= 0 and k_first <= k:
+                self._commit(k_first, (_INFLATE, 0.0, 0.0, 0.0))
+                self.slip_inflations += 1
+                s_k, p_k = self._buf[k][1], self._buf[k][2]
+                idx, innov = _innovation(s_k, meas)
+                res = _correct(s_k, p_k, idx, innov, self._r_fix, self.settings.gate_chi2)
+                if res is not None:
+                    self.last_mahalanobis2 = res[0]
+                    if res[0] <= self.settings.gate_chi2:
+                        self._commit(k, meas, (res[1], res[2]))
+                        self._fix_taken(t_meas_s)
+                        return True
         n = self.settings.relocalise_after
         if n > 0 and self.reject_streak >= n:
             # The n-th consistent fix in a row is not rejected: it re-localises the filter.
@@ -592,6 +615,7 @@ class PoseEstimator:
         return t_s - self._last_fix_t
 
     def health(self, t_s: float, max_fix_age_s: float = 0.5) -> EstimatorHealth:
+        """ok = initialised, finite, a fix accepted within max_fix_age_s and position 1-sigma small."""
         p = self._p
         pos_std = math.sqrt(max(p[0], p[6]))
         yaw_std = math.sqrt(p[11])
@@ -609,7 +633,8 @@ class PoseEstimator:
     # ------------------------------------------------------------------ internals
 
     def _locate(self, t_meas: float) -> int:
-        """Index of the history entry nearest t_meas, or -1 if t_meas is older than the history."""
+        """Index of the history entry nearest t_meas (the newest if t_meas is later), or -1 if t_meas is
+        older than the oldest entry by more than fix_time_tolerance_s."""
         buf = self._buf
         k = len(buf) - 1
         while k > 0 and buf[k][0] > t_meas:
@@ -626,6 +651,12 @@ class PoseEstimator:
         kind = meas[0]
         if kind == _RELOC:
             return self._relocalised(s, p, meas)
+        if kind == _INFLATE:
+            st = self.settings
+            q = list(p)
+            q[_DIAG[4]] += st.initial_v_slip_std**2
+            q[_DIAG[5]] += st.initial_u_skid_std**2
+            return s, tuple(q)
         idx, innov = _innovation(s, meas)
         res = _correct(s, p, idx, innov, self._r_yaw if kind == _YAW else self._r_fix, math.inf)
         if res is None:
@@ -672,18 +703,23 @@ class PoseEstimator:
             buf[j] = (t, s, p, dt, v, w, g, ms)
         self._s = s
         self._p = p
-        self.last_correction_m = math.hypot(s[0] - before[0], s[1] - before[1])
+        if meas[0] != _INFLATE:
+            self.last_correction_m = math.hypot(s[0] - before[0], s[1] - before[1])
 
-    def _consistent_with_last_rejected(self, x: float, y: float, yaw: float, s_k: State) -> bool:
+    def _consistent(
+        self,
+        last: tuple[float, float, float, float, float, float, float],
+        x: float,
+        y: float,
+        yaw: float,
+        s_k: State,
+    ) -> bool:
         """Does this rejected fix agree with the previous rejected one, up to one rigid map offset?
 
         With the offset (rotation d = fix yaw - estimated yaw), the fixes' displacement must equal the
         estimate's displacement rotated by d, and d must not change.
         """
-        last = self._last_rejected
-        if last is None:
-            return False
-        zx0, zy0, zyaw0, ex0, ey0, eyaw0 = last
+        _, zx0, zy0, zyaw0, ex0, ey0, eyaw0 = last
         d = wrap_angle(yaw - s_k[2])
         d0 = wrap_angle(zyaw0 - eyaw0)
         if abs(wrap_angle(d - d0)) > self.settings.relocalise_tol_rad:

@@ -249,6 +249,7 @@ class Runtime:
         hooks = self.hooks
         use_imu_yaw = cfg.estimator.use_imu_yaw
         last_imu_yaw_t = -math.inf
+        last_gyro_t = -math.inf
         while not self._stop:
             deadline, wake_ns, skipped = sched.wait()
             t_ns = clock()
@@ -268,6 +269,12 @@ class Runtime:
             for hook in hooks:
                 hook(self, now_s)
 
+            if world is not None:
+                # The simulated physics between ticks: timed apart, it is not a cost the robot pays.
+                world.advance(now_s)
+                t_w = clock()
+                stats.sim.record(t_w - t_ns)
+                t_ns = t_w
             # read
             for d in polled:
                 d.poll(now_s)
@@ -278,7 +285,10 @@ class Runtime:
                 raise DriverError("wheel drives stopped reporting")
             v, w = body_rates(model, wheels.psi_r_dot, wheels.psi_l_dot)
             sample = imu.latest() if imu is not None else None
-            gyro = sample.gyro_z if sample is not None else None
+            gyro = None
+            if sample is not None and sample.t_s > last_gyro_t:  # only a new sample restarts its hold
+                last_gyro_t = sample.t_s
+                gyro = sample.gyro_z
             est.predict(now_s, v, w, gyro)
             if (
                 use_imu_yaw

@@ -87,6 +87,7 @@ class LoopStats:
     wake: Histogram = field(default_factory=lambda: Histogram("wake_latency"))
     tick: Histogram = field(default_factory=lambda: Histogram("tick_compute"))
     stages: dict[str, Histogram] = field(default_factory=lambda: {name: Histogram(name) for name in STAGES})
+    sim: Histogram = field(default_factory=lambda: Histogram("sim_plant"))  # simulated physics, not a tick cost
 
     def summary(self) -> dict[str, object]:
         return {
@@ -98,4 +99,5 @@ class LoopStats:
             "wake_latency": self.wake.summary(),
             "tick_compute": self.tick.summary(),
             "stages": {k: v.summary() for k, v in self.stages.items()},
+            "sim_plant": self.sim.summary(),
         }

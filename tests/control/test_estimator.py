@@ -220,7 +220,9 @@ def test_slip_states_track_sustained_slip_and_bound_dead_zone_drift(icy_line: Ru
     # Recovered within 1 s after the fixes return (the first one is delivered at dead[1] + 50 ms).
     after = t >= dead[1] + 0.05 + 1.0
     assert err[after].max() <= 0.03
-    assert res.est.fixes_rejected == 0 and res.est.relocalisations == 0
+    assert all(ok for tm, ok in res.accepted.items() if tm >= dead[1])  # the wider gate takes them
+    # A genuine fix may fail the 99.9 % gate now and then (here once, at 3 s); no re-localisation.
+    assert res.est.fixes_rejected <= 2 and res.est.relocalisations == 0
     h = res.est.health(float(t[-1]))
     assert h.ok and h.fix_fresh
 
@@ -263,7 +265,7 @@ def test_outlier_fix_is_rejected_and_pose_does_not_jump(circle: Run, circle_resu
     t_out = float(circle.t[j_out])
     assert res.accepted[t_out] is False
     assert res.est.fixes_rejected == 1 and res.est.relocalisations == 0
-    assert res.est.fixes_accepted == 199
+    assert res.est.fixes_accepted == 199 and res.est.slip_inflations == 0
     # A rejected fix leaves no trace: the run equals the one where that fix never came.
     assert np.array_equal(res.state, replay(circle, fix_hook=dropped).state)
     # The pose does not jump (2 mm of motion per tick at 1 m/s, plus the normal fix corrections).
@@ -330,6 +332,25 @@ def test_relocalisation_after_kidnap(circle: Run, circle_result: Result) -> None
     assert err[late].max() < 0.03
     yaw_err = np.array([wrap_angle(a) for a in res.state[late, 2] - (circle.phi[late] + dyaw)])
     assert np.abs(yaw_err).max() < 0.03
+
+
+def test_sudden_skid_inflates_slip_covariance_instead_of_rejecting() -> None:
+    """A skid that starts as a step (0.4 m/s sideways at 1 m/s) is far faster than the slip random walk:
+    the first fix after it fails the gate, the second agrees with the first, so the filter inflates its
+    slip covariance and takes it; no re-localisation, and u_skid converges to the skid."""
+    est = PoseEstimator()
+    est.reset(0.0, 0.0, 0.0, 0.0)
+    u_step, t_step = 0.4, 2.0
+    results = []
+    for k in range(1, 2001):  # 4 s at 500 Hz, straight along x, fixes exact, no delay
+        t = k * DT
+        est.predict(t, 1.0, 0.0, GYRO_BIAS if k % 5 == 0 else None)
+        if k % FIX_EVERY == 0:
+            y = u_step * max(0.0, t - t_step)
+            results.append(est.update_fix(t, t, y, 0.0))
+    assert results.count(False) == 1 and est.slip_inflations == 1 and est.relocalisations == 0
+    assert est.u_skid == pytest.approx(u_step, abs=0.02)
+    assert math.hypot(est.x - 4.0, est.y - u_step * 2.0) < 0.01
 
 
 def test_inconsistent_outliers_do_not_relocalise() -> None:
@@ -503,6 +524,32 @@ def test_imu_yaw_update_is_optional_and_gated() -> None:
     assert 0.0 < on.yaw < 0.01
     assert not on.update_imu_yaw(10 * DT, 1.0)  # 1 rad off: gated
     assert (on.imu_yaw_accepted, on.imu_yaw_rejected) == (1, 1)
+
+
+@pytest.mark.parametrize("gyro", [0.3, None])
+def test_covariance_step_matches_dense_jacobian(gyro: float | None) -> None:
+    """The hand-written F P F^T + Q dt equals numpy's with a finite-difference Jacobian of the state step
+    (the O(dt^2) bias term through the midpoint heading is dropped on purpose)."""
+    from control.estimator import _full, _pack, _propagate
+
+    a = np.random.default_rng(0).normal(size=(6, 6))
+    p = a @ a.T
+    p_flat = _pack(p.tolist())
+    s0 = np.array([0.3, -0.2, 0.7, 0.01, 0.05, -0.1])
+    q = (1e-4, 4e-6, 2.5e-7, 4e-4, 1.6e-3, 2.5e-3)
+    dt, v, w = 0.01, 0.8, -0.6
+
+    def step(x: np.ndarray) -> np.ndarray:
+        st = (float(x[0]), float(x[1]), float(x[2]), float(x[3]), float(x[4]), float(x[5]))
+        return np.array(_propagate(st, p_flat, dt, v, w, gyro, q)[0])
+
+    h = 1e-5
+    jac = np.column_stack([(step(s0 + h * e) - step(s0 - h * e)) / (2 * h) for e in np.eye(6)])
+    jac[0, 3] = jac[1, 3] = 0.0
+    qd = np.diag([q[0], q[0], q[1] if gyro is not None else q[5], q[2], q[3], q[4]]) * dt
+    s1, p1 = _propagate(tuple(float(e) for e in s0), p_flat, dt, v, w, gyro, q)  # type: ignore[arg-type]
+    assert np.allclose(np.array(_full(p1)), jac @ p @ jac.T + qd, rtol=0.0, atol=1e-9)
+    assert s1[2] == pytest.approx(0.7 + dt * ((gyro - 0.01) if gyro is not None else w))
 
 
 # --------------------------------------------------------------------------- settings

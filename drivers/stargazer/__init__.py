@@ -1,0 +1,61 @@
+"""Hagisonic StarGazer ceiling-marker position sensor.
+
+``protocol`` is pure (frames, messages, encoders, pose conversion) and is re-exported here;
+``driver`` holds the pyserial driver (``StarGazerSensor``) and its settings, imported on demand.
+"""
+
+from drivers.stargazer.protocol import (
+    COMMANDS,
+    MARK_MODES,
+    MARK_TYPES,
+    MAX_FRAME,
+    PARAMETERS,
+    Ack,
+    Convention,
+    DeadZone,
+    DecodeError,
+    MapId,
+    MarkerPose,
+    Message,
+    Mounting,
+    ParameterUpdate,
+    PositionReport,
+    Request,
+    StarGazerDecoder,
+    Unknown,
+    Value,
+    command,
+    encode_report,
+    from_pose,
+    read_param,
+    to_fix,
+    write_param,
+)
+
+__all__ = [
+    "COMMANDS",
+    "MARK_MODES",
+    "MARK_TYPES",
+    "MAX_FRAME",
+    "PARAMETERS",
+    "Ack",
+    "Convention",
+    "DeadZone",
+    "DecodeError",
+    "MapId",
+    "MarkerPose",
+    "Message",
+    "Mounting",
+    "ParameterUpdate",
+    "PositionReport",
+    "Request",
+    "StarGazerDecoder",
+    "Unknown",
+    "Value",
+    "command",
+    "encode_report",
+    "from_pose",
+    "read_param",
+    "to_fix",
+    "write_param",
+]
