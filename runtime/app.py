@@ -176,6 +176,8 @@ class Runtime:
         cfg = self.cfg
         period_ns = round(1e9 / cfg.loop.rate_hz)
         period_s = period_ns / 1e9
+        self._open()
+        # After the drivers are open: threads they started (emulators, bus readers) keep the default policy.
         rt_results = apply_realtime(cfg.loop.realtime)
         for setting, outcome, detail in rt_results:
             log(
@@ -185,7 +187,6 @@ class Runtime:
                 outcome=outcome,
                 detail=detail,
             )
-        self._open()
         ds = self.drivers
         assert ds is not None
         sched = FixedRateScheduler(period_ns, clock=self.clock)

@@ -1,0 +1,571 @@
+"""Both wheel drives as CiA 402 slaves on CANopen: cyclic synchronous torque (CST) with SYNC'd PDOs.
+
+Lifecycle (drivers/interfaces.py): ``open()`` brings communication up and blocks (bounded by
+``startup_timeout_s``): NMT reset communication, wait for both boot-ups, configure by SDO
+(heartbeats, PDO mapping, mode 10 = CST, consumer heartbeat watching us), read the rated torque,
+NMT start, then the power state machine to *switched on* (fault reset first if needed): no torque.
+``activate()`` enables operation with target torque 0 (bumpless); ``deactivate()`` sends torque 0,
+then disable voltage or quick stop (``stop_mode``); ``close()`` deactivates, turns the drive's
+consumer heartbeat off, leaves the drives pre-operational and shuts the bus down.
+
+Per tick: ``poll(now_s)`` drains at most ``max_frames_per_poll`` frames with ``recv(timeout=0)``,
+never blocks, and builds a WheelState once both drives' TPDO1 and TPDO2 of a SYNC are in (t_s is
+that poll's now_s). ``write(now_s)`` is one transaction: RPDO1 (controlword, target torque) to
+each drive, then SYNC (a drive applies synchronous RPDOs at the next SYNC, and answers it with its
+TPDOs), and the master heartbeat when due. A send refused by the driver (ENOBUFS, queue full) is
+counted in ``health.dropped`` and dropped: the loop never sees a CAN exception.
+
+Faults (``fault``, latched until ``activate()`` succeeds after a fault reset): EMCY (code and
+meaning), a drive in fault or leaving operation enabled (statusword), a heartbeat silent for
+``heartbeat_timeout_s``, no PDO for ``pdo_timeout_s``, a boot-up or an NMT state other than
+operational, CAN bus-off. A fault stops commanding torque at once (zero, then the stop controlword).
+
+Why not the ``canopen`` package: its Network runs a python-can Notifier thread on the bus, so frames
+would be handled in another thread than the control loop (locks, jitter, no deterministic order of
+RPDO/SYNC against feedback); it drops CAN error frames (no bus-off detection) and does not time
+heartbeats out. The subset needed here (expedited SDO, NMT, fixed PDO mapping, heartbeat, EMCY)
+is small, and keeping it single-threaded and non-blocking in poll/write is the point.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import can
+
+from drivers.cia402 import protocol as p
+from drivers.cia402.protocol import PowerState as PS
+from drivers.errors import DriverError, DriverFault, DriverOpenError, DriverTimeout
+from drivers.interfaces import DriverHealth, WheelState
+from drivers.settings import SettingError, check_settings, setting
+
+_BITRATES = (10_000, 20_000, 50_000, 100_000, 125_000, 250_000, 500_000, 800_000, 1_000_000)
+_CYCLE_S = 0.01  # blocking phases: how long one RPDO/SYNC cycle waits for both TPDO1
+
+
+@dataclass(frozen=True, slots=True)
+class Cia402Settings:
+    """Settings of the CiA 402 wheel drives (backend ``cia402``)."""
+
+    interface: str = setting("socketcan", doc="python-can interface (socketcan; virtual in tests)")
+    channel: str = setting("can0", doc="python-can channel (the SocketCAN interface name)")
+    bitrate: int = setting(
+        1_000_000, unit="bit/s", choices=_BITRATES, doc="CAN bitrate (set on the interface)"
+    )
+    right_node_id: int = setting(1, min=1, max=127, doc="CANopen node id of the right wheel drive")
+    left_node_id: int = setting(2, min=1, max=127, doc="CANopen node id of the left wheel drive")
+    master_node_id: int = setting(127, min=1, max=127, doc="node id of our heartbeat (COB 0x700 + id)")
+    rated_torque_mNm: int = setting(
+        0, unit="mN m", min=0, max=0xFFFF_FFFF, doc="motor rated torque (0x6076); 0 = read it from the drive"
+    )
+    counts_per_rev: int = setting(16384, unit="counts/rev", min=1, doc="position actual counts per motor rev")
+    gear_ratio: float = setting(1.0, gt=0.0, doc="motor revs per wheel rev (1 = direct drive)")
+    velocity_units_per_rev_per_s: float = setting(
+        0.0, min=0.0, doc="0x606C units per motor rev/s: 0 = counts/s (counts_per_rev), 60 = rpm"
+    )
+    right_sign: int = setting(1, choices=(1, -1), doc="motor direction of the right wheel")
+    left_sign: int = setting(-1, choices=(1, -1), doc="motor direction of the left wheel (mirrored)")
+    heartbeat_timeout_s: float = setting(0.1, unit="s", gt=0.0, doc="a drive silent this long is a fault")
+    pdo_timeout_s: float = setting(0.1, unit="s", gt=0.0, doc="no TPDO from a drive this long is a fault")
+    producer_heartbeat_ms: int = setting(
+        20, unit="ms", min=1, max=65535, doc="heartbeat period of the drives (0x1017) and of the master"
+    )
+    consumer_heartbeat_ms: int = setting(
+        100, unit="ms", min=0, max=65535, doc="drive faults when our heartbeat is silent this long (0x1016)"
+    )
+    sdo_timeout_s: float = setting(0.2, unit="s", gt=0.0, doc="wait for one SDO answer")
+    sdo_retries: int = setting(2, min=0, max=10, doc="SDO retries after a timeout")
+    startup_timeout_s: float = setting(3.0, unit="s", gt=0.0, doc="bound of open() and of activate()")
+    max_frames_per_poll: int = setting(64, min=1, doc="frames read per poll at most")
+    stop_mode: str = setting("disable", choices=("disable", "quick_stop"), doc="how deactivate() stops")
+
+    def __post_init__(self) -> None:
+        check_settings(self)
+        ids = (self.right_node_id, self.left_node_id, self.master_node_id)
+        if len(set(ids)) != 3:
+            raise SettingError("left_node_id", "node ids of right, left and master all different", ids)
+        if self.consumer_heartbeat_ms and self.consumer_heartbeat_ms < 2 * self.producer_heartbeat_ms:
+            got = self.consumer_heartbeat_ms
+            raise SettingError(
+                "consumer_heartbeat_ms", f"0 or >= 2 * producer ({2 * self.producer_heartbeat_ms})", got
+            )
+        if self.heartbeat_timeout_s * 1000.0 < 2 * self.producer_heartbeat_ms:
+            hb = self.heartbeat_timeout_s
+            raise SettingError(
+                "heartbeat_timeout_s", f">= 2 producer periods ({self.producer_heartbeat_ms} ms)", hb
+            )
+
+
+@dataclass(slots=True)
+class _Node:
+    """What the master knows about one drive."""
+
+    node_id: int
+    sign: int
+    side: str
+    rated_mNm: int = 0
+    state: PS = PS.UNKNOWN
+    statusword: int = -1
+    nmt: int = -1
+    last_cw: int = p.CW_DISABLE_VOLTAGE
+    raw_pos: int | None = None
+    pos_counts: int = 0  # unwrapped
+    torque: int = 0
+    velocity: int = 0
+    fresh1: bool = False  # TPDO1 / TPDO2 since the last WheelState
+    fresh2: bool = False
+    last_hb_s: float = -math.inf  # poll clock
+    last_pdo_s: float = -math.inf
+    hb_lost: bool = False
+    booted: bool = False
+    reconfigure: bool = False
+
+
+class Cia402Drives:
+    """The right and left wheel drives on one CAN bus (WheelDrives)."""
+
+    def __init__(self, settings: Cia402Settings) -> None:
+        s = self.settings = settings
+        self.name = "cia402"
+        self.health = DriverHealth()
+        self.foreign_frames = 0  # frames of other nodes (ignored)
+        self.rejected_commands = 0  # non-finite torques, sent as 0
+        self._nodes = (
+            _Node(s.right_node_id, s.right_sign, "right"),
+            _Node(s.left_node_id, s.left_sign, "left"),
+        )
+        self._by_id = {n.node_id: n for n in self._nodes}
+        self._stop_target = PS.QUICK_STOP_ACTIVE if s.stop_mode == "quick_stop" else PS.SWITCH_ON_DISABLED
+        self._upr = s.velocity_units_per_rev_per_s or float(s.counts_per_rev)
+        self._bus: can.BusABC | None = None
+        self._active = False
+        self._fault = ""
+        self._cmd = (0.0, 0.0)
+        self._latest: WheelState | None = None
+        self._target = PS.SWITCHED_ON  # where write() steers the drives
+        self._starting = False  # in a blocking phase: no latching, the sequence decides
+        self._started = False  # NMT start sent
+        self._rebase = False  # the next poll restarts the liveness clocks
+        self._next_hb_s: float | None = None  # master heartbeat, poll clock
+        self._hb_period_s = s.producer_heartbeat_ms / 1000.0
+
+    # ------------------------------------------------------------------ WheelDrives
+
+    @property
+    def enabled(self) -> bool:
+        return self._active and not self._fault and all(n.state == PS.OPERATION_ENABLED for n in self._nodes)
+
+    @property
+    def fault(self) -> str:
+        return self._fault
+
+    def latest(self) -> WheelState | None:
+        return self._latest
+
+    def command(self, tau_r_nm: float, tau_l_nm: float) -> None:
+        if not self._active:
+            return
+        if not (math.isfinite(tau_r_nm) and math.isfinite(tau_l_nm)):
+            self.rejected_commands += 1
+            tau_r_nm = tau_r_nm if math.isfinite(tau_r_nm) else 0.0
+            tau_l_nm = tau_l_nm if math.isfinite(tau_l_nm) else 0.0
+        self._cmd = (tau_r_nm, tau_l_nm)
+
+    def open(self) -> None:
+        if self._bus is not None:
+            return
+        s = self.settings
+        kwargs: dict[str, Any] = {"bitrate": s.bitrate}
+        if s.interface == "socketcan":  # kernel filters; elsewhere python-can would filter in
+            kwargs["can_filters"] = self._filters()  # software and recv(0) would stop the drain early
+        try:
+            self._bus = can.Bus(
+                interface=s.interface, channel=s.channel, receive_own_messages=False, **kwargs
+            )
+        except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
+            raise DriverOpenError(f"{self.name}: cannot open CAN {s.interface}:{s.channel}: {exc}") from exc
+        try:
+            self._startup()
+        except BaseException:
+            self._shutdown_bus()
+            raise
+
+    def activate(self) -> None:
+        if self._bus is None:
+            raise DriverError(f"{self.name}: activate() before open()")
+        if self._active and not self._fault:
+            return
+        self._starting = True
+        try:
+            for n in self._nodes:
+                if n.reconfigure:  # the drive rebooted: its mapping and heartbeats are gone
+                    self._configure(n)
+                    self._send(p.nmt(p.NMT_START, n.node_id))
+                    n.reconfigure = False
+            self._cmd = (0.0, 0.0)
+            self._drive_to(
+                PS.OPERATION_ENABLED, time.monotonic() + self.settings.startup_timeout_s, True, True
+            )
+        except DriverError as exc:
+            self._target = self._stop_target
+            self._fault = self._fault or str(exc)
+            raise
+        finally:
+            self._starting = False
+        self._fault = ""
+        self._active = True
+        self._rebase = True
+
+    def deactivate(self) -> None:
+        self._active = False
+        self._cmd = (0.0, 0.0)
+        if self._bus is None:
+            return
+        for n in self._nodes:  # torque 0 first, in the state the drive is in
+            self._send(p.rpdo1(n.node_id, n.last_cw, 0))
+        self._send(p.sync())
+        self._starting = True
+        try:
+            deadline = time.monotonic() + self.settings.sdo_timeout_s
+            if not self._drive_to(self._stop_target, deadline, True, False):
+                self.health.timeouts += 1
+                self.health.last_error = "deactivate: the drives did not confirm the stop"
+        finally:
+            self._starting = False
+        self._target = self._stop_target
+        self._rebase = True
+
+    def close(self) -> None:
+        if self._bus is None:
+            return
+        try:
+            self.deactivate()
+            for n in self._nodes:  # so the drive does not fault when our heartbeat stops
+                try:
+                    self._sdo_write(n, p.SdoWrite(0x1016, 1, 0, 4), retries=0)
+                except DriverError as exc:
+                    self.health.last_error = str(exc)
+                self._send(p.nmt(p.NMT_PRE_OPERATIONAL, n.node_id))
+        finally:
+            self._shutdown_bus()
+
+    def poll(self, now_s: float) -> None:
+        bus = self._bus
+        if bus is None:
+            return
+        if self._rebase:
+            for n in self._nodes:
+                n.last_hb_s = n.last_pdo_s = now_s
+            self._rebase = False
+        for _ in range(self.settings.max_frames_per_poll):
+            try:
+                msg = bus.recv(timeout=0.0)
+            except can.CanError as exc:
+                self.health.errors += 1
+                self.health.last_error = f"CAN receive failed: {exc}"
+                break
+            if msg is None:
+                break
+            self._handle(msg, now_s)
+        self._supervise(now_s)
+        right, left = self._nodes
+        if right.fresh1 and right.fresh2 and left.fresh1 and left.fresh2:
+            self._latest = WheelState(now_s, *self._angles(), *self._rates(), *self._torques())
+            for n in self._nodes:
+                n.fresh1 = n.fresh2 = False
+
+    def write(self, now_s: float) -> None:
+        if self._bus is None:
+            return
+        for n, tau in zip(self._nodes, self._cmd, strict=True):
+            permille = (
+                p.torque_to_permille(n.sign * tau, n.rated_mNm, self.settings.gear_ratio)
+                if self._active
+                else 0
+            )
+            cw = n.last_cw if n.state == PS.UNKNOWN else p.next_controlword(n.state, self._target, n.last_cw)
+            n.last_cw = cw
+            self._send(p.rpdo1(n.node_id, cw, permille))
+        self._send(p.sync())
+        nxt = self._next_hb_s
+        if nxt is None or now_s >= nxt:
+            self._send(p.heartbeat(self.settings.master_node_id, p.HB_OPERATIONAL))
+            nxt = now_s if nxt is None else nxt
+            self._next_hb_s = (
+                nxt + self._hb_period_s if nxt + self._hb_period_s > now_s else now_s + self._hb_period_s
+            )
+
+    # ------------------------------------------------------------------ decoding
+
+    def _handle(self, msg: can.Message, now_s: float | None) -> p.Event | None:
+        h = self.health
+        if msg.is_error_frame:
+            ef = p.decode_error_frame(msg.arbitration_id, bytes(msg.data))
+            h.errors += 1
+            h.last_error = ef.text
+            if ef.bus_off:
+                self._latch("CAN bus-off")
+            return None
+        if msg.is_extended_id or msg.is_remote_frame:
+            self.foreign_frames += 1
+            return None
+        ev = p.decode(msg.arbitration_id, bytes(msg.data), self._by_id)
+        if isinstance(ev, p.Foreign):
+            self.foreign_frames += 1
+            return ev
+        if isinstance(ev, p.Malformed):
+            h.malformed += 1
+            return ev
+        h.messages += 1
+        if now_s is not None:
+            h.last_rx_s = now_s
+        n = self._by_id[ev.node]
+        if isinstance(ev, p.Tpdo1):
+            self._on_tpdo1(n, ev, now_s)
+        elif isinstance(ev, p.Tpdo2):
+            n.velocity, n.fresh2 = ev.velocity, True
+            if now_s is not None:
+                n.last_pdo_s = now_s
+        elif isinstance(ev, p.Heartbeat):
+            self._on_heartbeat(n, ev.state, now_s)
+        elif isinstance(ev, p.Emcy) and ev.code != 0:  # 0x0000 = error reset: informational
+            h.errors += 1
+            h.last_error = f"node {n.node_id} ({n.side}): {ev.text}"
+            if not self._starting:
+                self._latch(h.last_error)
+        return ev
+
+    def _on_tpdo1(self, n: _Node, ev: p.Tpdo1, now_s: float | None) -> None:
+        n.statusword, n.state, n.torque, n.fresh1 = (
+            ev.statusword,
+            p.power_state(ev.statusword),
+            ev.torque,
+            True,
+        )
+        n.pos_counts = (
+            ev.position if n.raw_pos is None else n.pos_counts + p.wrap_i32(ev.position - n.raw_pos)
+        )
+        n.raw_pos = ev.position
+        if now_s is not None:
+            n.last_pdo_s = now_s
+        if self._starting:
+            return
+        what = f"node {n.node_id} ({n.side})"
+        if n.state in (PS.FAULT, PS.FAULT_REACTION_ACTIVE):
+            self._latch(f"{what} in {n.state} (statusword 0x{ev.statusword:04X})")
+        elif self._active and n.state != PS.OPERATION_ENABLED:
+            self._latch(f"{what} left operation enabled: {n.state} (statusword 0x{ev.statusword:04X})")
+
+    def _on_heartbeat(self, n: _Node, state: int, now_s: float | None) -> None:
+        n.nmt, n.hb_lost = state, False
+        if now_s is not None:
+            n.last_hb_s = now_s
+        if state == p.HB_BOOTUP:
+            n.booted = True
+            if self._started and not self._starting:
+                n.reconfigure = True
+                self._latch(f"node {n.node_id} ({n.side}) reset (boot-up message)")
+        elif state != p.HB_OPERATIONAL and self._started and not self._starting:
+            self._latch(f"node {n.node_id} ({n.side}) left operational (NMT {p.HEARTBEAT_STATES[state]})")
+
+    def _supervise(self, now_s: float) -> None:
+        s = self.settings
+        for n in self._nodes:
+            silent = now_s - n.last_hb_s
+            if silent > s.heartbeat_timeout_s and not n.hb_lost:
+                n.hb_lost = True
+                self.health.timeouts += 1
+                self._latch(
+                    f"heartbeat lost from node {n.node_id} ({n.side}): silent for {silent * 1e3:.0f} ms"
+                )
+            if now_s - n.last_pdo_s > s.pdo_timeout_s:
+                self._latch(f"no PDO from node {n.node_id} ({n.side}) for {s.pdo_timeout_s * 1e3:.0f} ms")
+
+    def _latch(self, reason: str) -> None:
+        if not self._fault:
+            self._fault = reason
+            self.health.last_error = reason
+        self._active = False
+        self._cmd = (0.0, 0.0)
+        self._target = self._stop_target
+
+    def _angles(self) -> tuple[float, float]:
+        cpr, g = self.settings.counts_per_rev, self.settings.gear_ratio
+        r, left = self._nodes
+        return r.sign * p.counts_to_rad(r.pos_counts, cpr, g), left.sign * p.counts_to_rad(
+            left.pos_counts, cpr, g
+        )
+
+    def _rates(self) -> tuple[float, float]:
+        g = self.settings.gear_ratio
+        r, left = self._nodes
+        return r.sign * p.velocity_to_radps(r.velocity, self._upr, g), left.sign * p.velocity_to_radps(
+            left.velocity, self._upr, g
+        )
+
+    def _torques(self) -> tuple[float, float]:
+        g = self.settings.gear_ratio
+        r, left = self._nodes
+        return r.sign * p.permille_to_torque(r.torque, r.rated_mNm, g), left.sign * p.permille_to_torque(
+            left.torque, left.rated_mNm, g
+        )
+
+    # ------------------------------------------------------------------ sending, start-up
+
+    def _send(self, frame: p.Frame) -> bool:
+        bus = self._bus
+        if bus is None:
+            return False
+        try:
+            bus.send(
+                can.Message(arbitration_id=frame.cob_id, data=frame.data, is_extended_id=False), timeout=0.0
+            )
+        except can.CanError as exc:  # ENOBUFS (105): the TX queue is full; never raise in the loop
+            self.health.dropped += 1
+            self.health.last_error = f"CAN send failed (errno {exc.error_code}): {exc}"
+            return False
+        return True
+
+    def _filters(self) -> list[dict[str, int | bool]]:
+        bases = (p.COB_EMCY, p.COB_TPDO1, p.COB_TPDO2, p.COB_SDO_TX, p.COB_HEARTBEAT)
+        ids = [b + n.node_id for n in self._nodes for b in bases]
+        return [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids]
+
+    def _shutdown_bus(self) -> None:
+        bus, self._bus = self._bus, None
+        self._active = self._started = False
+        self._next_hb_s = None
+        if bus is not None:
+            try:
+                bus.shutdown()
+            except (can.CanError, OSError) as exc:
+                self.health.last_error = f"CAN shutdown: {exc}"
+
+    def _startup(self) -> None:
+        s = self.settings
+        deadline = time.monotonic() + s.startup_timeout_s
+        self._starting = True
+        try:
+            for n in self._nodes:
+                n.booted = False
+                self._send(p.nmt(p.NMT_RESET_COMMUNICATION, n.node_id))
+            if not self._pump(deadline, lambda ev: all(n.booted for n in self._nodes)):
+                missing = [n.node_id for n in self._nodes if not n.booted]
+                self.health.timeouts += 1
+                raise DriverTimeout(
+                    f"{self.name}: no boot-up from node(s) {missing} after NMT reset communication"
+                )
+            for n in self._nodes:
+                self._configure(n)
+            for n in self._nodes:
+                n.state, n.last_cw = PS.UNKNOWN, p.CW_DISABLE_VOLTAGE
+                self._send(p.nmt(p.NMT_START, n.node_id))
+            self._started = True
+            self._drive_to(PS.SWITCHED_ON, deadline, False, True)
+            for n in self._nodes:
+                mode = int.from_bytes(self._sdo_read(n, 0x6061, 0), "little", signed=True)
+                if mode != p.MODE_CST:
+                    raise DriverOpenError(
+                        f"{self.name}: node {n.node_id} runs mode {mode} (0x6061), not 10 (CST)"
+                    )
+        finally:
+            self._starting = False
+        self._target = PS.SWITCHED_ON
+        self._rebase = True
+        for n in self._nodes:
+            n.fresh1 = n.fresh2 = False
+
+    def _configure(self, n: _Node) -> None:
+        s = self.settings
+        for w in p.configuration_writes(
+            n.node_id, s.master_node_id, s.producer_heartbeat_ms, s.consumer_heartbeat_ms
+        ):
+            self._sdo_write(n, w)
+        n.rated_mNm = s.rated_torque_mNm or int.from_bytes(self._sdo_read(n, 0x6076, 0), "little")
+        if n.rated_mNm <= 0:
+            raise DriverOpenError(f"{self.name}: node {n.node_id} reports rated torque 0 (0x6076)")
+
+    def _drive_to(self, target: PS, deadline: float, heartbeat: bool, raise_on_timeout: bool) -> bool:
+        """RPDO/SYNC cycles until both drives report ``target`` (fresh statuswords only)."""
+        for n in self._nodes:
+            n.state = PS.UNKNOWN
+        next_hb = time.monotonic()
+        while True:
+            if all(p.reached(n.state, target) for n in self._nodes):
+                return True
+            now = time.monotonic()
+            if now > deadline:
+                if not raise_on_timeout:
+                    return False
+                self.health.timeouts += 1
+                states = ", ".join(f"node {n.node_id}: {n.state}" for n in self._nodes)
+                err = DriverFault if any(n.state == PS.FAULT for n in self._nodes) else DriverTimeout
+                last = f"; last error: {self.health.last_error}" if self.health.last_error else ""
+                raise err(f"{self.name}: drives did not reach {target} ({states}){last}")
+            for n in self._nodes:
+                cw = n.last_cw if n.state == PS.UNKNOWN else p.next_controlword(n.state, target, n.last_cw)
+                n.last_cw = cw
+                self._send(p.rpdo1(n.node_id, cw, 0))
+                n.fresh1 = False
+            self._send(p.sync())
+            if heartbeat and now >= next_hb:
+                self._send(p.heartbeat(self.settings.master_node_id, p.HB_OPERATIONAL))
+                next_hb = now + self._hb_period_s
+            self._pump(min(deadline, now + _CYCLE_S), lambda ev: all(n.fresh1 for n in self._nodes))
+
+    def _pump(self, deadline: float, done: Callable[[p.Event | None], bool]) -> bool:
+        """Blocking phases only: handle frames until ``done`` or the deadline."""
+        bus = self._bus
+        assert bus is not None
+        while (remaining := deadline - time.monotonic()) > 0.0:
+            try:
+                msg = bus.recv(timeout=remaining)
+            except can.CanError as exc:
+                raise DriverOpenError(f"{self.name}: CAN receive failed: {exc}") from exc
+            if msg is None:
+                return False
+            if done(self._handle(msg, None)):
+                return True
+        return False
+
+    def _sdo(self, n: _Node, req: p.Frame, idx: int, sub: int, retries: int) -> p.Sdo:
+        reply: list[p.Sdo] = []
+
+        def answered(ev: p.Event | None) -> bool:
+            if isinstance(ev, p.Sdo) and ev.node == n.node_id and ev.idx == idx and ev.sub == sub:
+                reply.append(ev)
+            return bool(reply)
+
+        for _ in range(retries + 1):
+            self._send(req)
+            if self._pump(time.monotonic() + self.settings.sdo_timeout_s, answered):
+                return reply[0]
+        self.health.timeouts += 1
+        raise DriverTimeout(f"{self.name}: node {n.node_id}: no SDO answer for 0x{idx:04X}:{sub}")
+
+    def _sdo_write(self, n: _Node, w: p.SdoWrite, retries: int | None = None) -> None:
+        tries = self.settings.sdo_retries if retries is None else retries
+        ans = self._sdo(n, p.sdo_download(n.node_id, w.idx, w.sub, w.value, w.size), w.idx, w.sub, tries)
+        if ans.kind == "downloaded":
+            return
+        if ans.kind == "abort" and w.optional and ans.abort_code in (0x06020000, 0x06090011):
+            return  # the drive has no such PDO: nothing to disable
+        code = (
+            f"abort 0x{ans.abort_code:08X} ({p.abort_text(ans.abort_code)})"
+            if ans.kind == "abort"
+            else ans.kind
+        )
+        raise DriverOpenError(
+            f"{self.name}: node {n.node_id} refused 0x{w.idx:04X}:{w.sub} = 0x{w.value:X}: {code}"
+        )
+
+    def _sdo_read(self, n: _Node, idx: int, sub: int) -> bytes:
+        ans = self._sdo(n, p.sdo_upload(n.node_id, idx, sub), idx, sub, self.settings.sdo_retries)
+        if ans.kind != "uploaded":
+            code = f"abort 0x{ans.abort_code:08X} ({p.abort_text(ans.abort_code)})"
+            raise DriverOpenError(f"{self.name}: node {n.node_id}: reading 0x{idx:04X}:{sub} failed: {code}")
+        return ans.data
