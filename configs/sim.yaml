@@ -39,6 +39,7 @@ drivers:
   touch:    {backend: fake}
 
 sim:                 # the simulated robot the fakes are fed from
+  devices: fake      # fake: drivers read the plant; emulated: the real drivers talk to device emulators
   slip: {kind: paper}
   plant: {}
   initial: {x_m: 0.0, y_m: 0.0, phi_rad: 0.0}

@@ -51,6 +51,25 @@ BACKENDS: dict[tuple[str, str], tuple[str, str]] = {
         "drivers.fake.ranges:FakeObstacleSettings",
     ),
     ("touch", "fake"): ("drivers.fake.ranges:FakeTouchSensor", "drivers.fake.ranges:FakeTouchSettings"),
+    # Real devices.
+    ("drives", "cia402"): ("drivers.cia402.driver:Cia402Drives", "drivers.cia402.driver:Cia402Settings"),
+    ("position", "stargazer"): (
+        "drivers.stargazer.driver:StarGazerSensor",
+        "drivers.stargazer.driver:StarGazerSettings",
+    ),
+    ("imu", "witmotion"): ("drivers.witmotion.driver:WitMotionImu", "drivers.witmotion.driver:WitMotionSettings"),
+    ("ranges", "sensorboard"): (
+        "drivers.sensorboard.driver:SensorBoardRanges",
+        "drivers.sensorboard.driver:SensorBoardSettings",
+    ),
+    ("obstacle", "sensorboard"): (
+        "drivers.sensorboard.driver:SensorBoardObstacle",
+        "drivers.sensorboard.driver:SensorBoardSettings",
+    ),
+    ("touch", "sensorboard"): (
+        "drivers.sensorboard.driver:SensorBoardTouch",
+        "drivers.sensorboard.driver:SensorBoardSettings",
+    ),
 }
 
 #: Backends built with the simulated world.

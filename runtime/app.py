@@ -16,18 +16,21 @@ import math
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
 from control.estimator import PoseEstimator
 from control.metrics import RunningMetrics, TrackingMetrics
 from control.model import body_rates
 from control.types import Measurement
 from drivers import registry
-from drivers.errors import DriverError
+from drivers.errors import DriverError, DriverFault
 from drivers.fake.world import SimWorld
 from drivers.interfaces import Driver, DriverSet
 from runtime.clock import monotonic_ns
 from runtime.config import RuntimeConfig
+
+if TYPE_CHECKING:
+    from runtime.emulation import EmulatedDevices
 from runtime.controller_config import build_controller
 from runtime.limits import limit_torques, overspeed_brake
 from runtime.log import Throttle, log
@@ -73,6 +76,7 @@ class Runtime:
         self.record_metrics = record_metrics
         self.stats = LoopStats()
         self.world: SimWorld | None = None
+        self.emulated: EmulatedDevices | None = None
         self.drivers: DriverSet | None = None
         self.estimator = PoseEstimator(cfg.estimator)
         self.controller = build_controller(cfg.controller, cfg.model)
@@ -94,6 +98,7 @@ class Runtime:
 
     def _build_drivers(self) -> DriverSet:
         cfg = self.cfg
+        drivers = cfg.drivers
         if cfg.sim is not None:
             s = cfg.sim
             self.world = SimWorld(
@@ -104,8 +109,13 @@ class Runtime:
                 load_ripple_hz=s.load_ripple_hz,
             )
             self.world.reset(*s.initial_pose, *s.initial_velocity)
+            if s.devices == "emulated":
+                from runtime.emulation import EmulatedDevices
+
+                self.emulated = EmulatedDevices(self.world, drivers)
+                drivers = self.emulated.start()
         made: dict[str, Driver] = {}
-        for kind, d in cfg.drivers.items():
+        for kind, d in drivers.items():
             made[kind] = registry.create(kind, d.backend, d.settings, world=self.world, seed=d.seed)
         return DriverSet(
             drives=made["drives"],  # type: ignore[arg-type]
@@ -128,6 +138,8 @@ class Runtime:
         """Commanded stop: zero torque, drives disabled, everything closed. Never raises."""
         ds = self.drivers
         if ds is None:
+            if self.emulated is not None:
+                self.emulated.stop()
             return
         try:
             ds.drives.command(0.0, 0.0)
@@ -144,6 +156,8 @@ class Runtime:
                 d.close()
             except DriverError as exc:
                 log("error", "close_failed", driver=d.name, error=str(exc))
+        if self.emulated is not None:
+            self.emulated.stop()
 
     def _await_startup(self, sched: FixedRateScheduler, t0_ns: int) -> float:
         """Tick with zero torque until the drives report and (if configured) a position fix arrived."""
@@ -176,23 +190,19 @@ class Runtime:
         cfg = self.cfg
         period_ns = round(1e9 / cfg.loop.rate_hz)
         period_s = period_ns / 1e9
-        self._open()
-        # After the drivers are open: threads they started (emulators, bus readers) keep the default policy.
-        rt_results = apply_realtime(cfg.loop.realtime)
-        for setting, outcome, detail in rt_results:
-            log(
-                "info" if outcome == "applied" else "warn",
-                "realtime",
-                setting=setting,
-                outcome=outcome,
-                detail=detail,
-            )
-        ds = self.drivers
-        assert ds is not None
         sched = FixedRateScheduler(period_ns, clock=self.clock)
-        t0_ns = sched.start()
+        rt_results: list[tuple[str, str, str]] = []
         now_s = 0.0
         try:
+            self._open()
+            # After the drivers are open: threads they started (emulators, bus readers) keep the default policy.
+            rt_results = apply_realtime(cfg.loop.realtime)
+            for setting, outcome, detail in rt_results:
+                level = "info" if outcome == "applied" else "warn"
+                log(level, "realtime", setting=setting, outcome=outcome, detail=detail)
+            ds = self.drivers
+            assert ds is not None
+            t0_ns = sched.start()
             self.notifier.status("starting: waiting for drives and a position fix")
             start_s = self._await_startup(sched, t0_ns)
             for d in ds.all():
@@ -206,6 +216,7 @@ class Runtime:
             log("error", "driver_fault", error=str(exc))
             raise
         finally:
+            # Whatever happened (a fault, a bug, a signal): torque off, drives disabled, devices closed.
             self.notifier.stopping()
             self._shutdown(now_s)
             if cfg.loop.realtime.gc_freeze:
@@ -241,6 +252,8 @@ class Runtime:
         next_gc = gc_every
         gc_frozen = cfg.loop.realtime.gc_freeze
         world = self.world
+        # With emulated devices the emulators advance the plant themselves; the loop only reads it.
+        world_fed_by_loop = world if self.emulated is None else None
         clock = self.clock
         ready_sent = False
         prev_ns = clock()
@@ -270,9 +283,9 @@ class Runtime:
             for hook in hooks:
                 hook(self, now_s)
 
-            if world is not None:
+            if world_fed_by_loop is not None:
                 # The simulated physics between ticks: timed apart, it is not a cost the robot pays.
-                world.advance(now_s)
+                world_fed_by_loop.advance(now_s)
                 t_w = clock()
                 stats.sim.record(t_w - t_ns)
                 t_ns = t_w
@@ -283,7 +296,9 @@ class Runtime:
             # estimate
             wheels = drives.latest()
             if wheels is None:
-                raise DriverError("wheel drives stopped reporting")
+                raise DriverFault("wheel drives stopped reporting")
+            if drives.fault:
+                raise DriverFault(f"wheel drives: {drives.fault}")
             v, w = body_rates(model, wheels.psi_r_dot, wheels.psi_l_dot)
             sample = imu.latest() if imu is not None else None
             gyro = None

@@ -66,7 +66,7 @@ class DriverConfig:
 
 @dataclass(frozen=True, slots=True)
 class SimConfig:
-    """The simulated robot that fake drivers are fed from."""
+    """The simulated robot that fake drivers (or, with devices = "emulated", device emulators) are fed from."""
 
     slip: SlipProfile
     plant_params: RobotParams
@@ -75,6 +75,7 @@ class SimConfig:
     load_ripple_hz: float = 0.0
     initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     initial_velocity: tuple[float, float] = (0.0, 0.0)
+    devices: str = "fake"  # "fake": drivers read the plant; "emulated": real drivers talk to emulators
 
 
 @dataclass(frozen=True, slots=True)
@@ -181,6 +182,7 @@ def _parse_drivers(sec: Section) -> dict[str, DriverConfig]:
 
 
 def _parse_sim(sec: Section, model: RobotParams, base_dir: Path) -> SimConfig:
+    devices = sec.get_str("devices", "fake", choices=("fake", "emulated"))
     slip = parse_slip(sec.section("slip"), base_dir)
     plant = sec.section("plant")
     params = parse_robot(plant.section("params"), model).scaled(
@@ -196,7 +198,20 @@ def _parse_sim(sec: Section, model: RobotParams, base_dir: Path) -> SimConfig:
     vel = (init.get_float("v_mps", 0.0), init.get_float("w_radps", 0.0))
     init.finish()
     sec.finish()
-    return SimConfig(slip, params, (load[0], load[1]), (ripple[0], ripple[1]), ripple_hz, pose, vel)
+    return SimConfig(slip, params, (load[0], load[1]), (ripple[0], ripple[1]), ripple_hz, pose, vel, devices)
+
+
+def _check_can_load(drivers: dict[str, DriverConfig], rate_hz: float) -> None:
+    """Two drives' PDOs plus SYNC every tick must leave headroom on the bus (<= 80 %)."""
+    d = drivers.get("drives")
+    if d is None or d.backend != "cia402":
+        return
+    from drivers.cia402.protocol import check_bus_load
+
+    try:
+        check_bus_load(rate_hz, d.settings.bitrate, 2, heartbeat_ms=d.settings.producer_heartbeat_ms)
+    except ValueError as exc:
+        raise ConfigError("drivers.drives.settings.bitrate", f"{exc} (loop.rate_hz = {rate_hz:g})") from None
 
 
 def parse_config(data: Any, path: Path) -> RuntimeConfig:
@@ -217,6 +232,7 @@ def parse_config(data: Any, path: Path) -> RuntimeConfig:
     estimator = build_settings(EstimatorSettings, top.section("estimator"))
     drivers = _parse_drivers(top.section("drivers"))
     sim = _parse_sim(top.section("sim"), model, path.parent) if top.has("sim") else None
+    _check_can_load(drivers, loop.rate_hz)
     fakes = [k for k, d in drivers.items() if d.backend == "fake"]
     if fakes and sim is None:
         raise ConfigError(

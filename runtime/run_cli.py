@@ -6,6 +6,7 @@ import argparse
 import json
 import signal
 import sys
+import traceback
 from pathlib import Path
 from types import FrameType
 
@@ -124,6 +125,10 @@ def main_run(args: argparse.Namespace) -> int:
     except (StartupError, DriverError) as exc:
         log("error", "run_failed", error=str(exc))
         print(f"wmr run: {exc}", file=sys.stderr)
+        return 1
+    except Exception as exc:  # a bug: the robot was already brought to a safe state by Runtime.run
+        log("error", "run_crashed", error=repr(exc), traceback=traceback.format_exc().replace("\n", " | "))
+        print(f"wmr run: internal error: {exc!r} (drives were stopped)", file=sys.stderr)
         return 1
     finally:
         for s, h in previous.items():

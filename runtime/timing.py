@@ -87,7 +87,9 @@ class LoopStats:
     wake: Histogram = field(default_factory=lambda: Histogram("wake_latency"))
     tick: Histogram = field(default_factory=lambda: Histogram("tick_compute"))
     stages: dict[str, Histogram] = field(default_factory=lambda: {name: Histogram(name) for name in STAGES})
-    sim: Histogram = field(default_factory=lambda: Histogram("sim_plant"))  # simulated physics, not a tick cost
+    sim: Histogram = field(
+        default_factory=lambda: Histogram("sim_plant")
+    )  # simulated physics, not a tick cost
 
     def summary(self) -> dict[str, object]:
         return {

@@ -218,6 +218,7 @@ class Cia402Drives:
             self._starting = False
         self._fault = ""
         self._active = True
+        self._target = PS.OPERATION_ENABLED
         self._rebase = True
 
     def deactivate(self) -> None:

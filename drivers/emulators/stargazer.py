@@ -12,8 +12,9 @@ bytes of a frame, to check the vendor's pacing), answers like the sensor does:
   (SetEnd copies the parameters into ``committed``, the "flash"). ``~#Reset``` restores the defaults.
 - unknown names get no answer.
 
-While calculating it reports at rate_hz the pose of P from the world (read under ``world.lock``;
-the emulator never advances the world), mapped through ``convention`` with ``from_pose`` (the exact
+While calculating it reports at rate_hz the pose of P from the world (under ``world.lock``; with
+``advance_world`` it first advances the world to its clock, as a real device does not wait for the
+controller), mapped through ``convention`` with ``from_pose`` (the exact
 inverse of the driver's ``to_fix``), plus Gaussian noise; inside a dead zone (rectangles of P's
 position in the map) it sends ``~*DeadZone``` instead. The report is sent when it is measured.
 """
@@ -50,7 +51,8 @@ _LOOP_STEP_S = 0.002
 
 
 class StarGazerEmulator:
-    """A StarGazer on a pty; the driver opens ``path``. Starts its thread at once; ``close()`` it."""
+    """A StarGazer on ``path`` (a pty slave), measuring the robot of ``world``. Use as a context
+    manager or call ``start()`` / ``stop()``."""
 
     def __init__(
         self,
@@ -69,6 +71,8 @@ class StarGazerEmulator:
         drop_probability: float = 0.0,
         version: str | None = None,
         seed: int = 0,
+        advance_world: bool = True,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if layout not in LAYOUTS:
             raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
@@ -89,7 +93,9 @@ class StarGazerEmulator:
         self.markers = markers
         self.mode = mode
         self.update_delay_s = update_delay_s
-        self.drop_probability = drop_probability
+        self.drop_probability = drop_probability  # may be changed while running
+        self.advance_world = advance_world
+        self._clock = clock
         self.defaults: dict[str, str] = {
             "Version": version if version is not None else _VERSIONS[layout],
             "MarkHeight": "2200", "HeightFix": "No", "MarkType": "HLD1S", "MarkMode": "Alone",
@@ -100,6 +106,7 @@ class StarGazerEmulator:
         # records, for tests
         self.commands: list[str] = []  # bodies received, e.g. "#CalcStop", "@Version", "#MarkType|HLD2S"
         self.byte_gaps: list[float] = []  # seconds between consecutive bytes of a received frame
+        self.frame_byte_times: list[list[float]] = []  # when each byte of each received frame was read
         self.reports_sent = 0
         self.dead_zones_sent = 0
         self.updates_sent = 0
@@ -121,8 +128,7 @@ class StarGazerEmulator:
         self._in_frame = False
         self._last_byte_s = 0.0
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="stargazer-emulator", daemon=True)
-        self._thread.start()
+        self._thread: threading.Thread | None = None
 
     # ------------------------------------------------------------------ control
 
@@ -131,25 +137,34 @@ class StarGazerEmulator:
         """Between CalcStart and CalcStop (reporting)."""
         return self._calculating
 
-    def close(self) -> None:
-        """Stop the thread and close the pty (the driver then sees the port vanish)."""
-        self._stop.set()
-        if self._thread.is_alive() and self._thread is not threading.current_thread():
-            self._thread.join(timeout=2.0)
-        self.port.close()
-
-    def __enter__(self) -> StarGazerEmulator:
+    def start(self) -> StarGazerEmulator:
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="stargazer-emulator", daemon=True)
+            self._thread.start()
         return self
 
+    def stop(self) -> None:
+        """Stop the thread and close the pty (the driver then sees the port vanish)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        self.port.close()
+
+    close = stop
+
+    def __enter__(self) -> StarGazerEmulator:
+        return self.start()
+
     def __exit__(self, *exc: object) -> None:
-        self.close()
+        self.stop()
 
     # ------------------------------------------------------------------ fault injection
 
     def inject_silence(self, seconds: float) -> None:
         """Send nothing at all (reports, acks) for this long."""
         with self._lock:
-            self._silent_until = time.monotonic() + seconds
+            self._silent_until = self._clock() + seconds
 
     def inject_garbage(self, n_bytes: int, seed: int = 0) -> None:
         """n random bytes (never ``~``) between two frames."""
@@ -177,12 +192,12 @@ class StarGazerEmulator:
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            now = time.monotonic()
+            now = self._clock()
             wait = min(_LOOP_STEP_S, max(0.0, self._next_report_s - now))
             data = self.port.read(wait)
             if self.port.closed:
                 return
-            now = time.monotonic()
+            now = self._clock()
             if data:
                 self._received(data, now)
             self._run_scheduled(now)
@@ -201,8 +216,10 @@ class StarGazerEmulator:
         for b in data:
             if b == STX:
                 self._in_frame = True
+                self.frame_byte_times.append([now])
             elif self._in_frame:
                 self.byte_gaps.append(now - self._last_byte_s)
+                self.frame_byte_times[-1].append(now)
                 self._in_frame = b != ETX
             self._last_byte_s = now
         for msg in self._decoder.feed(data):
@@ -222,10 +239,10 @@ class StarGazerEmulator:
             self._next_report_s = math.inf
             self._send(b"~!CalcStop`")
         elif req.kind == "#" and name == "CalcStart":
-            self._send(b"~!CalcStart`")
-            if not self._calculating:
+            if not self._calculating:  # state first: the ack lets the driver go on
                 self._calculating = True
                 self._next_report_s = now + self.period_s
+            self._send(b"~!CalcStart`")
         elif self._calculating:
             return  # the vendor's order: CalcStop before anything else
         elif req.kind == "@":
@@ -237,13 +254,13 @@ class StarGazerEmulator:
                 self.params[name] = req.value
                 self._send(f"~!{name}|{req.value}`".encode())
         elif name in COMMANDS:
-            self._send(f"~!{name}`".encode())
             if name == "SetEnd":
                 self._scheduled.append((now + self.update_delay_s, self._commit))
             elif name == "HeightCalc":
                 self._scheduled.append((now + self.update_delay_s, self._parameter_update))
             elif name == "Reset":
                 self.params = dict(self.defaults)
+            self._send(f"~!{name}`".encode())
 
     def _commit(self) -> None:
         self.committed = dict(self.params)
@@ -265,6 +282,8 @@ class StarGazerEmulator:
         drop = rng.random() < self.drop_probability
         ex, ey, eyaw = rng.gauss(0.0, 1.0), rng.gauss(0.0, 1.0), rng.gauss(0.0, 1.0)
         with self.world.lock:
+            if self.advance_world:
+                self.world.advance(self._clock())
             s = self.world.state()
             x, y, phi = s.x_p_m, s.y_p_m, s.phi_rad
         if drop:
@@ -303,7 +322,7 @@ class StarGazerEmulator:
 
     def _write(self, data: bytes) -> None:
         with self._lock:
-            if time.monotonic() < self._silent_until:
+            if self._clock() < self._silent_until:
                 return
         deadline = time.monotonic() + _WRITE_PATIENCE_S
         while data and not self.port.closed:

@@ -170,10 +170,14 @@ class WitMotionEmulator:
 
     def _run(self) -> None:
         next_t = self._clock()
+        last_rate = self._rate_hz
         while not self._stop.is_set():
             self._read_config()
             now = self._clock()
             rate = self._rate_hz
+            if rate != last_rate and rate > 0.0:  # a new rate applies from the next period
+                next_t = min(next_t, now + 1.0 / rate)
+            last_rate = rate
             if rate <= 0.0:
                 if self._once:
                     self._once = False

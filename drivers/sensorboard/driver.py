@@ -284,12 +284,21 @@ class _BoardLink:
 
 
 def _open_bus(settings: SensorBoardSettings, decoder: BoardDecoder) -> can.BusABC:
+    """The bus with filters for the DBC's frame ids, in the kernel or the adapter where it can.
+
+    Where python-can filters in software instead (``virtual``, some adapters), ``recv(timeout=0)``
+    returns None for a frame it filters out, as if the bus were empty: one foreign frame (the drives
+    on the same channel) would end the tick's drain. There the filters are dropped and the link's
+    routing (which ignores unknown ids) does the filtering. ``_is_filtered`` is how python-can's
+    interfaces (socketcan, kvaser, vector) say their filters are applied below Python.
+    """
     try:
-        return can.Bus(
-            interface=settings.interface,
-            channel=settings.channel,
-            can_filters=can_filters(decoder.db),
+        bus = can.Bus(
+            interface=settings.interface, channel=settings.channel, can_filters=can_filters(decoder.db)
         )
+        if not getattr(bus, "_is_filtered", False):
+            bus.set_filters(None)
+        return bus
     except (can.CanError, OSError, ValueError, ImportError) as exc:
         raise DriverOpenError(
             f"sensorboard: cannot open CAN {settings.interface}/{settings.channel}: {exc}"

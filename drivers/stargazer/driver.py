@@ -138,6 +138,7 @@ class StarGazerSensor:
         self._silent = False
         self._last_report_s: float | None = None  # report or dead-zone message (sensor alive)
         self._first_poll_s: float | None = None
+        self._synced = False  # a good frame seen since open (errors before it are not counted)
 
     # ------------------------------------------------------------------ PositionSensor
 
@@ -180,7 +181,7 @@ class StarGazerSensor:
             raise DriverOpenError(f"StarGazer: cannot open {cfg.port}: {exc}") from exc
         self._decoder = StarGazerDecoder()
         self._fix, self._last_report_s, self._first_poll_s = None, None, None
-        self._in_dead_zone = self._silent = False
+        self._in_dead_zone = self._silent = self._synced = False
         try:
             self._handshake()
         except BaseException:
@@ -237,9 +238,11 @@ class StarGazerSensor:
         newest: PositionReport | None = None
         for msg in messages:
             if isinstance(msg, DecodeError):
-                self.health.malformed += 1
-                self.health.last_error = f"malformed: {msg.reason}"
+                if self._synced:
+                    self.health.malformed += 1
+                    self.health.last_error = f"malformed: {msg.reason}"
                 continue
+            self._synced = True
             self.health.messages += 1
             self.health.last_rx_s = now_s
             if isinstance(msg, PositionReport):
@@ -346,7 +349,11 @@ class StarGazerSensor:
         except (serial.SerialException, OSError) as exc:
             raise DriverError(f"StarGazer: reading {self.settings.port} failed: {exc}") from exc
         messages = self._decoder.feed(data) if data else []
-        self.health.malformed += sum(isinstance(m, DecodeError) for m in messages)
+        for msg in messages:
+            if not isinstance(msg, DecodeError):
+                self._synced = True
+            elif self._synced:  # bytes before the first good frame: the port opened mid-frame
+                self.health.malformed += 1
         return messages
 
     def _send(self, frame: bytes) -> None:

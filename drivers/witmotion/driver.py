@@ -68,7 +68,7 @@ class WitMotionSettings:
         False, doc="attitude from the 0x59 quaternion packet (else from the 0x53 angle packet)"
     )
     stale_timeout_s: float = setting(
-        0.1, unit="s", gt=0.0, doc="no packet for this long counts one timeout (health) and sets stale"
+        0.1, unit="s", gt=0.0, doc="no new sample for this long counts one timeout (health) and sets stale"
     )
     config_gap_s: float = setting(
         0.05, unit="s", min=0.0, max=1.0, doc="pause after each configuration write at open"
@@ -200,6 +200,7 @@ class WitMotionImu:
         self._attitude = _NAN3
         self._stale = False
         self._since_s: float | None = None  # first poll after open: the staleness origin
+        self._sample_rx_s = -math.inf  # when the latest sample was received
         self._next_reopen_s = math.inf
 
     # ------------------------------------------------------------------ lifecycle
@@ -214,7 +215,7 @@ class WitMotionImu:
 
     @property
     def stale(self) -> bool:
-        """No packet for more than stale_timeout_s, as of the last poll."""
+        """No new sample (angular-rate packet) for more than stale_timeout_s, as of the last poll."""
         return self._stale
 
     def open(self) -> None:
@@ -324,7 +325,6 @@ class WitMotionImu:
         if good:
             self.health.messages += good
             self.health.last_rx_s = now_s
-            self._stale = False
 
     def _on_rate(self, now_s: float, p: wp.AngularRate) -> None:
         gx, gy, gz = self.mounting.to_body(p.wx, p.wy, p.wz)
@@ -333,9 +333,11 @@ class WitMotionImu:
         self._latest = ImuSample(now_s - self.settings.latency_s, gx, gy, gz, ax, ay, az, roll, pitch, yaw)
         self.samples += 1
         self.temperature_c = p.temp_c
+        self._sample_rx_s = now_s
+        self._stale = False
 
     def _check_stale(self, now_s: float) -> None:
-        ref = self.health.last_rx_s
+        ref = self._sample_rx_s
         if self._since_s is not None and self._since_s > ref:
             ref = self._since_s
         if not self._stale and now_s - ref > self.settings.stale_timeout_s:

@@ -193,12 +193,16 @@ class WitMotionDecoder:
       hunting for one), whatever it took to find the next valid packet;
     - ``skipped_bytes``: bytes that were not part of a valid packet.
 
+    The decoder starts (and restarts after ``reset``) out of sync: the bytes before the first valid
+    packet (a port opened in the middle of a packet) are skipped_bytes, not a malformed junk run
+    and not a resync; a rejected candidate there is still malformed.
+
     Results do not depend on how the stream is split across feeds (except the ``raw`` of junk).
     """
 
     def __init__(self) -> None:
         self._buf = bytearray()
-        self._synced = True
+        self._synced = False
         self.reset_counters()
 
     def reset_counters(self) -> None:
@@ -211,7 +215,7 @@ class WitMotionDecoder:
     def reset(self) -> None:
         """Forget a partial packet (after the byte stream was cut, e.g. a reopen or a flush)."""
         self._buf.clear()
-        self._synced = True
+        self._synced = False
 
     @property
     def pending(self) -> int:

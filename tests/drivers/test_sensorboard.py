@@ -9,6 +9,7 @@ import time
 import uuid
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import TypeVar
 
 import can
 import pytest
@@ -35,6 +36,7 @@ BOARD_IDS = (US1, US2, OBS, TOUCH, STATUS)
 LENGTHS = {US1: 8, US2: 8, OBS: 3, TOUCH: 1, STATUS: 4}
 
 Driver = SensorBoardRanges | SensorBoardObstacle | SensorBoardTouch
+D = TypeVar("D", SensorBoardRanges, SensorBoardObstacle, SensorBoardTouch)
 
 
 @pytest.fixture
@@ -81,7 +83,7 @@ class _Opened:
     def __init__(self) -> None:
         self.drivers: list[Driver] = []
 
-    def __call__(self, d: Driver) -> Driver:
+    def __call__(self, d: D) -> D:
         d.open()
         self.drivers.append(d)
         return d
@@ -145,7 +147,11 @@ def test_default_mapping_matches_the_shipped_dbc() -> None:
     assert dec.frame_ids_for("ranges") == (US1, US2, STATUS)
     assert dec.frame_ids_for("obstacle") == (OBS, STATUS)
     assert dec.frame_ids_for("touch") == (TOUCH, STATUS)
-    assert dec.counter_modulus == {"OBSTACLE.OBS_COUNTER": 16, "TOUCH.TOUCH_COUNTER": 16, "BOARD_STATUS.BOARD_HEARTBEAT": 256}
+    assert dec.counter_modulus == {
+        "OBSTACLE.OBS_COUNTER": 16,
+        "TOUCH.TOUCH_COUNTER": 16,
+        "BOARD_STATUS.BOARD_HEARTBEAT": 256,
+    }
     assert SensorBoardSettings().sensors == DEFAULT_RING
 
 
@@ -159,7 +165,12 @@ def test_golden_ultrasonic_frame() -> None:
     assert [u.value for u in ups] == [pytest.approx(0.5), pytest.approx(1.234), math.inf, pytest.approx(3.0)]
     assert ups[1].signal == "ULTRASONIC_1.US_RANGE_1"
     ups2 = _decoder().decode(US2, bytes([0x01, 0x00, 0, 0, 0xFE, 0xFF, 0xFF, 0xFF]))
-    assert [(u.slot, u.value) for u in ups2] == [(4, 0.001), (5, 0.0), (6, pytest.approx(65.534)), (7, math.inf)]
+    assert [(u.slot, u.value) for u in ups2] == [
+        (4, 0.001),
+        (5, 0.0),
+        (6, pytest.approx(65.534)),
+        (7, math.inf),
+    ]
 
 
 def test_golden_obstacle_frame() -> None:
@@ -176,12 +187,21 @@ def test_golden_obstacle_frame() -> None:
 def test_golden_touch_frame() -> None:
     ups = _decoder().decode(TOUCH, bytes([0x01]))  # front pressed, counter 0
     touch = [(u.signal, u.value) for u in ups if u.kind == "touch"]
-    assert touch == [("TOUCH.TOUCH_FRONT", 1.0), ("TOUCH.TOUCH_REAR", 0.0), ("TOUCH.TOUCH_LEFT", 0.0), ("TOUCH.TOUCH_RIGHT", 0.0)]
+    assert touch == [
+        ("TOUCH.TOUCH_FRONT", 1.0),
+        ("TOUCH.TOUCH_REAR", 0.0),
+        ("TOUCH.TOUCH_LEFT", 0.0),
+        ("TOUCH.TOUCH_RIGHT", 0.0),
+    ]
 
 
 def test_golden_frames_through_the_drivers(channel: str, board: can.BusABC, opened: _Opened) -> None:
     s = _settings(channel)
-    ranges, obstacle, touch = opened(SensorBoardRanges(s)), opened(SensorBoardObstacle(s)), opened(SensorBoardTouch(s))
+    ranges, obstacle, touch = (
+        opened(SensorBoardRanges(s)),
+        opened(SensorBoardObstacle(s)),
+        opened(SensorBoardTouch(s)),
+    )
     _send(board, US1, "f401d204ffffb80b")
     _send(board, US2, "e8030000ffff1027")  # 1.0 m, 0 m, no echo, 10.0 m (beyond max_range_m 3 m: inf)
     _send(board, OBS, "01a401")
@@ -189,7 +209,16 @@ def test_golden_frames_through_the_drivers(channel: str, board: can.BusABC, open
     _send(board, STATUS, _status_frame(7).hex())
     _poll_all((ranges, obstacle, touch), 10.0)
     got = [r.range_m if r is not None else None for r in ranges.latest()]
-    assert got == [pytest.approx(0.5), pytest.approx(1.234), math.inf, pytest.approx(3.0), 1.0, 0.0, math.inf, math.inf]
+    assert got == [
+        pytest.approx(0.5),
+        pytest.approx(1.234),
+        math.inf,
+        pytest.approx(3.0),
+        1.0,
+        0.0,
+        math.inf,
+        math.inf,
+    ]
     assert all(r is not None and r.t_s == 10.0 and r.sensor == i for i, r in enumerate(ranges.latest()))
     ob = obstacle.latest()
     assert ob is not None and ob.detected and ob.distance_m == pytest.approx(0.42) and ob.t_s == 10.0
@@ -202,7 +231,9 @@ def test_golden_frames_through_the_drivers(channel: str, board: can.BusABC, open
         "BOARD_STATUS.FW_MINOR": 0.0,
     }
     assert (ranges.health.messages, obstacle.health.messages, touch.health.messages) == (3, 2, 2)
-    assert all(d.health.last_rx_s == 10.0 and not d.stale(10.1) and d.stale(10.3) for d in (ranges, obstacle, touch))
+    assert all(
+        d.health.last_rx_s == 10.0 and not d.stale(10.1) and d.stale(10.3) for d in (ranges, obstacle, touch)
+    )
 
 
 # ---------------------------------------------------------------- malformed frames
@@ -280,7 +311,9 @@ def test_counter_gap_is_counted_as_dropped(channel: str, board: can.BusABC, open
     assert obstacle.health.messages == 8
 
 
-def test_status_heartbeat_gap_counts_for_every_driver(channel: str, board: can.BusABC, opened: _Opened) -> None:
+def test_status_heartbeat_gap_counts_for_every_driver(
+    channel: str, board: can.BusABC, opened: _Opened
+) -> None:
     s = _settings(channel)
     drivers = (opened(SensorBoardRanges(s)), opened(SensorBoardTouch(s)))
     for k, hb in enumerate((254, 255, 0, 3)):
@@ -347,7 +380,9 @@ def test_other_channels_get_their_own_link(channel: str, opened: _Opened) -> Non
     assert a.link_key != b.link_key and a._link is not b._link
 
 
-def test_a_driver_polled_rarely_still_sees_every_frame(channel: str, board: can.BusABC, opened: _Opened) -> None:
+def test_a_driver_polled_rarely_still_sees_every_frame(
+    channel: str, board: can.BusABC, opened: _Opened
+) -> None:
     s = _settings(channel)
     ranges, touch = opened(SensorBoardRanges(s)), opened(SensorBoardTouch(s))
     for k in range(5):
@@ -360,23 +395,36 @@ def test_a_driver_polled_rarely_still_sees_every_frame(channel: str, board: can.
     assert tt is not None and not tt.pressed and tt.t_s == pytest.approx(1.04)
 
 
+def test_foreign_frames_on_the_channel_do_not_stall_the_drain(
+    channel: str, board: can.BusABC, opened: _Opened
+) -> None:
+    """The board shares the channel with other devices (the drives): their frames are skipped, and
+    the board's frames behind them are still read in the same tick."""
+    touch = opened(SensorBoardTouch(_settings(channel)))
+    for k in range(4):
+        _send(board, 0x181 + k, bytes(8))  # e.g. drive PDOs
+        _send(board, TOUCH, _touch_frame(1, k))
+    touch.poll(1.0)
+    assert touch.health.messages == 4 and touch.health.malformed == 0
+
+
 def test_poll_reads_at_most_max_frames_per_tick_and_never_blocks(
     channel: str, board: can.BusABC, opened: _Opened
 ) -> None:
     touch = opened(SensorBoardTouch(_settings(channel, max_frames_per_poll=16)))
     for k in range(40):
         _send(board, TOUCH, _touch_frame(0, k % 16))
-    t = time.perf_counter()
     touch.poll(1.0)
     touch.poll(1.0)  # same tick: nothing more is read
     assert touch.health.messages == 16
     touch.poll(1.001)
     touch.poll(1.002)
     touch.poll(1.003)
-    per_poll = (time.perf_counter() - t) / 5
     assert touch.health.messages == 40 and touch.health.dropped == 0
-    touch.poll(1.004)  # empty bus
-    assert per_poll < 0.005
+    t = time.perf_counter()
+    for k in range(200):
+        touch.poll(2.0 + k * 0.001)  # an empty bus: recv(timeout=0) returns at once
+    assert (time.perf_counter() - t) / 200 < 0.002
 
 
 def test_lifecycle(channel: str, board: can.BusABC) -> None:
@@ -410,7 +458,11 @@ def test_implements_the_interfaces(channel: str) -> None:
     assert ranges.geometry() == tuple(RangeSensorGeometry(*row) for row in DEFAULT_RING)
     assert obstacle.geometry() == RangeSensorGeometry(0.35, 0.0, 0.0, math.radians(30.0), 0.5)
     assert obstacle.latest() is None and touch.latest() is None
-    assert {ranges.name, obstacle.name, touch.name} == {"sensorboard_ranges", "sensorboard_obstacle", "sensorboard_touch"}
+    assert {ranges.name, obstacle.name, touch.name} == {
+        "sensorboard_ranges",
+        "sensorboard_obstacle",
+        "sensorboard_touch",
+    }
 
 
 # ---------------------------------------------------------------- settings and another board
@@ -458,7 +510,9 @@ BA_ "GenMsgCycleTime" BO_ 2147488001 50;
 """
 
 
-def test_another_board_is_a_new_dbc_and_mapping_not_code(tmp_path: Path, channel: str, opened: _Opened) -> None:
+def test_another_board_is_a_new_dbc_and_mapping_not_code(
+    tmp_path: Path, channel: str, opened: _Opened
+) -> None:
     path = tmp_path / "bumperbox.dbc"
     path.write_text(OTHER_BOARD)
     s = SensorBoardSettings(
@@ -475,12 +529,18 @@ def test_another_board_is_a_new_dbc_and_mapping_not_code(tmp_path: Path, channel
         fault_signals="",
         status_message="",
     )
-    ranges, obstacle, touch = opened(SensorBoardRanges(s)), opened(SensorBoardObstacle(s)), opened(SensorBoardTouch(s))
+    ranges, obstacle, touch = (
+        opened(SensorBoardRanges(s)),
+        opened(SensorBoardObstacle(s)),
+        opened(SensorBoardTouch(s)),
+    )
     bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
     try:
         ext = 0x1101  # 2147488001 is 0x80000000 | 0x1101: an extended id in DBC notation
         bus.send(can.Message(arbitration_id=ext, is_extended_id=True, data=bytes([0x7D, 0xF0, 0xFF, 0x00])))
-        bus.send(can.Message(arbitration_id=ext, is_extended_id=False, data=bytes(4)))  # standard id: not ours
+        bus.send(
+            can.Message(arbitration_id=ext, is_extended_id=False, data=bytes(4))
+        )  # standard id: not ours
         bus.send(can.Message(arbitration_id=ext + 1, is_extended_id=True, data=bytes([0b11])))
         _poll_all((ranges, obstacle, touch), 2.0)
         # FRONT_CM raw 0x07D = 125 -> 1.25 m; REAR_CM raw 0xFFF -> no echo
@@ -502,9 +562,11 @@ def ahead_world() -> SimWorld:
     return SimWorld(obstacles=[Obstacle(0.9, 0.0, 0.3)])
 
 
-def _board_drivers(opened: _Opened, s: SensorBoardSettings) -> tuple[SensorBoardRanges, SensorBoardObstacle, SensorBoardTouch]:
+def _board_drivers(
+    opened: _Opened, s: SensorBoardSettings
+) -> tuple[SensorBoardRanges, SensorBoardObstacle, SensorBoardTouch]:
     r, o, t = opened(SensorBoardRanges(s)), opened(SensorBoardObstacle(s)), opened(SensorBoardTouch(s))
-    return r, o, t  # type: ignore[return-value]
+    return r, o, t
 
 
 def test_obstacle_ahead_is_seen_by_the_front_not_the_rear(
@@ -539,7 +601,11 @@ def test_obstacle_ahead_is_seen_by_the_front_not_the_rear(
 def test_nothing_ahead_nothing_detected(channel: str, opened: _Opened) -> None:
     ranges, obstacle, _ = _board_drivers(opened, _settings(channel))
     with SensorBoardEmulator(SimWorld(obstacles=[Obstacle(-1.0, 0.0, 0.2)]), channel=channel):
-        _run((ranges, obstacle), 2.0, until=lambda: obstacle.latest() is not None and ranges.latest()[4] is not None)
+        _run(
+            (ranges, obstacle),
+            2.0,
+            until=lambda: obstacle.latest() is not None and ranges.latest()[4] is not None,
+        )
     ob = obstacle.latest()
     assert ob is not None and not ob.detected and math.isnan(ob.distance_m)
     r0, r4 = ranges.latest()[0], ranges.latest()[4]
@@ -550,24 +616,25 @@ def test_nothing_ahead_nothing_detected(channel: str, opened: _Opened) -> None:
 def test_touch_press_is_seen_within_two_frames(channel: str, opened: _Opened) -> None:
     world = SimWorld()
     touch = opened(SensorBoardTouch(_settings(channel)))
+    counter = "TOUCH.TOUCH_COUNTER"
     with SensorBoardEmulator(world, channel=channel):
-        _run((touch,), 2.0, until=lambda: touch.latest() is not None)
+        _run((touch,), 2.0, until=lambda: touch.latest() is not None, dt=0.001)
         tt = touch.latest()
         assert tt is not None and not tt.pressed
-        frames_before = touch.health.messages  # counts touch and status frames
         with world.lock:
             world.touch_override = True
-        _run((touch,), 2.0, until=lambda: (t := touch.latest()) is not None and t.pressed)
-        touch_frames = touch.health.messages - frames_before
+        before = touch._counters[counter][0]  # the last touch frame made before the press
+        _run((touch,), 2.0, until=lambda: (t := touch.latest()) is not None and t.pressed, dt=0.001)
+        frames = (touch._counters[counter][0] - before) % 16  # touch frames until it showed
         tt = touch.latest()
         assert tt is not None and tt.pressed and touch.zones()["TOUCH.TOUCH_FRONT"]
-        # at most 2 touch frames (at 50 Hz) plus the status frames (10 Hz) that came meanwhile
-        assert touch_frames <= 3
+        assert 1 <= frames <= 2
         with world.lock:
             world.touch_override = None
         _run((touch,), 2.0, until=lambda: (t := touch.latest()) is not None and not t.pressed)
         tt = touch.latest()
         assert tt is not None and not tt.pressed
+    assert touch.health.dropped == 0
 
 
 def test_contact_presses_the_zone_it_is_in(channel: str, opened: _Opened) -> None:
@@ -604,7 +671,9 @@ def test_board_silence_makes_every_driver_stale(channel: str, ahead_world: SimWo
 def test_dropped_frames_show_as_counter_gaps(channel: str, ahead_world: SimWorld, opened: _Opened) -> None:
     _, obstacle, touch = _board_drivers(opened, _settings(channel))
     with SensorBoardEmulator(ahead_world, channel=channel, seed=1) as emu:
-        _run((obstacle, touch), 2.0, until=lambda: touch.latest() is not None and obstacle.latest() is not None)
+        _run(
+            (obstacle, touch), 2.0, until=lambda: touch.latest() is not None and obstacle.latest() is not None
+        )
         emu.drop_probability = 0.3
         _run((obstacle, touch), 0.6)
         emu.drop_probability = 0.0
@@ -615,7 +684,9 @@ def test_dropped_frames_show_as_counter_gaps(channel: str, ahead_world: SimWorld
     assert touch.health.dropped + obstacle.health.dropped <= lost * 2  # status gaps count for both
 
 
-def test_garbage_frames_are_counted_where_they_land(channel: str, ahead_world: SimWorld, opened: _Opened) -> None:
+def test_garbage_frames_are_counted_where_they_land(
+    channel: str, ahead_world: SimWorld, opened: _Opened
+) -> None:
     ranges, obstacle, touch = _board_drivers(opened, _settings(channel))
     with SensorBoardEmulator(ahead_world, channel=channel) as emu:
         _run((ranges, obstacle, touch), 0.2)
@@ -625,21 +696,23 @@ def test_garbage_frames_are_counted_where_they_land(channel: str, ahead_world: S
         _run((ranges, obstacle, touch), 1.0, until=lambda: ranges.health.malformed >= 3)
         _run((ranges, obstacle, touch), 0.05)
     assert obstacle.health.malformed == 8 and ranges.health.malformed == 3 and touch.health.malformed == 3
-    assert "bytes, expected" in obstacle.health.last_error or obstacle.health.last_error == ""
 
 
 def test_stuck_sensor(channel: str, ahead_world: SimWorld, opened: _Opened) -> None:
     ranges = opened(SensorBoardRanges(_settings(channel)))
-    with SensorBoardEmulator(ahead_world, channel=channel) as emu:
-        emu.stuck_sensor(4, 1.5)
-        emu.stuck_sensor(0, math.inf)
+    emu = SensorBoardEmulator(ahead_world, channel=channel)
+    emu.stuck_sensor(4, 1.5)
+    emu.stuck_sensor(0, math.inf)
+    with emu:
         _run((ranges,), 2.0, until=lambda: all(r is not None for r in ranges.latest()))
     r0, r4 = ranges.latest()[0], ranges.latest()[4]
     assert r0 is not None and math.isinf(r0.range_m)
     assert r4 is not None and r4.range_m == pytest.approx(1.5, abs=0.001)
 
 
-def test_emulated_board_fault_reaches_the_drivers(channel: str, ahead_world: SimWorld, opened: _Opened) -> None:
+def test_emulated_board_fault_reaches_the_drivers(
+    channel: str, ahead_world: SimWorld, opened: _Opened
+) -> None:
     ranges, obstacle, _ = _board_drivers(opened, _settings(channel))
     with SensorBoardEmulator(ahead_world, channel=channel) as emu:
         emu.set_signal("BOARD_STATUS.BOARD_ERRORS", 0x08)

@@ -118,13 +118,13 @@ def test_every_backend_settings_have_valid_defaults(kind: str, backend: str) -> 
 
 
 def test_registry_unknown_backend_lists_the_known_ones() -> None:
-    with pytest.raises(DriverConfigError, match=r"unknown imu backend 'xsens'; known imu backends: fake"):
+    with pytest.raises(DriverConfigError, match=r"unknown imu backend 'xsens'; known imu backends: fake, witmotion"):
         registry.settings_type("imu", "xsens")
     with pytest.raises(
         DriverConfigError, match="known kinds: drives, position, imu, ranges, obstacle, touch"
     ):
         registry.known_backends("lidar")
-    assert registry.known_backends("drives") == ["fake"]
+    assert registry.known_backends("drives") == ["cia402", "fake"]
 
 
 def test_registry_create() -> None:
@@ -135,7 +135,7 @@ def test_registry_create() -> None:
         registry.create("drives", "fake", FakeDriveSettings(), world=None, seed=0)
     with pytest.raises(DriverConfigError, match="needs FakeDriveSettings settings, got FakeImuSettings"):
         registry.create("drives", "fake", FakeImuSettings(), world=world)
-    with pytest.raises(DriverConfigError, match="known position backends: fake"):
+    with pytest.raises(DriverConfigError, match="known position backends: fake, stargazer"):
         registry.create("position", "stargazer-serial", FakeStarGazerSettings(), world=world)
 
 
@@ -145,7 +145,7 @@ def test_registry_imports_backends_lazily() -> None:
         import sys
         from drivers import registry
         assert not [m for m in sys.modules if m.startswith("drivers.fake")], "eager import"
-        assert registry.known_backends("imu") == ["fake"]
+        assert registry.known_backends("imu") == ["fake", "witmotion"]
         assert "drivers.fake.imu" not in sys.modules
         registry.settings_type("imu", "fake")
         assert "drivers.fake.imu" in sys.modules

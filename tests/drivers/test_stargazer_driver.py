@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import resource
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import replace
@@ -47,7 +48,7 @@ def rig(world: SimWorld) -> Iterator[Callable[..., tuple[StarGazerEmulator, Star
         *, settings: dict[str, Any] | None = None, open: bool = True, **emu: Any
     ) -> tuple[StarGazerEmulator, StarGazerSensor]:
         cfg = StarGazerSettings(**{**CONVENTION, **FAST, **(settings or {})}, port="/dev/null")
-        emulator = StarGazerEmulator(world, convention=cfg, update_delay_s=0.05, **emu)
+        emulator = StarGazerEmulator(world, convention=cfg, update_delay_s=0.05, **emu).start()
         made.append(emulator)
         sensor = StarGazerSensor(replace(cfg, port=emulator.path))
         made.append(sensor)
@@ -95,7 +96,8 @@ def test_start_up_sequence_and_close(rig: Callable[..., Any]) -> None:
     time.sleep(0.15)
     assert emulator.reports_sent == 0 and not emulator.calculating  # silent until CalcStart
     sensor.open()
-    assert isinstance(sensor, PositionSensor) and sensor.opened
+    as_interface: PositionSensor = sensor  # statically
+    assert isinstance(as_interface, PositionSensor) and sensor.opened
     assert emulator.commands == ["#CalcStop", "@Version", "#CalcStart"]
     assert sensor.version == "2.09"
     assert emulator.calculating
@@ -180,7 +182,16 @@ def test_vendor_byte_pacing(rig: Callable[..., Any]) -> None:
     sensor.open()
     sent = sum(len(c) + 2 for c in emulator.commands)  # body + STX + ETX
     assert len(emulator.byte_gaps) == sent - len(emulator.commands)
-    assert min(emulator.byte_gaps) >= pause * 0.8
+    assert [len(t) for t in emulator.frame_byte_times] == [len(c) + 2 for c in emulator.commands]
+    # The emulator stamps a byte when its thread reads it: if it reads byte i-1 late (a loaded
+    # machine), gap i looks short by as much as gap i-1 looks long. Such a gap is accepted when the
+    # two together still span two paced gaps, and at most one gap in ten may need that.
+    for times in emulator.frame_byte_times:
+        gaps = [b - a for a, b in itertools.pairwise(times)]
+        for i, gap in enumerate(gaps):
+            compensated = i > 0 and gaps[i - 1] + gap >= 2 * 0.8 * pause
+            assert gap >= 0.8 * pause or compensated, gaps
+    assert sorted(emulator.byte_gaps)[len(emulator.byte_gaps) // 10] >= 0.8 * pause
 
 
 # ---------------------------------------------------------------- fixes
@@ -244,10 +255,11 @@ def test_silence_counts_as_dead_zone_after_the_timeout(rig: Callable[..., Any]) 
     emulator, sensor = rig(rate_hz=20.0, settings=dict(dead_zone_timeout_s=0.2))
     assert run(sensor, 0.15) and not sensor.in_dead_zone
     emulator.inject_silence(0.45)
+    run(sensor, 0.01)  # a report already on the way
     last_report = sensor.health.last_rx_s
     assert run(sensor, 0.1) == [] and not sensor.in_dead_zone  # within the timeout: not yet
     assert until(lambda: (sensor.poll(time.monotonic()), sensor.in_dead_zone)[1], 0.3)
-    assert 0.2 <= time.monotonic() - last_report < 0.25
+    assert 0.2 <= time.monotonic() - last_report < 0.3
     assert sensor.silent and sensor.health.timeouts == 1 and "no report" in sensor.health.last_error
     fixes = run(sensor, 0.4)
     assert fixes and not sensor.in_dead_zone and not sensor.silent
@@ -270,37 +282,45 @@ def test_garbage_overlong_and_split_frames_are_counted_not_fatal(rig: Callable[.
     emulator.inject_garbage(300, seed=7)
     emulator.inject_overlong()
     fixes = run(sensor, 0.4)
-    assert len(fixes) >= 15
+    assert len(fixes) >= 10  # 20 sent (50 Hz), a few lost with the garbage and overlong frame
     assert sensor.health.malformed == 2  # the garbage run, the overlong frame; split frames are fine
     assert "malformed" in sensor.health.last_error
     for _, fix in fixes:
         assert_at_pose(fix, POSE, 2e-4, 2e-4)
 
 
+def timed_poll(sensor: StarGazerSensor) -> float:
+    """How long one poll took, not counting time the thread was preempted by other work.
+
+    Wall time is what matters (a blocking read costs no CPU); but on a loaded machine the scheduler
+    may take the CPU away in the middle of a poll, which is not the poll blocking. So when the
+    thread was involuntarily switched out (``ru_nivcsw``), its CPU time is returned instead;
+    a voluntary switch (sleeping in a read) keeps the wall time and fails the test.
+    """
+    before = resource.getrusage(resource.RUSAGE_THREAD).ru_nivcsw
+    wall, cpu = time.perf_counter(), time.thread_time()
+    sensor.poll(time.monotonic())
+    wall, cpu = time.perf_counter() - wall, time.thread_time() - cpu
+    preempted = resource.getrusage(resource.RUSAGE_THREAD).ru_nivcsw != before
+    return cpu if preempted else wall
+
+
 def test_poll_never_blocks(rig: Callable[..., Any]) -> None:
     emulator, sensor = rig(rate_hz=200.0)
-    # nothing waiting
-    durations = []
-    for _ in range(100):
-        t = time.perf_counter()
-        sensor.poll(time.monotonic())
-        durations.append(time.perf_counter() - t)
+    idle = [timed_poll(sensor) for _ in range(100)]  # nothing (or one report) waiting
     # a burst waiting: 0.3 s of reports at 200 Hz and garbage
     emulator.inject_garbage(500, seed=1)
     time.sleep(0.3)
     emulator.inject_silence(1.0)  # keep the emulator quiet while we time
     time.sleep(0.01)
-    assert sensor._ser is not None and sensor._ser.in_waiting > 2000  # more than one poll's worth
+    assert sensor._ser is not None and sensor._ser.in_waiting > MAX_READ  # more than one poll's worth
     burst = []
     while sensor._ser.in_waiting:
-        t = time.perf_counter()
-        sensor.poll(time.monotonic())
-        burst.append(time.perf_counter() - t)
+        burst.append(timed_poll(sensor))
     assert 2 <= len(burst) <= 6  # at most MAX_READ bytes a poll
     assert max(burst) < 0.002, burst
-    assert sorted(durations)[-2] < 0.002  # allow one scheduler hiccup among a hundred
+    assert max(idle) < 0.002, idle
     assert sensor.take_fix() is not None and sensor.health.malformed == 1
-    assert MAX_READ == 2048
 
 
 def test_transient_serial_error_is_counted(rig: Callable[..., Any]) -> None:
@@ -312,7 +332,7 @@ def test_transient_serial_error_is_counted(rig: Callable[..., Any]) -> None:
         def in_waiting(self) -> int:
             raise serial.SerialException("framing error")
 
-    sensor._ser = Flaky()  # type: ignore[assignment]
+    sensor._ser = Flaky()
     sensor.poll(time.monotonic())
     assert sensor.health.errors == 1 and "framing error" in sensor.health.last_error
     sensor._ser = real

@@ -180,7 +180,7 @@ def test_samples_follow_the_world(
     r = run(imu, 0.6, world)
     rate = len(r.samples) / 0.6
     assert 170.0 < rate < 215.0, rate  # ~200 Hz
-    assert imu.health.malformed <= 1  # at most the partial packet found at open
+    assert imu.health.malformed == 0  # a partial packet at open is skipped, not malformed
     assert imu.health.errors == 0 and imu.health.timeouts == 0
     for s, (w_true, phi_true) in list(zip(r.samples, r.truths, strict=True))[5:]:
         assert s.gyro_z == pytest.approx(w_true + BIAS, abs=0.01)  # the TRUE yaw rate + bias

@@ -113,9 +113,9 @@ def test_incremental_byte_by_byte() -> None:
 def test_bad_checksum_counted_and_next_packet_decoded() -> None:
     bad = GYRO_90[:-1] + bytes([GYRO_90[-1] ^ 0x01])
     dec = WitMotionDecoder()
-    out = dec.feed(bad + ANGLE_YAW_M90)
+    out = dec.feed(ACCEL_1G + bad + ANGLE_YAW_M90)
     assert errors(out) == [DecodeError("checksum", bad)]
-    assert measurements(out) == wp.decode_all(ANGLE_YAW_M90)
+    assert measurements(out) == wp.decode_all(ACCEL_1G + ANGLE_YAW_M90)
     assert (dec.malformed, dec.resyncs) == (1, 1)
 
 
@@ -144,8 +144,8 @@ def test_resync_by_one_byte_after_a_truncated_packet() -> None:
     truncated = GYRO_90[:4]  # 55 52 00 00
     stream = truncated + ACCEL_1G + ANGLE_YAW_M90
     dec = WitMotionDecoder()
-    out = dec.feed(stream)
-    assert measurements(out) == wp.decode_all(ACCEL_1G) + wp.decode_all(ANGLE_YAW_M90)
+    out = dec.feed(GYRO_90 + stream)
+    assert measurements(out) == wp.decode_all(GYRO_90 + ACCEL_1G + ANGLE_YAW_M90)
     assert errors(out) == [DecodeError("checksum", stream[:11])]
     assert (dec.malformed, dec.resyncs, dec.skipped_bytes) == (1, 1, 4)
     # What a whole-packet resync would have done: restart inside ACCEL_1G and lose it.
@@ -163,16 +163,15 @@ def test_resync_by_one_byte_with_0x55_inside_data() -> None:
     out = dec.feed(stream)
     assert measurements(out) == wp.decode_all(p1) + wp.decode_all(p2) + wp.decode_all(GYRO_90)
     assert dec.malformed == 2
-    assert dec.resyncs == 2
+    assert dec.resyncs == 1  # the decoder starts out of sync: the first rejection is no loss of sync
 
 
 def test_junk_counted_once_per_run() -> None:
     dec = WitMotionDecoder()
-    out = dec.feed(b"\x01\x02\x03" + GYRO_90 + b"\x04" * 5)
-    out += dec.feed(b"\x05" * 5 + GYRO_90)
-    assert [p.reason for p in errors(out)] == ["junk", "junk"]
-    assert errors(out)[0].raw == b"\x01\x02\x03"
-    assert (dec.malformed, dec.resyncs, dec.skipped_bytes, dec.packets) == (2, 2, 13, 2)
+    out = dec.feed(b"\x01\x02\x03" + GYRO_90 + b"\x04" * 5)  # leading bytes: not a loss of sync
+    out += dec.feed(b"\x05" * 5 + GYRO_90 + b"\x06" + GYRO_90)
+    assert errors(out) == [DecodeError("junk", b"\x04" * 5), DecodeError("junk", b"\x06")]
+    assert (dec.malformed, dec.resyncs, dec.skipped_bytes, dec.packets) == (2, 2, 14, 3)
 
 
 def test_reset_drops_a_partial_packet() -> None:
@@ -253,7 +252,7 @@ def test_valid_packets_after_junk_all_decoded(packets: list[bytes], junks: list[
     dec = WitMotionDecoder()
     out = dec.feed(bytes(stream))
     assert measurements(out) == [wp.decode_all(p)[0] for p in packets]
-    n_junk = min(len(junks), len(packets))
+    n_junk = len(junks[1 : len(packets)])  # junk before the first packet is no loss of sync
     assert dec.malformed == dec.resyncs == n_junk
 
 
@@ -298,7 +297,8 @@ def test_bit_flip(packets: list[bytes], data: st.DataObject) -> None:
     tail = expected[k + 2 :]
     if tail:
         assert got[len(got) - len(tail) :] == tail
-    assert dec.malformed >= 1
+    assert dec.skipped_bytes > 0
+    assert dec.malformed >= 1 or pos == 0  # a lost first header is leading junk, not malformed
     assert len(got) < len(expected)
     _check_accounting(dec, len(stream))
 
