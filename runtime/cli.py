@@ -6,7 +6,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from runtime import run_cli, sim_cli
+from runtime import decode_cli, run_cli, sim_cli
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -19,6 +19,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     run_cli.add_parsers(sub)
     sim_cli.add_parser(sub)
+    decode_cli.add_parser(sub)
     return parser
 
 

@@ -14,9 +14,9 @@ bytes of a frame, to check the vendor's pacing), answers like the sensor does:
 
 While calculating it reports at rate_hz the pose of P from the world (under ``world.lock``; with
 ``advance_world`` it first advances the world to its clock, as a real device does not wait for the
-controller), mapped through ``convention`` with ``from_pose`` (the exact
-inverse of the driver's ``to_fix``), plus Gaussian noise; inside a dead zone (rectangles of P's
-position in the map) it sends ``~*DeadZone``` instead. The report is sent when it is measured.
+controller), mapped through ``convention`` with ``from_pose`` (the exact inverse of the driver's
+``to_fix``), plus Gaussian noise; inside a dead zone (rectangles of P's position in the map) it
+sends ``~*DeadZone``` instead. The report is sent when it is measured (no latency emulated).
 """
 
 from __future__ import annotations

@@ -186,6 +186,11 @@ class StarGazerDecoder:
         self._garbage = bytearray()  # first RAW_KEEP bytes of the current garbage run
         self._garbage_len = 0
 
+    @property
+    def pending(self) -> int:
+        """Bytes of a frame begun but not finished (a capture that ends here was cut mid-frame)."""
+        return len(self._buf) if self._state != _OUTSIDE else 0
+
     def reset(self) -> None:
         """Forget any partial frame or garbage run (counters are kept)."""
         self._state = _OUTSIDE
