@@ -51,3 +51,23 @@ def _fallback_sleep_until_ns(deadline_ns: int) -> None:
 _native = _load_clock_nanosleep()
 sleep_until_ns: Callable[[int], None] = _native if _native is not None else _fallback_sleep_until_ns
 HAVE_ABSOLUTE_SLEEP = _native is not None
+
+
+class VirtualClock:
+    """Simulated time for running the real loop faster than real time (``wmr sim`` with events).
+
+    Sleeping jumps the clock to the deadline; ``stall(s)`` models a loop that hangs for s seconds.
+    """
+
+    def __init__(self, start_ns: int = 1_000_000_000) -> None:
+        self.now_ns = start_ns
+
+    def __call__(self) -> int:
+        return self.now_ns
+
+    def sleep_until(self, deadline_ns: int) -> None:
+        if deadline_ns > self.now_ns:
+            self.now_ns = deadline_ns
+
+    def stall(self, seconds: float) -> None:
+        self.now_ns += round(seconds * 1e9)

@@ -175,6 +175,12 @@ def _parse_drivers(sec: Section) -> dict[str, DriverConfig]:
         except DriverConfigError as exc:
             raise ConfigError(d.key_path("backend"), str(exc)) from None
         settings: object = build_settings(settings_cls, d.section("settings"))
+        if backend == "sensorboard":
+            # Building the driver (no bus opened) checks the signal mapping against the DBC file.
+            try:
+                registry.create(kind, backend, settings)
+            except DriverConfigError as exc:
+                raise ConfigError(d.key_path("settings"), str(exc)) from None
         d.finish()
         out[kind] = DriverConfig(kind, backend, settings, seed)
     sec.finish()
@@ -234,6 +240,13 @@ def parse_config(data: Any, path: Path) -> RuntimeConfig:
     sim = _parse_sim(top.section("sim"), model, path.parent) if top.has("sim") else None
     _check_can_load(drivers, loop.rate_hz)
     fakes = [k for k, d in drivers.items() if d.backend == "fake"]
+    real = [f"{k}={d.backend}" for k, d in drivers.items() if d.backend != "fake"]
+    if sim is not None and real:
+        raise ConfigError(
+            "sim",
+            f"the simulated robot needs every driver on the fake backend (sim.devices switches "
+            f"them to emulated devices); got {', '.join(real)}",
+        )
     if fakes and sim is None:
         raise ConfigError(
             "sim",

@@ -41,6 +41,7 @@ class FakeWheelDrives(FakeDriver):
         self._cmd = (0.0, 0.0)
         self._applied = (0.0, 0.0)
         self._latest: WheelState | None = None
+        self._fault = ""
 
     @property
     def enabled(self) -> bool:
@@ -48,7 +49,18 @@ class FakeWheelDrives(FakeDriver):
 
     @property
     def fault(self) -> str:
-        return ""
+        return self._fault
+
+    def inject_fault(self, text: str) -> None:
+        """A drive fault (an EMCY, a lost heartbeat): the drive removes torque until activate() resets it."""
+        self._fault = text
+        self.health.errors += 1
+        self.health.last_error = text
+
+    def activate(self) -> None:
+        """Enable operation; like a CiA 402 drive, this first resets a fault."""
+        super().activate()
+        self._fault = ""
 
     def latest(self) -> WheelState | None:
         return self._latest
@@ -69,7 +81,7 @@ class FakeWheelDrives(FakeDriver):
         if not self.opened:
             return
         self.world.advance(now_s)  # the previous torque held up to now
-        tau = self._cmd if self.active else (0.0, 0.0)
+        tau = self._cmd if self.active and not self._fault else (0.0, 0.0)
         self.world.apply_torque(*tau)
         self._applied = self.world.torque
 

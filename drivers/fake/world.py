@@ -269,6 +269,16 @@ class FakeDriver:
         self._rng = random.Random(seed)
         self._opened = False
         self._active = False
+        # Fault injection (scripted events, tests): a silent device delivers nothing new.
+        self.silent_until_s = -math.inf
+
+    def inject_silence(self, now_s: float, duration_s: float) -> None:
+        """Deliver nothing from now_s for duration_s (a device gone quiet, a cable pulled)."""
+        self.silent_until_s = now_s + duration_s
+
+    def inject_garbage(self, n_frames: int) -> None:
+        """What a real driver does with garbage from the wire: count it as malformed and skip it."""
+        self.health.malformed += n_frames
 
     @property
     def opened(self) -> bool:
@@ -300,6 +310,8 @@ class FakeDriver:
         if not self._opened:
             return
         self.world.advance(now_s)
+        if now_s < self.silent_until_s:
+            return
         self._poll(now_s)
 
     def _poll(self, now_s: float) -> None:

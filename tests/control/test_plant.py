@@ -168,7 +168,8 @@ def test_zeta_dot_matches_reduced_dynamics(phi: float, v: float, w: float, tr: f
     zeta = np.array([v, w])
     rhs = model.reduced_input(P, phi) @ np.array([tr, tl]) - model.reduced_coriolis(P, phi, w) @ zeta
     expected = np.linalg.solve(model.reduced_inertia(P), rhs)
-    np.testing.assert_allclose(fd, expected, rtol=1e-5, atol=1e-5)
+    # A forward difference over h is off by ~h/2 * |zeta_ddot| (up to ~1e-5 here): allow 1e-4.
+    np.testing.assert_allclose(fd, expected, rtol=1e-5, atol=1e-4)
 
 
 # --- skid and slip --------------------------------------------------------------------------------

@@ -1,11 +1,15 @@
-"""docs/configuration.md stays honest: it names every key of configs/sim.yaml and every settings field,
-its defaults and units match the code, and the validation it describes is what ``wmr check-config`` does.
+"""docs/configuration.md stays honest: it names every key of configs/sim.yaml and configs/robot.yaml and
+every settings field, its defaults and units match the code, and the validation it describes (the
+cross-checks, the CAN bus-load table) is what ``wmr check-config`` does.
 
 How the doc is read: it is split at its ``##`` headings; the section of a top-level key is the one
 headed exactly `` `key` `` (subsections ``###`` included). A key is "mentioned" in a section when it
 appears in backticks, alone or as the last part of a dotted path (`` `gc_freeze` ``,
 `` `realtime.gc_freeze` ``), or as a bare table cell. Each backend's settings table is the ``###``
-subsection headed `` `drivers.<kind>`, backend `<backend>` ``.
+subsection headed `` `drivers.<kind>`, backend `<backend>` ``; a backend whose one settings class
+serves several kinds (``sensorboard``: ranges, obstacle, touch) is documented once, headed
+`` `drivers.<kind1>`, `drivers.<kind2>`, ..., backend `<backend>` ``, and that table is checked for
+each kind named.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from runtime.cli import main
 ROOT = Path(__file__).resolve().parents[2]
 DOC_PATH = ROOT / "docs" / "configuration.md"
 SIM_PATH = ROOT / "configs" / "sim.yaml"
+ROBOT_PATH = ROOT / "configs" / "robot.yaml"
 
 TOP_LEVEL = (
     "robot_id",
@@ -79,11 +84,29 @@ def _top_section(doc: str, key: str) -> str:
     return sections[heading]
 
 
+_BACKEND_HEADING = re.compile(r"((?:`drivers\.\w+`, )+)backend `([\w-]+)`")
+
+
+def _backend_sections(doc: str) -> dict[tuple[str, str], str]:
+    """(kind, backend) -> body of its settings subsection; a heading may name several kinds."""
+    out: dict[tuple[str, str], str] = {}
+    for heading, body in _sections(_top_section(doc, "drivers"), 3).items():
+        m = _BACKEND_HEADING.fullmatch(heading)
+        if m is None:
+            continue
+        for kind in re.findall(r"`drivers\.(\w+)`", m.group(1)):
+            assert (kind, m.group(2)) not in out, f"drivers.{kind}, backend {m.group(2)}: documented twice"
+            out[(kind, m.group(2))] = body
+    return out
+
+
 def _backend_section(doc: str, kind: str, backend: str) -> str:
-    sections = _sections(_top_section(doc, "drivers"), 3)
+    sections = _backend_sections(doc)
     heading = f"`drivers.{kind}`, backend `{backend}`"
-    assert heading in sections, f"docs/configuration.md has no section '### {heading}' under drivers"
-    return sections[heading]
+    assert (kind, backend) in sections, (
+        f"docs/configuration.md has no section '### {heading}' (or naming several kinds) under drivers"
+    )
+    return sections[(kind, backend)]
 
 
 def _mentions(section: str, key: str) -> bool:
@@ -139,26 +162,35 @@ def _key_paths(node: Any, prefix: tuple[str, ...] = ()) -> Iterator[tuple[str, .
             yield from _key_paths(value, path)
 
 
-SIM_KEYS = list(_key_paths(yaml.safe_load(SIM_PATH.read_text(encoding="utf-8"))))
+def _load(path: Path) -> Any:
+    return yaml.safe_load(path.read_text(encoding="utf-8"))
+
+
+SIM_KEYS = list(_key_paths(_load(SIM_PATH)))
+ROBOT_KEYS = list(_key_paths(_load(ROBOT_PATH)))
+FILE_KEYS = [(SIM_PATH, p) for p in SIM_KEYS] + [(ROBOT_PATH, p) for p in ROBOT_KEYS]
 
 
 def test_sim_yaml_has_keys_to_check() -> None:
     assert {p[0] for p in SIM_KEYS} == set(TOP_LEVEL)
     assert ("loop", "realtime", "gc_freeze") in SIM_KEYS
     assert ("drivers", "position", "settings", "latency_s") in SIM_KEYS
+    assert ("sim", "devices") in SIM_KEYS
+    assert ("drivers", "drives", "settings", "bitrate") in ROBOT_KEYS
 
 
-@pytest.mark.parametrize("path", SIM_KEYS, ids=".".join)
-def test_every_sim_yaml_key_is_documented(doc: str, path: tuple[str, ...]) -> None:
-    section = _top_section(doc, path[0])
-    if len(path) > 1:
-        assert _mentions(section, path[-1]), (
-            f"{'.'.join(path)}: '{path[-1]}' is not mentioned in the '## `{path[0]}`' section"
+@pytest.mark.parametrize(("path", "keys"), FILE_KEYS, ids=[f"{f.name}:{'.'.join(k)}" for f, k in FILE_KEYS])
+def test_every_config_file_key_is_documented(doc: str, path: Path, keys: tuple[str, ...]) -> None:
+    """Every key of configs/sim.yaml and configs/robot.yaml, settings in their backend's table."""
+    section = _top_section(doc, keys[0])
+    if len(keys) > 1:
+        assert _mentions(section, keys[-1]), (
+            f"{path.name}: {'.'.join(keys)}: '{keys[-1]}' is not mentioned in the '## `{keys[0]}`' section"
         )
-    if path[0] == "drivers" and len(path) == 4 and path[2] == "settings":
-        backend = yaml.safe_load(SIM_PATH.read_text(encoding="utf-8"))["drivers"][path[1]]["backend"]
-        assert _mentions(_backend_section(doc, path[1], backend), path[3]), (
-            f"{'.'.join(path)}: not in the table of backend {backend!r}"
+    if keys[0] == "drivers" and len(keys) == 4 and keys[2] == "settings":
+        backend = _load(path)["drivers"][keys[1]]["backend"]
+        assert _mentions(_backend_section(doc, keys[1], backend), keys[3]), (
+            f"{path.name}: {'.'.join(keys)}: not in the table of backend {backend!r}"
         )
 
 
@@ -192,6 +224,19 @@ def test_every_backend_setting_is_documented(doc: str, kind: str, backend: str) 
             assert info.unit in cells[_UNIT], f"{where}: unit {cells[_UNIT]!r}, code {info.unit!r}"
     extra = set(rows) - {info.name for info in describe_settings(registry.settings_type(kind, backend))}
     assert not extra, f"drivers.{kind} ({backend}): documented keys the backend does not have: {extra}"
+
+
+def test_backend_sections_name_registered_backends(doc: str) -> None:
+    """No table for a backend that does not exist; kinds documented together share one settings class."""
+    sections = _backend_sections(doc)
+    for kind, backend in sections:
+        assert (kind, backend) in registry.BACKENDS, f"drivers.{kind}, backend {backend}: not registered"
+    bodies: dict[str, list[tuple[str, str]]] = {}
+    for key, body in sections.items():
+        bodies.setdefault(body, []).append(key)
+    for keys in bodies.values():
+        types = {registry.settings_type(kind, backend) for kind, backend in keys}
+        assert len(types) == 1, f"{keys}: documented together but with different settings classes {types}"
 
 
 def test_every_estimator_setting_is_documented(doc: str) -> None:
@@ -231,8 +276,8 @@ def _fal(bandwidth_radps: float, rate_hz: float) -> Mutation:
     return mutate
 
 
-def _broken_copy(tmp_path: Path, mutate: Mutation) -> Path:
-    cfg = yaml.safe_load(SIM_PATH.read_text(encoding="utf-8"))
+def _broken_copy(tmp_path: Path, mutate: Mutation, base: Path = SIM_PATH) -> Path:
+    cfg = _load(base)
     mutate(cfg)
     path = tmp_path / "broken.yaml"
     path.write_text(yaml.safe_dump(cfg, sort_keys=False), encoding="utf-8")
@@ -248,7 +293,8 @@ BROKEN: list[tuple[str, Mutation, str]] = [
         lambda c: c["drivers"]["position"]["settings"].update(rate_hz=-1),
         "drivers.position.settings.rate_hz",
     ),
-    ("unknown-backend", lambda c: c["drivers"]["imu"].update(backend="witmotion"), "drivers.imu.backend"),
+    # (witmotion is registered now: with the fake's settings it fails at drivers.imu.settings.rate_hz.)
+    ("unknown-backend", lambda c: c["drivers"]["imu"].update(backend="bno055"), "drivers.imu.backend"),
     ("no-drives", lambda c: c["drivers"].pop("drives"), "drivers.drives"),
     ("fake-without-sim", lambda c: c.pop("sim"), "sim"),
     # bandwidth * dt = 600 * 0.002 = 1.2 and 1000 * 0.001 = 1: fal needs < 1.
@@ -279,3 +325,66 @@ def test_robot_id_with_trailing_newline_is_rejected(
     code, _, err = _check(_broken_copy(tmp_path, lambda c: c.update(robot_id="sim\n")), capsys)
     assert code == 2
     assert "configuration error: robot_id: " in err
+
+
+def test_check_config_accepts_the_robot_config(capsys: pytest.CaptureFixture[str]) -> None:
+    """configs/robot.yaml (real drivers, no sim) passes: check-config opens no device."""
+    code, out, err = _check(ROBOT_PATH, capsys)
+    assert code == 0, err
+    assert "OK" in out
+
+
+def _rate_and_bitrate(rate_hz: float, bitrate: int) -> Mutation:
+    def mutate(c: dict[str, Any]) -> None:
+        c["loop"]["rate_hz"] = rate_hz
+        c["drivers"]["drives"]["settings"]["bitrate"] = bitrate
+
+    return mutate
+
+
+def test_can_bus_load_over_80_percent_is_rejected(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """1 kHz on 500 kbit/s: 705 bits a cycle, about 141 % (143 % with heartbeats) > 80 %."""
+    path = _broken_copy(tmp_path, _rate_and_bitrate(1000, 500_000), base=ROBOT_PATH)
+    code, _, err = _check(path, capsys)
+    assert code == 2, err
+    assert "configuration error: drivers.drives.settings.bitrate: " in err
+
+
+def test_can_bus_load_of_1khz_at_1mbit_is_accepted(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """1 kHz on 1 Mbit/s: about 71 % <= 80 % (the documented table)."""
+    code, _, err = _check(_broken_copy(tmp_path, _rate_and_bitrate(1000, 1_000_000), base=ROBOT_PATH), capsys)
+    assert code == 0, err
+
+
+_LOAD_ROW = re.compile(
+    r"^\|\s*(\d+) Hz\s*\|\s*(\d+) (Mbit|kbit)/s\s*\|\s*([\d.]+) %\s*\|\s*([\d.]+) %\s*\|\s*(accepted|refused)",
+    re.M,
+)
+
+
+def test_documented_bus_loads(doc: str) -> None:
+    """The doc's bus-load table (rate, bitrate, cycle alone, with heartbeats every 20 ms, verdict) is
+    what drivers.cia402.protocol.bus_load computes, and the verdict is the 80 % rule."""
+    from drivers.cia402.protocol import bus_load
+
+    rows = _LOAD_ROW.findall(doc)
+    assert len(rows) >= 3, "the bus-load table has no rows"
+    seen = set()
+    for rate, rate_bits, unit, cycle, with_hb, verdict in rows:
+        bitrate = int(rate_bits) * (1_000_000 if unit == "Mbit" else 1000)
+        seen.add((int(rate), bitrate))
+        where = f"{rate} Hz, {bitrate} bit/s"
+        for doc_pct, load in (
+            (cycle, bus_load(float(rate), bitrate)),
+            (with_hb, bus_load(float(rate), bitrate, heartbeat_ms=20)),
+        ):
+            # 35.3 % or 141 %: the doc rounds to its last digit
+            step = 10.0 ** -len(doc_pct.partition(".")[2])
+            assert abs(float(doc_pct) - 100 * load) <= 0.5 * step + 1e-9, (
+                f"{where}: doc {doc_pct} %, code {load:.2%}"
+            )
+        accepted = bus_load(float(rate), bitrate, heartbeat_ms=20) <= 0.8
+        assert verdict == ("accepted" if accepted else "refused"), f"{where}: doc says {verdict}"
+    assert {(500, 1_000_000), (1000, 1_000_000), (1000, 500_000)} <= seen
