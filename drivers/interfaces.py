@@ -60,7 +60,8 @@ class PositionFix(NamedTuple):
 
 
 class ImuSample(NamedTuple):
-    """Body rates (rad/s), accelerations (m/s^2) and attitude (rad; nan if the IMU sent none yet)."""
+    """Body rates (rad/s), accelerations (m/s^2) and attitude (rad). Accelerations and attitude are nan
+    until the device has sent them (a stream opened mid-cycle starts with rates alone); rates never are."""
 
     t_s: float
     gyro_x: float

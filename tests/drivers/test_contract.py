@@ -34,6 +34,7 @@ from drivers.interfaces import (
     Driver,
     DriverHealth,
     Imu,
+    ImuSample,
     ObstacleDetector,
     PositionSensor,
     RangeSensors,
@@ -322,7 +323,7 @@ def _values(sample: Any) -> list[tuple[int | None, float, list[float]]]:
 
 
 def _newest(sample: Any) -> float:
-    return max(t for _, t, _ in _values(sample))
+    return max((t for _, t, _ in _values(sample)), default=-math.inf)
 
 
 # ---------------------------------------------------------------- every interface
@@ -394,12 +395,15 @@ def test_samples_are_finite_with_increasing_times(case: BackendCase, rig: Rig) -
         if sample is None or sample == last:
             continue
         last = sample
-        for stream, t, numbers in _values(sample):
+        values = _values(sample)
+        if not values:  # a ring none of whose sensors has reported yet
+            continue
+        for stream, t, numbers in values:
             assert t <= now + 1e-12
             assert all(math.isfinite(v) for v in numbers), sample
             times.setdefault(stream, []).append(t)
             n += 1
-        newest.append(_newest(sample))
+        newest.append(max(t for _, t, _ in values))
     assert n >= 2
     # Each stream's times never go back; each new sample brings something newer than the last one.
     # (A ring's sensors are separate streams: a board sends them in several frames, at different
@@ -407,7 +411,7 @@ def test_samples_are_finite_with_increasing_times(case: BackendCase, rig: Rig) -
     for ts in times.values():
         assert ts == sorted(ts)
     assert all(b > a for a, b in itertools.pairwise(newest))
-    if isinstance(driver, Imu):  # the attitude may be nan at first, but it arrives
+    if isinstance(last, ImuSample):  # the attitude may be nan at first, but it arrives
         assert math.isfinite(last.roll_rad) and math.isfinite(last.pitch_rad), last
     driver.close()
 

@@ -1,0 +1,227 @@
+"""Scripted events for scenario files (``events:``), injected into the real loop at their times.
+
+Kinds: obstacle (appears ahead of the robot or at a point, optionally approaching), touch (a press),
+silence (a device goes quiet), garbage (a device sends malformed frames), emcy (a drive fault),
+heartbeat_loss (the drives go silent), stall (the loop hangs), command (an operator command).
+Each event's outcome is measured: the state the supervisor entered, the ticks until it reacted, the
+distance travelled until standstill and, for obstacles, the minimum clearance.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+from runtime.configtools import ConfigError, Section
+
+if TYPE_CHECKING:
+    from runtime.app import Runtime
+
+EVENT_KINDS = ("obstacle", "touch", "silence", "garbage", "emcy", "heartbeat_loss", "stall", "command")
+DEVICES = ("drives", "position", "imu", "ranges", "obstacle", "touch")
+STANDSTILL_MPS = 0.01
+
+
+@dataclass(frozen=True, slots=True)
+class Event:
+    kind: str
+    at_s: float
+    duration_s: float = 0.0
+    device: str = ""
+    frames: int = 0
+    code: int = 0
+    command: str = ""
+    ahead_m: float = math.nan  # obstacle: placed this far ahead of P along the heading
+    x_m: float = math.nan  # ... or at this map point
+    y_m: float = math.nan
+    radius_m: float = 0.2
+    approach_mps: float = 0.0  # obstacle moving towards where the robot was when it appeared
+
+
+def parse_events(raw: list[Any], path: str = "events") -> tuple[Event, ...]:
+    out: list[Event] = []
+    for i, item in enumerate(raw):
+        sec = Section(item, f"{path}[{i}]")
+        kind = sec.get_str("kind", choices=EVENT_KINDS)
+        at = sec.get_float("at_s", min=0.0, unit="s")
+        ev = Event(kind, at)
+        if kind == "obstacle":
+            has_point = sec.has("x_m") or sec.has("y_m")
+            if has_point == sec.has("ahead_m"):
+                raise ConfigError(sec.path, "an obstacle needs either ahead_m or x_m and y_m")
+            ev = Event(
+                kind,
+                at,
+                ahead_m=sec.get_float("ahead_m", math.nan) if not has_point else math.nan,
+                x_m=sec.get_float("x_m") if has_point else math.nan,
+                y_m=sec.get_float("y_m") if has_point else math.nan,
+                radius_m=sec.get_float("radius_m", 0.2, gt=0.0, unit="m"),
+                approach_mps=sec.get_float("approach_mps", 0.0, min=0.0, max=5.0, unit="m/s"),
+            )
+        elif kind in ("touch", "stall"):
+            ev = Event(
+                kind, at, duration_s=sec.get_float("duration_s", 0.2 if kind == "touch" else 0.05, gt=0.0)
+            )
+        elif kind == "silence":
+            ev = Event(
+                kind,
+                at,
+                duration_s=sec.get_float("duration_s", gt=0.0),
+                device=sec.get_str("device", choices=DEVICES),
+            )
+        elif kind == "garbage":
+            ev = Event(
+                kind,
+                at,
+                device=sec.get_str("device", choices=DEVICES),
+                frames=sec.get_int("frames", 20, min=1),
+            )
+        elif kind == "emcy":
+            ev = Event(kind, at, code=sec.get_int("code", 0x2310, min=0, max=0xFFFF))
+        elif kind == "command":
+            ev = Event(kind, at, command=sec.get_str("command", choices=("start", "stop", "estop", "reset")))
+        sec.finish()
+        out.append(ev)
+    return tuple(sorted(out, key=lambda e: e.at_s))
+
+
+@dataclass(slots=True)
+class EventOutcome:
+    event: Event
+    fired_at_s: float = math.nan
+    fired_tick: int = -1
+    state_entered: str = ""
+    reaction_ticks: int | None = None
+    reasons: tuple[str, ...] = ()
+    standstill_at_s: float = math.nan
+    distance_m: float = 0.0
+    min_clearance_m: float = math.inf
+    _start_xy: tuple[float, float] = (0.0, 0.0)
+    _last_xy: tuple[float, float] = (0.0, 0.0)
+    obstacle_index: int = -1
+
+    def as_json(self) -> dict[str, object]:
+        e = self.event
+        return {
+            "kind": e.kind,
+            "time_s": e.at_s,
+            "device": e.device or None,
+            "state_entered": self.state_entered or None,
+            "reasons": list(self.reasons),
+            "ticks_until_reaction": self.reaction_ticks,
+            "distance_until_standstill_m": round(self.distance_m, 4)
+            if math.isfinite(self.standstill_at_s)
+            else None,
+            "standstill_after_s": round(self.standstill_at_s - self.fired_at_s, 4)
+            if math.isfinite(self.standstill_at_s)
+            else None,
+            "min_obstacle_clearance_m": round(self.min_clearance_m, 4) if e.kind == "obstacle" else None,
+        }
+
+
+@dataclass
+class EventRunner:
+    """A Runtime hook that fires the events and measures what followed."""
+
+    events: tuple[Event, ...]
+    stall: Callable[[float], None]
+    outcomes: list[EventOutcome] = field(default_factory=list)
+    _next: int = 0
+    _moving: list[tuple[int, float, float, float]] = field(
+        default_factory=list
+    )  # obstacle idx, ux, uy, speed
+    _release: list[tuple[float, Callable[[], None]]] = field(default_factory=list)
+
+    def __call__(self, rt: Runtime, now_s: float) -> None:
+        t = now_s - rt.motion_start_s
+        world = rt.world
+        assert world is not None, "scripted events need the simulated robot"
+        truth = world.state()
+        while self._next < len(self.events) and self.events[self._next].at_s <= t:
+            ev = self.events[self._next]
+            self._next += 1
+            out = EventOutcome(ev, fired_at_s=t, fired_tick=rt.stats.ticks)
+            out._start_xy = out._last_xy = (truth.x_p_m, truth.y_p_m)
+            self._fire(rt, ev, out, now_s)
+            self.outcomes.append(out)
+        for when, action in list(self._release):
+            if t >= when:
+                action()
+                self._release.remove((when, action))
+        self._move_obstacles(rt, t)
+        self._measure(rt, t)
+
+    def _fire(self, rt: Runtime, ev: Event, out: EventOutcome, now_s: float) -> None:
+        from drivers.fake.world import Obstacle
+
+        world = rt.world
+        assert world is not None and rt.drivers is not None
+        truth = world.state()
+        t = ev.at_s
+        if ev.kind == "obstacle":
+            if math.isnan(ev.ahead_m):
+                ox, oy = ev.x_m, ev.y_m
+            else:
+                ox = truth.x_p_m + ev.ahead_m * math.cos(truth.phi_rad)
+                oy = truth.y_p_m + ev.ahead_m * math.sin(truth.phi_rad)
+            world.obstacles.append(Obstacle(ox, oy, ev.radius_m))
+            out.obstacle_index = len(world.obstacles) - 1
+            if ev.approach_mps > 0.0:
+                dx, dy = truth.x_p_m - ox, truth.y_p_m - oy
+                n = math.hypot(dx, dy) or 1.0
+                self._moving.append((out.obstacle_index, dx / n, dy / n, ev.approach_mps))
+        elif ev.kind == "touch":
+            world.touch_override = True
+            self._release.append((t + ev.duration_s, lambda: setattr(world, "touch_override", None)))
+        elif ev.kind in ("silence", "garbage"):
+            driver = getattr(rt.drivers, ev.device)
+            if driver is None:
+                raise ConfigError("events", f"device {ev.device!r} is not configured")
+            if ev.kind == "silence":
+                driver.inject_silence(now_s, ev.duration_s)
+            else:
+                driver.inject_garbage(ev.frames)
+        elif ev.kind == "emcy":
+            from drivers.cia402.protocol import emcy_text
+
+            rt.drivers.drives.inject_fault(f"EMCY 0x{ev.code:04X} ({emcy_text(ev.code)})")  # type: ignore[attr-defined]
+        elif ev.kind == "heartbeat_loss":
+            rt.drivers.drives.inject_silence(now_s, 1e9)  # type: ignore[attr-defined]
+        elif ev.kind == "stall":
+            self.stall(ev.duration_s)
+        elif ev.kind == "command":
+            rt.commands.put(ev.command, source="scenario")
+
+    def _move_obstacles(self, rt: Runtime, t: float) -> None:
+        from drivers.fake.world import Obstacle
+
+        world = rt.world
+        assert world is not None
+        dt = rt.cfg.loop.period_s
+        for idx, ux, uy, speed in self._moving:
+            o = world.obstacles[idx]
+            world.obstacles[idx] = Obstacle(o.x_m + ux * speed * dt, o.y_m + uy * speed * dt, o.radius_m)
+
+    def _measure(self, rt: Runtime, t: float) -> None:
+        world = rt.world
+        assert world is not None
+        truth = world.state()
+        speed = abs(truth.forward_mps)
+        for out in self.outcomes:
+            if not out.state_entered:
+                tr = rt.first_transition_since(out.fired_at_s)
+                if tr is not None:
+                    out.state_entered, out.reasons = tr[1], tr[2]
+                    out.reaction_ticks = max(0, tr[3] - out.fired_tick)
+            if not math.isfinite(out.standstill_at_s):
+                lx, ly = out._last_xy
+                out.distance_m += math.hypot(truth.x_p_m - lx, truth.y_p_m - ly)
+                out._last_xy = (truth.x_p_m, truth.y_p_m)
+                if out.state_entered and speed < STANDSTILL_MPS:
+                    out.standstill_at_s = t
+            if out.obstacle_index >= 0:
+                o = world.obstacles[out.obstacle_index]
+                gap = math.hypot(o.x_m - truth.x_p_m, o.y_m - truth.y_p_m) - o.radius_m - world.robot_radius_m
+                out.min_clearance_m = min(out.min_clearance_m, gap)
