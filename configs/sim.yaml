@@ -12,6 +12,7 @@ loop:
   overrun_warn_interval_s: 1.0
   status_interval_s: 0.2
   startup_timeout_s: 3.0
+  autostart: true      # simulation: start moving once ready (the robot waits for `wmr cmd ROBOT start`)
   realtime:
     sched_fifo_priority: 0     # no SCHED_FIFO on a laptop; the robot's config sets it
     cpu_affinity: []
@@ -44,9 +45,12 @@ sim:                 # the simulated robot the fakes are fed from
   plant: {}
   initial: {x_m: 0.0, y_m: 0.0, phi_rad: 0.0}
 
-safety:
+safety:              # docs/safety.md: every threshold, and what the supervisor cannot protect against
   torque_limit_nm: 20.0
-  wheel_speed_limit_radps: 40.0
+  wheel_speed_limit_radps: 30.0
+  decel_mps2: 1.0
+  slow_distance_m: 1.0
+  stop_distance_m: 0.35
 
 systemd:
   watchdog: true

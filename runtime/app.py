@@ -31,10 +31,11 @@ from runtime.config import RuntimeConfig
 
 if TYPE_CHECKING:
     from runtime.emulation import EmulatedDevices
+from runtime.commands import CommandBox
 from runtime.controller_config import build_controller
-from runtime.limits import limit_torques, overspeed_brake
 from runtime.log import Throttle, log
 from runtime.realtime import apply_realtime, freeze_heap, restore_gc
+from runtime.safety_stage import SafetyStage
 from runtime.scheduler import FixedRateScheduler
 from runtime.sdnotify import SdNotifier
 from runtime.timing import STAGES, LoopStats
@@ -55,6 +56,7 @@ class RunSummary:
     realtime: list[tuple[str, str, str]]
     invalid_commands: int
     limited_ticks: int
+    safety: dict[str, object] | None = None
 
 
 class Runtime:
@@ -77,6 +79,9 @@ class Runtime:
         self.stats = LoopStats()
         self.world: SimWorld | None = None
         self.emulated: EmulatedDevices | None = None
+        self.commands = CommandBox()
+        self.safety: SafetyStage | None = None
+        self.motion_start_s = 0.0
         self.drivers: DriverSet | None = None
         self.estimator = PoseEstimator(cfg.estimator)
         self.controller = build_controller(cfg.controller, cfg.model)
@@ -175,7 +180,9 @@ class Runtime:
             fix = ds.position.take_fix() if ds.position is not None else None
             if wheels is not None and (ds.position is None or fix is not None):
                 if fix is not None:
-                    self.estimator.reset(fix.x_m, fix.y_m, fix.yaw_rad, fix.t_s)
+                    self.estimator.update_fix(
+                        fix.t_s, fix.x_m, fix.y_m, fix.yaw_rad
+                    )  # initialises at the fix
                 else:
                     self.estimator.reset(0.0, 0.0, 0.0, now_s)
                 return now_s
@@ -208,6 +215,15 @@ class Runtime:
             for d in ds.all():
                 d.activate()
             self.controller.reset(0.0, 0.0)
+            self.safety = SafetyStage(
+                cfg.safety,
+                ds,
+                self.controller,
+                self.commands,
+                cfg.model.wheel_radius_m,
+                cfg.model.half_track_m,
+            )
+            self.motion_start_s = start_s
             if cfg.loop.realtime.gc_freeze:
                 freeze_heap()
             now_s = self._loop(sched, t0_ns, start_s, period_s, duration_s)
@@ -233,13 +249,15 @@ class Runtime:
         polled = ds.all()
         est = self.estimator
         ctl = self.controller
-        traj = cfg.trajectory.sample
+        trajectory = cfg.trajectory
+        safety = self.safety
+        assert safety is not None
+        if cfg.loop.autostart:
+            self.commands.put("start", source="loop.autostart")
         stats = self.stats
         st_hist = [stats.stages[name] for name in STAGES]
         metrics = self.metrics
         model = cfg.model
-        torque_limit = cfg.safety.torque_limit_nm
-        speed_limit = cfg.safety.wheel_speed_limit_radps
         clamp_lo, clamp_hi = period_s / cfg.loop.dt_clamp_factor, period_s * cfg.loop.dt_clamp_factor
         overrun_log = Throttle(cfg.loop.overrun_warn_interval_s)
         status_every = cfg.loop.status_interval_s
@@ -282,6 +300,7 @@ class Runtime:
                 stats.missed_ticks += skipped
             for hook in hooks:
                 hook(self, now_s)
+            safety.take_commands(now_s)
 
             if world_fed_by_loop is not None:
                 # The simulated physics between ticks: timed apart, it is not a cost the robot pays.
@@ -296,9 +315,7 @@ class Runtime:
             # estimate
             wheels = drives.latest()
             if wheels is None:
-                raise DriverFault("wheel drives stopped reporting")
-            if drives.fault:
-                raise DriverFault(f"wheel drives: {drives.fault}")
+                raise DriverFault("wheel drives never reported")  # start-up waited for them: cannot happen
             v, w = body_rates(model, wheels.psi_r_dot, wheels.psi_l_dot)
             sample = imu.latest() if imu is not None else None
             gyro = None
@@ -320,23 +337,19 @@ class Runtime:
                     est.update_fix(fix.t_s, fix.x_m, fix.y_m, fix.yaw_rad)
             x, y, yaw = est.pose()
             t2 = clock()
-            # reference
-            ref = traj(t_traj)
+            # reference: the trajectory at the path time tau, time-scaled by the supervisor's speed scale
+            ref, raw_ref = safety.reference(trajectory)
             t3 = clock()
             # control
             cmd = ctl.update(Measurement(x, y, yaw, v, w), ref, dt)
             t4 = clock()
-            # safety gate: limits always apply; the applied torque goes back to the ESO
-            tau_r, tau_l = cmd.right_nm, cmd.left_nm
+            # safety: the supervisor decides on this tick's inputs and gates this tick's torque
             if not cmd.valid:
                 self.invalid_commands += 1
-                tau_r = tau_l = 0.0
-            tau_r, tau_l, lim1 = limit_torques(tau_r, tau_l, torque_limit)
-            tau_r, tau_l, lim2 = overspeed_brake(
-                tau_r, tau_l, wheels.psi_r_dot, wheels.psi_l_dot, speed_limit
+            tracking_error = math.hypot(ref.x_m - x, ref.y_m - y)
+            tau_r, tau_l = safety.decide_and_gate(
+                now_s, dt, wheels, v, w, cmd, tracking_error, est, raw_ref, stats.overrun_streak
             )
-            if lim1 or lim2:
-                self.limited_ticks += 1
             ctl.applied(tau_r, tau_l)
             t5 = clock()
             # write
@@ -347,7 +360,7 @@ class Runtime:
             if self.record_metrics:
                 metrics.add(
                     t_traj,
-                    math.hypot(ref.x_m - x, ref.y_m - y),
+                    tracking_error,
                     ctl.v_c - v,
                     ctl.w_c - w,
                     tau_r,
@@ -407,12 +420,17 @@ class Runtime:
                     gc.collect(0)
         return now_s
 
+    def first_transition_since(self, t_s: float) -> tuple[float, str, tuple[str, ...], int] | None:
+        """The first safety transition at or after runtime time t_s: (t, state, reasons, tick)."""
+        return self.safety.first_transition_since(t_s) if self.safety is not None else None
+
     # ------------------------------------------------------------------ reporting
 
     def _status_text(self, t: float, x: float, y: float, yaw: float, xd: float, yd: float) -> str:
         s = self.stats
+        state = self.safety.output.state.value if self.safety is not None else "-"
         return (
-            f"t={t:7.2f}s ticks={s.ticks} pose=({x:+.3f},{y:+.3f},{math.degrees(yaw):+6.1f}deg) "
+            f"t={t:7.2f}s {state:5s} ticks={s.ticks} pose=({x:+.3f},{y:+.3f},{math.degrees(yaw):+6.1f}deg) "
             f"e={math.hypot(xd - x, yd - y):.3f}m wake_p99={s.wake.percentile_us(99):.0f}us "
             f"overruns={s.overruns} missed={s.missed_ticks}"
         )
@@ -442,7 +460,8 @@ class Runtime:
             self.stop_reason or "stopped",
             rt,
             self.invalid_commands,
-            self.limited_ticks,
+            self.safety.supervisor.limited_ticks if self.safety is not None else 0,
+            self.safety.status() if self.safety is not None else None,
         )
 
 

@@ -24,6 +24,7 @@ from runtime.configtools import ConfigError, Section, load_yaml_file
 from runtime.controller_config import ControllerConfig, check_observer_rate, parse_controller, parse_robot
 from runtime.profiles_config import parse_slip, parse_trajectory
 from runtime.realtime import RealtimeConfig
+from runtime.safety import SafetyConfig
 from runtime.settings_builder import build_settings
 
 DRIVER_KINDS = ("drives", "position", "imu", "ranges", "obstacle", "touch")
@@ -49,6 +50,9 @@ class LoopConfig:
     overrun_warn_interval_s: float = 1.0
     status_interval_s: float = 0.2
     startup_timeout_s: float = 3.0  # drivers up and a first position fix before READY
+    autostart: bool = (
+        False  # send the supervisor a start once ready (simulation); the robot waits for an operator
+    )
     realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
 
     @property
@@ -76,12 +80,6 @@ class SimConfig:
     initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     initial_velocity: tuple[float, float] = (0.0, 0.0)
     devices: str = "fake"  # "fake": drivers read the plant; "emulated": real drivers talk to emulators
-
-
-@dataclass(frozen=True, slots=True)
-class SafetyConfig:
-    torque_limit_nm: float = 20.0
-    wheel_speed_limit_radps: float = 40.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -152,6 +150,7 @@ def _parse_loop(sec: Section) -> LoopConfig:
         overrun_warn_interval_s=sec.get_float("overrun_warn_interval_s", 1.0, gt=0.0, unit="s"),
         status_interval_s=sec.get_float("status_interval_s", 0.2, gt=0.0, unit="s"),
         startup_timeout_s=sec.get_float("startup_timeout_s", 3.0, gt=0.0, max=120.0, unit="s"),
+        autostart=sec.get_bool("autostart", False),
         realtime=realtime,
     )
     sec.finish()
@@ -252,12 +251,7 @@ def parse_config(data: Any, path: Path) -> RuntimeConfig:
             "sim",
             f"is required: drivers {', '.join(fakes)} use the fake backend, fed from the simulated robot",
         )
-    s = top.section("safety")
-    safety = SafetyConfig(
-        torque_limit_nm=s.get_float("torque_limit_nm", 20.0, gt=0.0, max=1000.0, unit="N m"),
-        wheel_speed_limit_radps=s.get_float("wheel_speed_limit_radps", 40.0, gt=0.0, unit="rad/s"),
-    )
-    s.finish()
+    safety = build_settings(SafetyConfig, top.section("safety"))
     sd = top.section("systemd")
     systemd = SystemdConfig(
         watchdog=sd.get_bool("watchdog", True),

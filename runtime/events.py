@@ -211,7 +211,7 @@ class EventRunner:
         speed = abs(truth.forward_mps)
         for out in self.outcomes:
             if not out.state_entered:
-                tr = rt.first_transition_since(out.fired_at_s)
+                tr = rt.first_transition_since(out.fired_at_s + rt.motion_start_s)
                 if tr is not None:
                     out.state_entered, out.reasons = tr[1], tr[2]
                     out.reaction_ticks = max(0, tr[3] - out.fired_tick)

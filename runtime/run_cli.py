@@ -74,6 +74,7 @@ def summary_dict(cfg: RuntimeConfig, s: RunSummary) -> dict[str, object]:
         "loop": s.stats.summary(),
         "invalid_commands": s.invalid_commands,
         "limited_ticks": s.limited_ticks,
+        "safety": s.safety,
         "realtime": [{"setting": a, "outcome": b, "detail": c} for a, b, c in s.realtime],
     }
 
@@ -102,6 +103,9 @@ def print_summary(cfg: RuntimeConfig, s: RunSummary) -> None:
         f"  overruns {st.overruns}, missed ticks {st.missed_ticks}, dt clamped {st.dt_clamped}, "
         f"invalid commands {s.invalid_commands}, limited ticks {s.limited_ticks}"
     )
+    if s.safety is not None:
+        counts = ", ".join(f"{k} {v}" for k, v in s.safety["counters"].items() if v)  # type: ignore[attr-defined]
+        print(f"  safety     state {s.safety['state']}, stops/faults by kind: {counts or 'none'}")
     for setting, outcome, detail in s.realtime:
         print(f"  realtime   {setting}: {outcome} ({detail})")
 

@@ -133,8 +133,9 @@ class SafetyConfig:
         v = abs(v_mps)
         return v * reaction_time_s + v * v / (2.0 * self.decel_mps2)
 
-    def max_speed_for_slow_distance(self, reaction_time_s: float) -> float:
-        """The highest speed from which the ramp, started at ``slow_distance_m``, stops before contact
-        (v t_r + v^2 / (2 a) = slow_distance_m solved for v)."""
-        a, tr, d = self.decel_mps2, reaction_time_s, self.slow_distance_m
-        return -a * tr + math.sqrt((a * tr) ** 2 + 2.0 * a * d)
+    def max_approach_speed_mps(self, reaction_time_s: float) -> float:
+        """The highest speed at which an obstacle first seen at ``slow_distance_m`` still leaves
+        ``stop_distance_m``: v t_r + v^2 / (2 decel) = slow_distance_m - stop_distance_m, solved for v."""
+        a, tr = self.decel_mps2, reaction_time_s
+        span = self.slow_distance_m - self.stop_distance_m
+        return -a * tr + math.sqrt((a * tr) ** 2 + 2.0 * a * span)

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 from drivers.interfaces import RangeSensorGeometry
 
-__all__ = ["FORWARD", "BACKWARD", "SensorCone", "SensorLayout", "min_range"]
+__all__ = ["BACKWARD", "FORWARD", "SensorCone", "SensorLayout", "min_range"]
 
 FORWARD = 1
 BACKWARD = -1

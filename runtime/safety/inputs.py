@@ -1,0 +1,185 @@
+"""What the safety supervisor reads and answers every tick: its states, the input snapshot, the output.
+
+``SafetyInputs`` is one mutable, slotted object the runtime fills every tick (plain floats, nothing
+copied); the ``set_*`` helpers take the driver types. ``SafetyOutput`` and ``Transition`` are
+NamedTuples (cheap to build, immutable).
+"""
+
+from __future__ import annotations
+
+import math
+from enum import Enum
+from typing import TYPE_CHECKING, NamedTuple
+
+if TYPE_CHECKING:
+    from drivers.interfaces import ObstacleState, RangeReading, TouchState, WheelState
+
+__all__ = ["SafetyInputs", "SafetyOutput", "SafetyState", "Transition"]
+
+_INF = math.inf
+
+
+class SafetyState(Enum):
+    RUN = "RUN"
+    SLOW = "SLOW"
+    STOP = "STOP"
+    ESTOP = "ESTOP"
+    FAULT = "FAULT"
+
+
+class Transition(NamedTuple):
+    t_s: float
+    from_state: SafetyState
+    to_state: SafetyState
+    reasons: tuple[str, ...]
+
+
+class SafetyOutput(NamedTuple):
+    """What the supervisor decided this tick.
+
+    speed_scale: the *target* fraction of the reference speed (RUN 1, SLOW in (0, 1), else 0); feed it
+    to a :class:`~runtime.safety.SpeedScaler`, which ramps towards it within the deceleration limits.
+    clearance_m: the clearance in the direction of motion (inf: nothing seen); direction: +1 forward,
+    -1 backward, 0 not translating.
+    """
+
+    state: SafetyState
+    reasons: tuple[str, ...]
+    speed_scale: float
+    torque_enabled: bool
+    drives_enabled: bool
+    holding: bool
+    awaiting_start: bool
+    awaiting_reset: bool
+    clearance_m: float
+    direction: int
+
+
+class SafetyInputs:
+    """The snapshot the runtime fills every tick (mutate one instance; nothing is copied).
+
+    Stream times (``*_t_s``) are the last sample times on the runtime's clock: ``-inf`` when the
+    device is configured but never reported, ``None`` when it is not configured (not checked).
+    ``v_ref_mps`` is the trajectory's own (unscaled) forward speed at the current path time: its
+    sign gives the direction of travel while the robot is nearly stopped. ``ranges``: one entry per
+    range sensor in sensor order, metres (inf: nothing in range, None: never reported).
+    Estimator fields come from ``EstimatorHealth`` and ``PoseEstimator.last_correction_m``.
+    """
+
+    __slots__ = (
+        "cmd_valid",
+        "drive_fault",
+        "drives_t_s",
+        "fix_age_s",
+        "imu_t_s",
+        "last_correction_m",
+        "now_s",
+        "obstacle_detected",
+        "obstacle_distance_m",
+        "obstacle_t_s",
+        "overrun_streak",
+        "position_std_m",
+        "position_t_s",
+        "psi_l_dot",
+        "psi_r_dot",
+        "ranges",
+        "ranges_t_s",
+        "tau_l_nm",
+        "tau_r_nm",
+        "touch_pressed",
+        "touch_t_s",
+        "tracking_error_m",
+        "v_mps",
+        "v_ref_mps",
+        "w_radps",
+    )
+
+    def __init__(
+        self,
+        *,
+        now_s: float = 0.0,
+        v_mps: float = 0.0,
+        w_radps: float = 0.0,
+        psi_r_dot: float = 0.0,
+        psi_l_dot: float = 0.0,
+        tau_r_nm: float = 0.0,
+        tau_l_nm: float = 0.0,
+        cmd_valid: bool = True,
+        v_ref_mps: float = 0.0,
+        tracking_error_m: float = 0.0,
+        drives_t_s: float | None = -_INF,
+        position_t_s: float | None = None,
+        imu_t_s: float | None = None,
+        ranges_t_s: float | None = None,
+        obstacle_t_s: float | None = None,
+        touch_t_s: float | None = None,
+        ranges: tuple[float | None, ...] = (),
+        obstacle_detected: bool = False,
+        obstacle_distance_m: float = math.nan,
+        touch_pressed: bool = False,
+        drive_fault: str = "",
+        fix_age_s: float = 0.0,
+        position_std_m: float = 0.0,
+        last_correction_m: float = 0.0,
+        overrun_streak: int = 0,
+    ) -> None:
+        self.now_s = now_s
+        self.v_mps = v_mps
+        self.w_radps = w_radps
+        self.psi_r_dot = psi_r_dot
+        self.psi_l_dot = psi_l_dot
+        self.tau_r_nm = tau_r_nm
+        self.tau_l_nm = tau_l_nm
+        self.cmd_valid = cmd_valid
+        self.v_ref_mps = v_ref_mps
+        self.tracking_error_m = tracking_error_m
+        self.drives_t_s = drives_t_s
+        self.position_t_s = position_t_s
+        self.imu_t_s = imu_t_s
+        self.ranges_t_s = ranges_t_s
+        self.obstacle_t_s = obstacle_t_s
+        self.touch_t_s = touch_t_s
+        self.ranges = ranges
+        self.obstacle_detected = obstacle_detected
+        self.obstacle_distance_m = obstacle_distance_m
+        self.touch_pressed = touch_pressed
+        self.drive_fault = drive_fault
+        self.fix_age_s = fix_age_s
+        self.position_std_m = position_std_m
+        self.last_correction_m = last_correction_m
+        self.overrun_streak = overrun_streak
+
+    # Helpers from the driver types (the runtime may also set the fields directly).
+
+    def set_wheels(self, w: WheelState) -> None:
+        self.drives_t_s = w.t_s
+        self.psi_r_dot = w.psi_r_dot
+        self.psi_l_dot = w.psi_l_dot
+
+    def set_ranges(self, readings: tuple[RangeReading | None, ...]) -> None:
+        """Ranges in sensor order; the stream time is the *oldest* sensor's, so one silent sensor of
+        the ring makes the stream stale (and one that never reported makes it -inf)."""
+        self.ranges = tuple(None if r is None else r.range_m for r in readings)
+        oldest = _INF
+        for r in readings:
+            t = -_INF if r is None else r.t_s
+            if t < oldest:
+                oldest = t
+        self.ranges_t_s = oldest if readings else -_INF
+
+    def set_obstacle(self, s: ObstacleState | None) -> None:
+        if s is None:
+            self.obstacle_t_s = -_INF
+            self.obstacle_detected = False
+            return
+        self.obstacle_t_s = s.t_s
+        self.obstacle_detected = s.detected
+        self.obstacle_distance_m = s.distance_m
+
+    def set_touch(self, s: TouchState | None) -> None:
+        if s is None:
+            self.touch_t_s = -_INF
+            self.touch_pressed = False
+            return
+        self.touch_t_s = s.t_s
+        self.touch_pressed = s.pressed

@@ -1,0 +1,200 @@
+"""The loop's safety stage: operator commands, the supervisor's decision, the torque gate, the speed
+scale of the reference, drive enable/disable and bumpless re-engagement.
+
+Order within a tick: commands are taken at the start; the reference is sampled at the path time tau
+the speed scaler integrates (the scale decided on the previous tick, one period of lag); after the
+controller, the supervisor decides on this tick's inputs and gates this tick's torque, so a touch
+removes torque on the same tick. The gated torque is what the controller's ESO is told was applied.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+from control.estimator import PoseEstimator
+from control.simulation import TrackingController
+from control.types import Reference, Trajectory, WheelTorques
+from drivers.interfaces import DriverSet, WheelState
+from runtime.commands import CommandBox
+from runtime.log import log
+from runtime.safety import (
+    SafetyConfig,
+    SafetyInputs,
+    SafetyOutput,
+    SafetyState,
+    SafetySupervisor,
+    SpeedScaler,
+)
+
+_INF = math.inf
+
+
+class SafetyStage:
+    def __init__(
+        self,
+        cfg: SafetyConfig,
+        drivers: DriverSet,
+        controller: TrackingController,
+        box: CommandBox,
+        wheel_radius_m: float,
+        half_track_m: float,
+        *,
+        max_log: int = 1000,
+    ) -> None:
+        geometry = (
+            drivers.ranges.geometry()
+            if drivers.ranges is not None and hasattr(drivers.ranges, "geometry")
+            else ()
+        )
+        obstacle_geometry = None
+        if drivers.obstacle is not None and hasattr(drivers.obstacle, "geometry"):
+            obstacle_geometry = drivers.obstacle.geometry()
+        self.supervisor = SafetySupervisor(cfg, tuple(geometry), obstacle_geometry)
+        self.scaler = SpeedScaler.from_config(cfg, wheel_radius_m, half_track_m)
+        self.inputs = SafetyInputs(
+            position_t_s=-_INF if drivers.position is not None else None,
+            imu_t_s=-_INF if drivers.imu is not None else None,
+            ranges_t_s=-_INF if drivers.ranges is not None else None,
+            obstacle_t_s=-_INF if drivers.obstacle is not None else None,
+            touch_t_s=-_INF if drivers.touch is not None else None,
+        )
+        self.drivers = drivers
+        self.controller = controller
+        self.box = box
+        self.output: SafetyOutput = self.supervisor.last_output
+        self.log: deque[tuple[float, str, tuple[str, ...], int]] = deque(
+            maxlen=max_log
+        )  # t, state, reasons, tick
+        self._torque_was_enabled = True
+        self._tick = 0
+
+    # ------------------------------------------------------------------ start of tick
+
+    def take_commands(self, now_s: float) -> None:
+        items, estop = self.box.take()
+        sup = self.supervisor
+        if estop:
+            sup.command_estop()
+        for c in items:
+            if c.name == "estop":
+                self.box.answer(c.token, True, "e-stop")
+                continue
+            if c.name == "stop":
+                sup.command_stop()
+                ok, reasons = True, ["controlled stop"]
+            elif c.name == "start":
+                ok, reasons = sup.command_start()
+            elif c.name == "reset":
+                ok, reasons = sup.request_reset()
+            else:
+                ok, reasons = False, [f"command {c.name!r} is not handled by the safety stage"]
+            self.box.answer(c.token, ok, "; ".join(reasons) if reasons else "accepted")
+            level = "info" if ok else "warn"
+            log(level, "command", name=c.name, source=c.source, accepted=ok, reason="; ".join(reasons))
+
+    def reference(self, trajectory: Trajectory) -> tuple[Reference, Reference]:
+        """(scaled reference for the controller, the trajectory's own sample at tau)."""
+        raw = trajectory.sample(self.scaler.tau)
+        return self.scaler.scaled(raw), raw
+
+    # ------------------------------------------------------------------ after control
+
+    def decide_and_gate(
+        self,
+        now_s: float,
+        dt: float,
+        wheels: WheelState,
+        v: float,
+        w: float,
+        cmd: WheelTorques,
+        tracking_error_m: float,
+        est: PoseEstimator,
+        raw: Reference,
+        overrun_streak: int,
+    ) -> tuple[float, float]:
+        ds = self.drivers
+        inp = self.inputs
+        inp.now_s = now_s
+        inp.v_mps = v
+        inp.w_radps = w
+        inp.set_wheels(wheels)
+        inp.tau_r_nm = cmd.right_nm
+        inp.tau_l_nm = cmd.left_nm
+        inp.cmd_valid = cmd.valid
+        inp.v_ref_mps = raw.v_mps
+        inp.tracking_error_m = tracking_error_m
+        inp.drive_fault = ds.drives.fault
+        inp.overrun_streak = overrun_streak
+        inp.fix_age_s = est.last_fix_age(now_s) if ds.position is not None else 0.0
+        inp.last_correction_m = est.last_correction_m
+        cov = est.covariance_diag()
+        inp.position_std_m = (cov[0] if cov[0] > cov[1] else cov[1]) ** 0.5
+        if ds.position is not None:
+            inp.position_t_s = now_s - inp.fix_age_s
+        if ds.imu is not None:
+            s = ds.imu.latest()
+            inp.imu_t_s = s.t_s if s is not None else -_INF
+        if ds.ranges is not None:
+            inp.set_ranges(ds.ranges.latest())
+        if ds.obstacle is not None:
+            inp.set_obstacle(ds.obstacle.latest())
+        if ds.touch is not None:
+            inp.set_touch(ds.touch.latest())
+        sup = self.supervisor
+        out = sup.update(inp)
+        self.output = out
+        self._tick += 1
+        if out.torque_enabled:
+            self.scaler.step(out.speed_scale, dt, raw.v_mps, raw.w_radps)
+        else:
+            self.scaler.halt()
+        tau = (
+            sup.gate(cmd.right_nm, cmd.left_nm, wheels.psi_r_dot, wheels.psi_l_dot)
+            if cmd.valid
+            else (0.0, 0.0)
+        )
+        if not cmd.valid and out.torque_enabled:
+            tau = sup.gate(math.nan, math.nan, wheels.psi_r_dot, wheels.psi_l_dot)  # non-finite output: FAULT
+        self._drive_enable(out, v, w)
+        for tr in sup.take_transitions():
+            self.log.append((tr.t_s, tr.to_state.value, tr.reasons, self._tick))
+            log(
+                "warn" if tr.to_state in (SafetyState.ESTOP, SafetyState.FAULT) else "info",
+                "safety",
+                state=tr.to_state.value,
+                previous=tr.from_state.value,
+                reasons="; ".join(tr.reasons),
+            )
+        return tau
+
+    def _drive_enable(self, out: SafetyOutput, v: float, w: float) -> None:
+        drives = self.drivers.drives
+        if not out.drives_enabled and drives.enabled:
+            drives.command(0.0, 0.0)
+            drives.deactivate()
+        elif out.drives_enabled and not drives.enabled:
+            # Re-engagement after ESTOP/FAULT and a valid reset: enable, and restart the observer,
+            # the sliding integral and the adaptive gain from the measured state (bumpless).
+            drives.activate()
+            self.controller.reset(v, w)
+        if out.torque_enabled and not self._torque_was_enabled:
+            self.controller.reset(v, w)
+        self._torque_was_enabled = out.torque_enabled
+
+    def first_transition_since(self, t_s: float) -> tuple[float, str, tuple[str, ...], int] | None:
+        for entry in self.log:
+            if entry[0] >= t_s:
+                return entry
+        return None
+
+    def status(self) -> dict[str, object]:
+        out = self.output
+        return {
+            "state": out.state.value,
+            "reasons": list(out.reasons),
+            "speed_scale": round(self.scaler.scale, 3),
+            "awaiting_start": out.awaiting_start,
+            "awaiting_reset": out.awaiting_reset,
+            "counters": dict(self.supervisor.counters),
+        }
