@@ -42,7 +42,7 @@ drivers:
 sim:                 # the simulated robot the fakes are fed from
   devices: fake      # fake: drivers read the plant; emulated: the real drivers talk to device emulators
   slip: {kind: paper}
-  plant: {}
+  plant: {rolling_resistance: 0.015}   # a hard floor: coasting stops, a disabled robot comes to rest
   initial: {x_m: 0.0, y_m: 0.0, phi_rad: 0.0}
 
 safety:              # docs/safety.md: every threshold, and what the supervisor cannot protect against

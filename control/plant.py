@@ -63,6 +63,7 @@ class Plant:
         load_torque_nm: tuple[float, float] = (0.0, 0.0),
         load_ripple_nm: tuple[float, float] = (0.0, 0.0),
         load_ripple_hz: float = 0.0,
+        rolling_resistance: float = 0.0,
         max_substep_s: float = 0.001,
     ) -> None:
         if not (max_substep_s > 0.0 and math.isfinite(max_substep_s)):
@@ -77,7 +78,12 @@ class Plant:
             and load_ripple_hz >= 0.0
         ):
             raise ValueError("load_ripple_nm and load_ripple_hz must be finite, load_ripple_hz >= 0")
+        if not (math.isfinite(rolling_resistance) and 0.0 <= rolling_resistance < 1.0):
+            raise ValueError(f"rolling_resistance must be in [0, 1), got {rolling_resistance!r}")
         self.load_torque_nm = load_torque_nm
+        # Rolling resistance: a drag torque m g Crr r / 2 per wheel against its rotation, smoothed
+        # through zero (tanh over 0.05 rad/s) so the integration stays smooth at standstill.
+        self._rr_nm = rolling_resistance * params.mass_kg * 9.80665 * params.wheel_radius_m / 2.0
         self.load_ripple_nm = load_ripple_nm
         self._ripple_w = 2.0 * math.pi * load_ripple_hz
         self.max_substep_s = max_substep_s
@@ -165,6 +171,10 @@ class Plant:
         tr, tl = self.load_torque(t)
         tr += tau_r_nm
         tl += tau_l_nm
+        if self._rr_nm > 0.0:  # held over the step, like the drive torque
+            v0, w0 = s[5], s[6]
+            tr -= self._rr_nm * math.tanh((v0 + self._b * w0) / self._r / 0.05)
+            tl -= self._rr_nm * math.tanh((v0 - self._b * w0) / self._r / 0.05)
         slip = self.slip.sample
         deriv = self._deriv
         sl0 = slip(t)

@@ -51,6 +51,7 @@ class SimSetup:
     load_torque_nm: tuple[float, float] = (0.0, 0.0)
     load_ripple_nm: tuple[float, float] = (0.0, 0.0)
     load_ripple_hz: float = 0.0
+    rolling_resistance: float = 0.0
     torque_limit_nm: float = math.inf
     max_substep_s: float = 0.001
 
@@ -111,6 +112,7 @@ def simulate(setup: SimSetup, controller: TrackingController) -> SimResult:
         load_torque_nm=setup.load_torque_nm,
         load_ripple_nm=setup.load_ripple_nm,
         load_ripple_hz=setup.load_ripple_hz,
+        rolling_resistance=setup.rolling_resistance,
         max_substep_s=setup.max_substep_s,
     )
     x0, y0, phi0 = setup.initial_pose

@@ -26,7 +26,7 @@ from drivers import registry
 from drivers.errors import DriverError, DriverFault
 from drivers.fake.world import SimWorld
 from drivers.interfaces import Driver, DriverSet
-from runtime.clock import monotonic_ns
+from runtime.clock import monotonic_ns, sleep_until_ns
 from runtime.config import RuntimeConfig
 
 if TYPE_CHECKING:
@@ -70,11 +70,13 @@ class Runtime:
         status_stream: TextIO | None = None,
         clock: Callable[[], int] = monotonic_ns,
         record_metrics: bool = True,
+        sleep_until: Callable[[int], None] = sleep_until_ns,
     ) -> None:
         self.cfg = cfg
         self.notifier = notifier if notifier is not None else SdNotifier.from_env()
         self.status_stream = status_stream
         self.clock = clock
+        self.sleep_until = sleep_until
         self.record_metrics = record_metrics
         self.stats = LoopStats()
         self.world: SimWorld | None = None
@@ -112,6 +114,7 @@ class Runtime:
                 load_torque_nm=s.load_torque_nm,
                 load_ripple_nm=s.load_ripple_nm,
                 load_ripple_hz=s.load_ripple_hz,
+                rolling_resistance=s.rolling_resistance,
             )
             self.world.reset(*s.initial_pose, *s.initial_velocity)
             if s.devices == "emulated":
@@ -197,7 +200,7 @@ class Runtime:
         cfg = self.cfg
         period_ns = round(1e9 / cfg.loop.rate_hz)
         period_s = period_ns / 1e9
-        sched = FixedRateScheduler(period_ns, clock=self.clock)
+        sched = FixedRateScheduler(period_ns, clock=self.clock, sleep_until=self.sleep_until)
         rt_results: list[tuple[str, str, str]] = []
         now_s = 0.0
         try:
@@ -223,6 +226,7 @@ class Runtime:
                 cfg.model.wheel_radius_m,
                 cfg.model.half_track_m,
             )
+            self.safety.trajectory = cfg.trajectory
             self.motion_start_s = start_s
             if cfg.loop.realtime.gc_freeze:
                 freeze_heap()
@@ -348,8 +352,8 @@ class Runtime:
                 self.invalid_commands += 1
             tracking_error = math.hypot(ref.x_m - x, ref.y_m - y)
             tau_r, tau_l = safety.decide_and_gate(
-                now_s, dt, wheels, v, w, cmd, tracking_error, est, raw_ref, stats.overrun_streak
-            )
+                now_s, dt, wheels, v, w, cmd, tracking_error, est, raw_ref, stats.overrun_streak + skipped
+            )  # deadlines missed in a stall count as overruns: a long stall stops the robot
             ctl.applied(tau_r, tau_l)
             t5 = clock()
             # write

@@ -80,6 +80,7 @@ class SimConfig:
     initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     initial_velocity: tuple[float, float] = (0.0, 0.0)
     devices: str = "fake"  # "fake": drivers read the plant; "emulated": real drivers talk to emulators
+    rolling_resistance: float = 0.0  # rolling-resistance coefficient Crr of the simulated floor
 
 
 @dataclass(frozen=True, slots=True)
@@ -197,13 +198,14 @@ def _parse_sim(sec: Section, model: RobotParams, base_dir: Path) -> SimConfig:
     load = plant.get_floats("load_torque_nm", (0.0, 0.0), length=2, unit="N m")
     ripple = plant.get_floats("load_ripple_nm", (0.0, 0.0), length=2, unit="N m")
     ripple_hz = plant.get_float("load_ripple_hz", 0.0, min=0.0, max=100.0, unit="Hz")
+    crr = plant.get_float("rolling_resistance", 0.0, min=0.0, lt=1.0)
     plant.finish()
     init = sec.section("initial")
     pose = (init.get_float("x_m", 0.0), init.get_float("y_m", 0.0), init.get_float("phi_rad", 0.0))
     vel = (init.get_float("v_mps", 0.0), init.get_float("w_radps", 0.0))
     init.finish()
     sec.finish()
-    return SimConfig(slip, params, (load[0], load[1]), (ripple[0], ripple[1]), ripple_hz, pose, vel, devices)
+    return SimConfig(slip, params, (load[0], load[1]), (ripple[0], ripple[1]), ripple_hz, pose, vel, devices, crr)
 
 
 def _check_can_load(drivers: dict[str, DriverConfig], rate_hz: float) -> None:

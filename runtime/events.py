@@ -101,6 +101,8 @@ class EventOutcome:
     _start_xy: tuple[float, float] = (0.0, 0.0)
     _last_xy: tuple[float, float] = (0.0, 0.0)
     obstacle_index: int = -1
+    token: int = 0  # a command event's token in the command box
+    command_answer: str = ""
 
     def as_json(self) -> dict[str, object]:
         e = self.event
@@ -118,6 +120,8 @@ class EventOutcome:
             if math.isfinite(self.standstill_at_s)
             else None,
             "min_obstacle_clearance_m": round(self.min_clearance_m, 4) if e.kind == "obstacle" else None,
+            "command": e.command or None,
+            "answer": self.command_answer or None,
         }
 
 
@@ -142,7 +146,8 @@ class EventRunner:
         while self._next < len(self.events) and self.events[self._next].at_s <= t:
             ev = self.events[self._next]
             self._next += 1
-            out = EventOutcome(ev, fired_at_s=t, fired_tick=rt.stats.ticks)
+            assert rt.safety is not None
+            out = EventOutcome(ev, fired_at_s=t, fired_tick=rt.safety.ticks)
             out._start_xy = out._last_xy = (truth.x_p_m, truth.y_p_m)
             self._fire(rt, ev, out, now_s)
             self.outcomes.append(out)
@@ -192,7 +197,7 @@ class EventRunner:
         elif ev.kind == "stall":
             self.stall(ev.duration_s)
         elif ev.kind == "command":
-            rt.commands.put(ev.command, source="scenario")
+            out.token = rt.commands.put(ev.command, source="scenario")
 
     def _move_obstacles(self, rt: Runtime, t: float) -> None:
         from drivers.fake.world import Obstacle
@@ -210,11 +215,15 @@ class EventRunner:
         truth = world.state()
         speed = abs(truth.forward_mps)
         for out in self.outcomes:
+            if out.token and not out.command_answer:
+                res = rt.commands.wait(out.token, 0.0)
+                if res is not None:
+                    out.command_answer = ("accepted: " if res.accepted else "refused: ") + res.reason
             if not out.state_entered:
                 tr = rt.first_transition_since(out.fired_at_s + rt.motion_start_s)
                 if tr is not None:
                     out.state_entered, out.reasons = tr[1], tr[2]
-                    out.reaction_ticks = max(0, tr[3] - out.fired_tick)
+                    out.reaction_ticks = max(0, tr[3] - out.fired_tick - 1)  # 0: the same tick
             if not math.isfinite(out.standstill_at_s):
                 lx, ly = out._last_xy
                 out.distance_m += math.hypot(truth.x_p_m - lx, truth.y_p_m - ly)

@@ -60,6 +60,7 @@ class SafetyStage:
             touch_t_s=-_INF if drivers.touch is not None else None,
         )
         self.drivers = drivers
+        self.trajectory: Trajectory | None = None  # set by the runtime: the reference to re-anchor on
         self.controller = controller
         self.box = box
         self.output: SafetyOutput = self.supervisor.last_output
@@ -156,7 +157,9 @@ class SafetyStage:
         )
         if not cmd.valid and out.torque_enabled:
             tau = sup.gate(math.nan, math.nan, wheels.psi_r_dot, wheels.psi_l_dot)  # non-finite output: FAULT
-        self._drive_enable(out, v, w)
+        if out.torque_enabled and not self._torque_was_enabled:
+            tau = (0.0, 0.0)  # this tick's command came from the state before re-engagement: not applied
+        self._drive_enable(out, v, w, est)
         for tr in sup.take_transitions():
             self.log.append((tr.t_s, tr.to_state.value, tr.reasons, self._tick))
             log(
@@ -168,19 +171,47 @@ class SafetyStage:
             )
         return tau
 
-    def _drive_enable(self, out: SafetyOutput, v: float, w: float) -> None:
+    def _drive_enable(self, out: SafetyOutput, v: float, w: float, est: PoseEstimator) -> None:
         drives = self.drivers.drives
         if not out.drives_enabled and drives.enabled:
             drives.command(0.0, 0.0)
             drives.deactivate()
         elif out.drives_enabled and not drives.enabled:
-            # Re-engagement after ESTOP/FAULT and a valid reset: enable, and restart the observer,
-            # the sliding integral and the adaptive gain from the measured state (bumpless).
             drives.activate()
-            self.controller.reset(v, w)
         if out.torque_enabled and not self._torque_was_enabled:
+            # Re-engagement after torque was off (ESTOP/FAULT, a touch): the robot may have rolled
+            # away from the frozen reference. Re-anchor the path time at the closest point of the
+            # trajectory and restart the observer, the sliding integral and the adaptive gain from the
+            # measured state, so that motion resumes without a torque jump.
+            self.reanchor(est.x, est.y)
             self.controller.reset(v, w)
         self._torque_was_enabled = out.torque_enabled
+
+    def reanchor(self, x: float, y: float, back_s: float = 5.0, ahead_s: float = 20.0) -> float:
+        """Move the path time tau to the point of the trajectory closest to (x, y) near the current tau
+        (a coarse search, then a finer one around the best): done at re-engagement only, not every tick."""
+        if self.trajectory is None:
+            return self.scaler.tau
+        sample = self.trajectory.sample
+        tau0 = self.scaler.tau
+        best_t, best_d = tau0, math.inf
+        lo, hi, step = max(0.0, tau0 - back_s), tau0 + ahead_s, 0.02
+        for _ in range(2):
+            t = lo
+            while t <= hi:
+                r = sample(t)
+                d = (r.x_m - x) ** 2 + (r.y_m - y) ** 2
+                if d < best_d:
+                    best_t, best_d = t, d
+                t += step
+            lo, hi, step = max(0.0, best_t - step), best_t + step, step / 20.0
+        self.scaler.reset(best_t, 0.0)
+        return best_t
+
+    @property
+    def ticks(self) -> int:
+        """Decisions taken so far (the tick index the transition log refers to)."""
+        return self._tick
 
     def first_transition_since(self, t_s: float) -> tuple[float, str, tuple[str, ...], int] | None:
         for entry in self.log:

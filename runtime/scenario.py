@@ -17,7 +17,10 @@ from control.params import PAPER_ROBOT, RobotParams
 from control.simulation import SimSetup
 from runtime.configtools import ConfigError, Section, load_yaml_file
 from runtime.controller_config import ControllerConfig, check_observer_rate, parse_controller, parse_robot
+from runtime.events import Event, parse_events
 from runtime.profiles_config import parse_slip, parse_trajectory
+from runtime.safety import SafetyConfig
+from runtime.settings_builder import build_settings
 
 
 @dataclass(frozen=True, slots=True)
@@ -28,6 +31,8 @@ class Scenario:
     model: RobotParams  # what the controller believes
     controller: ControllerConfig
     source: str
+    events: tuple[Event, ...] = ()
+    safety: SafetyConfig | None = None  # for event scenarios (run through the loop); None: the defaults
 
 
 def scenario_dir() -> Path:
@@ -71,6 +76,8 @@ def parse_scenario(data: Any, path: Path) -> Scenario:
             "plant",
             "initial",
             "controller",
+            "events",
+            "safety",
         )
     )
     name = top.get_str("name", path.stem)
@@ -88,6 +95,7 @@ def parse_scenario(data: Any, path: Path) -> Scenario:
     load = plant_sec.get_floats("load_torque_nm", (0.0, 0.0), length=2, unit="N m")
     ripple = plant_sec.get_floats("load_ripple_nm", (0.0, 0.0), length=2, unit="N m")
     ripple_hz = plant_sec.get_float("load_ripple_hz", 0.0, min=0.0, max=100.0, unit="Hz")
+    crr = plant_sec.get_float("rolling_resistance", 0.0, min=0.0, lt=1.0)
     torque_limit = (
         plant_sec.get_float("torque_limit_nm", gt=0.0, unit="N m")
         if plant_sec.has("torque_limit_nm")
@@ -113,6 +121,10 @@ def parse_scenario(data: Any, path: Path) -> Scenario:
 
     controller = parse_controller(top.section("controller"))
     check_observer_rate(controller, dt, "controller.observer.bandwidth_radps")
+    events = parse_events(top.get_list("events"), "events")
+    safety = build_settings(SafetyConfig, top.section("safety")) if top.has("safety") else None
+    if not top.has("safety"):
+        top.raw("safety", None)
     top.finish()
     setup = SimSetup(
         trajectory=trajectory,
@@ -125,10 +137,11 @@ def parse_scenario(data: Any, path: Path) -> Scenario:
         load_torque_nm=(load[0], load[1]),
         load_ripple_nm=(ripple[0], ripple[1]),
         load_ripple_hz=ripple_hz,
+        rolling_resistance=crr,
         torque_limit_nm=torque_limit,
         max_substep_s=substep,
     )
-    return Scenario(name, description, setup, model, controller, str(path))
+    return Scenario(name, description, setup, model, controller, str(path), events, safety)
 
 
 def with_controller(s: Scenario, kind: str) -> Scenario:

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from control.metrics import TrackingMetrics
 from control.simulation import SimResult, simulate
 from runtime.configtools import ConfigError
 from runtime.controller_config import CONTROLLER_KINDS, build_controller
@@ -26,34 +27,55 @@ PAPER_TABLE_3: dict[tuple[str, str], tuple[float, float, float]] = {
 
 @dataclass(frozen=True, slots=True)
 class Run:
+    """One controller on one scenario: the pure simulation, or (with events) the loop in simulated time."""
+
     scenario: Scenario
-    result: SimResult
+    controller: str
+    metrics: TrackingMetrics
+    steps: int
+    dt_s: float
     wall_s: float
+    invalid_steps: int = 0
+    result: SimResult | None = None  # the pure simulation's signals (for plots)
+    events: list[dict[str, object]] | None = None
+    final_state: str | None = None
 
     def as_json(self) -> dict[str, Any]:
-        m = self.result.metrics
-        assert m is not None
-        return {
+        out: dict[str, Any] = {
             "scenario": self.scenario.name,
-            "controller": self.result.controller,
+            "controller": self.controller,
             "duration_s": self.scenario.setup.duration_s,
-            "dt_s": self.result.dt_s,
-            **m.as_dict(),
-            "steps": self.result.steps,
-            "invalid_steps": self.result.invalid_steps,
+            "dt_s": self.dt_s,
+            **self.metrics.as_dict(),
+            "steps": self.steps,
+            "invalid_steps": self.invalid_steps,
             "wall_s": round(self.wall_s, 4),
-            "realtime_factor": round(self.scenario.setup.duration_s / self.wall_s, 1)
-            if self.wall_s > 0
-            else None,
+            "realtime_factor": round(self.scenario.setup.duration_s / self.wall_s, 1) if self.wall_s > 0 else None,
         }
+        if self.events is not None:
+            out["mode"] = "loop"
+            out["final_state"] = self.final_state
+            out["events"] = self.events
+        return out
 
 
 def run_one(scenario: Scenario, kind: str) -> Run:
     s = with_controller(scenario, kind)
+    if s.events:
+        from runtime.scenario_loop import run_in_loop
+
+        summary, outcomes, wall = run_in_loop(s, kind)
+        if summary.metrics is None:
+            raise ConfigError(s.source, "the run ended before it could be measured")
+        state = str(summary.safety["state"]) if summary.safety is not None else None
+        return Run(s, kind, summary.metrics, summary.ticks, s.setup.dt_s, wall, summary.invalid_commands,
+                   events=[o.as_json() for o in outcomes], final_state=state)
     controller = build_controller(s.controller, s.model)
     t0 = time.perf_counter()
     result = simulate(s.setup, controller)
-    return Run(s, result, time.perf_counter() - t0)
+    assert result.metrics is not None
+    return Run(s, result.controller, result.metrics, result.steps, result.dt_s, time.perf_counter() - t0,
+               result.invalid_steps, result)
 
 
 def _progress(msg: str) -> None:
@@ -97,8 +119,7 @@ def comparison_table(runs: list[Run], with_paper: bool) -> str:
         ]
     rows: list[list[str]] = []
     for r in runs:
-        m = r.result.metrics
-        assert m is not None
+        m = r.metrics
         tail = [
             _fmt(m.final_error_m),
             _fmt(m.velocity_rmse, 3),
@@ -107,12 +128,12 @@ def comparison_table(runs: list[Run], with_paper: bool) -> str:
             _fmt(m.energy_j, 0),
         ]
         if with_paper:
-            paper = PAPER_TABLE_3.get((r.scenario.name, r.result.controller))
+            paper = PAPER_TABLE_3.get((r.scenario.name, r.controller))
             pv = paper if paper is not None else (None, None, None)
             rows.append(
                 [
                     r.scenario.name,
-                    r.result.controller,
+                    r.controller,
                     _fmt(m.rmse_m),
                     _fmt(pv[0]),
                     _fmt(m.max_error_m),
@@ -126,7 +147,7 @@ def comparison_table(runs: list[Run], with_paper: bool) -> str:
             rows.append(
                 [
                     r.scenario.name,
-                    r.result.controller,
+                    r.controller,
                     _fmt(m.rmse_m),
                     _fmt(m.max_error_m),
                     _fmt(m.min_error_m),
@@ -148,9 +169,12 @@ def _plot(runs: list[Run], out_dir: Path) -> list[Path]:
     for r in runs:
         by_scenario.setdefault(r.scenario.name, []).append(r)
     for name, group in by_scenario.items():
-        written += write_comparison_figures([r.result for r in group], out_dir, name)
-        for r in group:
-            extra = write_disturbance_figure(r.result, out_dir, name)
+        results = [r.result for r in group if r.result is not None]
+        if not results:
+            continue
+        written += write_comparison_figures(results, out_dir, name)
+        for res in results:
+            extra = write_disturbance_figure(res, out_dir, name)
             if extra is not None:
                 written.append(extra)
     return written
@@ -211,6 +235,12 @@ def main_sim(args: argparse.Namespace) -> int:
         print(json.dumps(objs[0] if len(objs) == 1 else {"runs": objs}, indent=None))
     else:
         print(comparison_table(runs, with_paper=args.paper))
+        for r in runs:
+            for ev in r.events or []:
+                print(f"  event {ev['kind']:<14} at {ev['time_s']:6.2f} s -> {ev['state_entered'] or 'no reaction'}"
+                      f" after {ev['ticks_until_reaction']} ticks; standstill after "
+                      f"{ev['distance_until_standstill_m']} m; clearance {ev['min_obstacle_clearance_m']}"
+                      f"  [{r.controller}] {'; '.join(ev['reasons'])}")  # type: ignore[arg-type]
         if args.paper:
             print(
                 "\npaper = Table 3 of Gao et al. 2019 (simulation); docs/model.md explains the differences."

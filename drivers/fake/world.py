@@ -52,6 +52,7 @@ class SimWorld:
         load_torque_nm: tuple[float, float] = (0.0, 0.0),
         load_ripple_nm: tuple[float, float] = (0.0, 0.0),
         load_ripple_hz: float = 0.0,
+        rolling_resistance: float = 0.0,
         max_substep_s: float = 0.001,
         obstacles: Iterable[Obstacle] = (),
         robot_radius_m: float = 0.35,
@@ -71,6 +72,7 @@ class SimWorld:
                 load_torque_nm=load_torque_nm,
                 load_ripple_nm=load_ripple_nm,
                 load_ripple_hz=load_ripple_hz,
+                rolling_resistance=rolling_resistance,
                 max_substep_s=max_substep_s,
             )
         )

@@ -1,5 +1,5 @@
 """docs/configuration.md stays honest: it names every key of configs/sim.yaml and configs/robot.yaml and
-every settings field, its defaults and units match the code, and the validation it describes (the
+every settings field (backends, estimator, safety), its defaults and units match the code, and the validation it describes (the
 cross-checks, the CAN bus-load table) is what ``wmr check-config`` does.
 
 How the doc is read: it is split at its ``##`` headings; the section of a top-level key is the one
@@ -28,6 +28,7 @@ from control.estimator import EstimatorSettings
 from drivers import registry
 from drivers.settings import describe_settings
 from runtime.cli import main
+from runtime.safety import SafetyConfig
 
 ROOT = Path(__file__).resolve().parents[2]
 DOC_PATH = ROOT / "docs" / "configuration.md"
@@ -248,6 +249,18 @@ def test_every_estimator_setting_is_documented(doc: str) -> None:
         _check_default(rows[f.name][_DEFAULT], f.default, where)
     extra = set(rows) - {f.name for f in fields}
     assert not extra, f"estimator: documented keys EstimatorSettings does not have: {extra}"
+
+
+def test_every_safety_setting_is_documented(doc: str) -> None:
+    """The `safety` section is built from SafetyConfig (build_settings): one row per field, its default."""
+    rows = _table_rows(_top_section(doc, "safety"))
+    fields = [f for f in dataclasses.fields(SafetyConfig) if f.init]
+    for f in fields:
+        where = f"safety.{f.name}"
+        assert f.name in rows, f"{where}: no table row"
+        _check_default(rows[f.name][_DEFAULT], f.default, where)
+    extra = set(rows) - {f.name for f in fields}
+    assert not extra, f"safety: documented keys SafetyConfig does not have: {extra}"
 
 
 # --------------------------------------------------------------------------- (3), (4) check-config

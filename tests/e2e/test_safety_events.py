@@ -1,0 +1,98 @@
+"""Scripted events through the real loop (fakes, estimator, supervisor) in simulated time: each input
+reaches its safe state within its budget; latching, refused resets, recovery, bumpless restart."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import pytest
+
+from runtime.app import Runtime
+from runtime.clock import VirtualClock
+from runtime.events import Event, EventRunner
+from runtime.scenario import load_scenario
+from runtime.scenario_loop import loop_config
+from runtime.sdnotify import SdNotifier
+from runtime.sim_cli import run_one
+
+DT = 0.002
+
+
+def _events(name: str) -> list[dict[str, Any]]:
+    run = run_one(load_scenario(name), "eso-asmc")
+    assert run.events is not None
+    return run.events
+
+
+def test_touch_torque_off_same_tick_latched_then_recovers() -> None:
+    touch, reset, start = _events("event-touch")
+    assert touch["state_entered"] == "ESTOP" and touch["ticks_until_reaction"] == 0
+    assert touch["distance_until_standstill_m"] is not None  # it came to rest (coasting, torque off)
+    assert reset["answer"].startswith("accepted") and reset["state_entered"] == "STOP"
+    assert start["state_entered"] == "RUN"
+
+
+@pytest.mark.parametrize(
+    ("scenario", "state", "budget_s"),
+    [
+        ("event-silent-imu", "STOP", 0.1),  # imu_timeout_s
+        ("event-silent-position", "STOP", 1.0),  # position_timeout_s
+        ("event-heartbeat-loss", "FAULT", 0.05),  # drives_timeout_s
+        ("event-emcy", "FAULT", 0.0),
+    ],
+)
+def test_input_reaches_safe_state_within_budget(scenario: str, state: str, budget_s: float) -> None:
+    (ev,) = _events(scenario)
+    assert ev["state_entered"] == state
+    assert ev["ticks_until_reaction"] <= round(budget_s / DT) + 1  # its timeout + one tick
+
+
+def test_obstacle_standstill_before_contact() -> None:
+    (ev,) = _events("event-obstacle")
+    assert ev["state_entered"] in ("SLOW", "STOP")
+    assert ev["min_obstacle_clearance_m"] > 0.0
+    assert ev["distance_until_standstill_m"] is not None
+
+
+def test_garbage_is_counted_not_a_stop() -> None:
+    (ev,) = _events("event-garbage-position")
+    assert ev["state_entered"] is None  # malformed frames are skipped; the stream is still fresh
+
+
+def test_loop_stall_stops_the_robot() -> None:
+    (ev,) = _events("event-stall")
+    assert ev["state_entered"] == "STOP" and ev["ticks_until_reaction"] <= 1
+
+
+def _run(events: tuple[Event, ...], duration: float = 6.0) -> tuple[Runtime, EventRunner, list[tuple[float, float]]]:
+    scenario = dataclasses.replace(load_scenario("event-touch"), events=events)
+    cfg = loop_config(scenario, "eso-asmc")
+    clock = VirtualClock()
+    rt = Runtime(cfg, notifier=SdNotifier(None), clock=clock, sleep_until=clock.sleep_until)
+    runner = EventRunner(events, stall=clock.stall)
+    torques: list[tuple[float, float]] = []
+    rt.hooks.append(runner)
+    rt.hooks.append(lambda r, now: torques.append(r.world.torque if r.world is not None else (0.0, 0.0)))
+    rt.run(duration)
+    return rt, runner, torques
+
+
+def test_reset_refused_while_cause_persists_then_accepted() -> None:
+    rt, runner, _ = _run((Event("touch", 1.0, duration_s=3.0), Event("command", 2.5, command="reset"),
+                          Event("command", 4.5, command="reset")))
+    _, early, late = runner.outcomes
+    assert early.command_answer.startswith("refused") and "touch pressed" in early.command_answer
+    assert late.command_answer.startswith("accepted")
+    assert rt.safety is not None and rt.safety.supervisor.counters["touch"] == 1
+
+
+def test_restart_after_estop_is_bumpless() -> None:
+    rt, _, torques = _run((Event("touch", 1.0, duration_s=0.2), Event("command", 4.5, command="reset"),
+                           Event("command", 4.6, command="start")), duration=7.0)
+    resume = round(4.6 / DT) + 5  # index of the first ticks after the start (startup ticks shift it a little)
+    window = torques[resume - 20 : resume + 200]
+    steps = [max(abs(a[0] - b[0]), abs(a[1] - b[1])) for a, b in zip(window, window[1:], strict=False)]
+    assert max(abs(t) for pair in window for t in pair) < 10.0
+    assert max(steps) < 1.0, f"torque jump {max(steps):.2f} N m on re-engagement"
+    assert rt.safety is not None and rt.safety.output.state.value == "RUN"
