@@ -256,8 +256,7 @@ class Runtime:
         trajectory = cfg.trajectory
         safety = self.safety
         assert safety is not None
-        if cfg.loop.autostart:
-            self.commands.put("start", source="loop.autostart")
+        safety.autostart = cfg.loop.autostart
         stats = self.stats
         st_hist = [stats.stages[name] for name in STAGES]
         metrics = self.metrics

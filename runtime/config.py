@@ -205,7 +205,9 @@ def _parse_sim(sec: Section, model: RobotParams, base_dir: Path) -> SimConfig:
     vel = (init.get_float("v_mps", 0.0), init.get_float("w_radps", 0.0))
     init.finish()
     sec.finish()
-    return SimConfig(slip, params, (load[0], load[1]), (ripple[0], ripple[1]), ripple_hz, pose, vel, devices, crr)
+    return SimConfig(
+        slip, params, (load[0], load[1]), (ripple[0], ripple[1]), ripple_hz, pose, vel, devices, crr
+    )
 
 
 def _check_can_load(drivers: dict[str, DriverConfig], rate_hz: float) -> None:

@@ -69,12 +69,24 @@ class SafetyStage:
         )  # t, state, reasons, tick
         self._torque_was_enabled = True
         self._tick = 0
+        self.autostart = False  # keep asking for a start until the first RUN (set by the runtime)
+        self._next_autostart_s = 0.0
 
     # ------------------------------------------------------------------ start of tick
 
     def take_commands(self, now_s: float) -> None:
-        items, estop = self.box.take()
         sup = self.supervisor
+        if self.autostart:
+            if self.output.state in (SafetyState.RUN, SafetyState.SLOW):
+                self.autostart = False
+            elif (
+                self.output.awaiting_start
+                and not self.output.awaiting_reset
+                and now_s >= self._next_autostart_s
+            ):
+                self._next_autostart_s = now_s + 0.2  # until every stream has reported: a start is refused
+                sup.command_start()
+        items, estop = self.box.take()
         if estop:
             sup.command_estop()
         for c in items:

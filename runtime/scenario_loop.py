@@ -27,12 +27,20 @@ def loop_config(scenario: Scenario, kind: str) -> RuntimeConfig:
         trajectory=s.trajectory,
         trajectory_kind=getattr(s.trajectory, "name", "?"),
         controller=dataclasses.replace(scenario.controller, kind=kind),
-        loop=dataclasses.replace(base.loop, rate_hz=1.0 / s.dt_s, autostart=True,
-                                 realtime=RealtimeConfig(gc_freeze=False)),
+        loop=dataclasses.replace(
+            base.loop, rate_hz=1.0 / s.dt_s, autostart=True, realtime=RealtimeConfig(gc_freeze=False)
+        ),
         sim=dataclasses.replace(
-            base.sim, slip=s.slip, plant_params=s.plant_params, load_torque_nm=s.load_torque_nm,
-            load_ripple_nm=s.load_ripple_nm, load_ripple_hz=s.load_ripple_hz, initial_pose=s.initial_pose,
-            initial_velocity=s.initial_velocity, devices="fake", rolling_resistance=s.rolling_resistance,
+            base.sim,
+            slip=s.slip,
+            plant_params=s.plant_params,
+            load_torque_nm=s.load_torque_nm,
+            load_ripple_nm=s.load_ripple_nm,
+            load_ripple_hz=s.load_ripple_hz,
+            initial_pose=s.initial_pose,
+            initial_velocity=s.initial_velocity,
+            devices="fake",
+            rolling_resistance=s.rolling_resistance,
         ),
         safety=scenario.safety if scenario.safety is not None else base.safety,
     )

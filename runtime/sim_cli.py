@@ -50,7 +50,9 @@ class Run:
             "steps": self.steps,
             "invalid_steps": self.invalid_steps,
             "wall_s": round(self.wall_s, 4),
-            "realtime_factor": round(self.scenario.setup.duration_s / self.wall_s, 1) if self.wall_s > 0 else None,
+            "realtime_factor": round(self.scenario.setup.duration_s / self.wall_s, 1)
+            if self.wall_s > 0
+            else None,
         }
         if self.events is not None:
             out["mode"] = "loop"
@@ -68,14 +70,31 @@ def run_one(scenario: Scenario, kind: str) -> Run:
         if summary.metrics is None:
             raise ConfigError(s.source, "the run ended before it could be measured")
         state = str(summary.safety["state"]) if summary.safety is not None else None
-        return Run(s, kind, summary.metrics, summary.ticks, s.setup.dt_s, wall, summary.invalid_commands,
-                   events=[o.as_json() for o in outcomes], final_state=state)
+        return Run(
+            s,
+            kind,
+            summary.metrics,
+            summary.ticks,
+            s.setup.dt_s,
+            wall,
+            summary.invalid_commands,
+            events=[o.as_json() for o in outcomes],
+            final_state=state,
+        )
     controller = build_controller(s.controller, s.model)
     t0 = time.perf_counter()
     result = simulate(s.setup, controller)
     assert result.metrics is not None
-    return Run(s, result.controller, result.metrics, result.steps, result.dt_s, time.perf_counter() - t0,
-               result.invalid_steps, result)
+    return Run(
+        s,
+        result.controller,
+        result.metrics,
+        result.steps,
+        result.dt_s,
+        time.perf_counter() - t0,
+        result.invalid_steps,
+        result,
+    )
 
 
 def _progress(msg: str) -> None:
@@ -237,10 +256,12 @@ def main_sim(args: argparse.Namespace) -> int:
         print(comparison_table(runs, with_paper=args.paper))
         for r in runs:
             for ev in r.events or []:
-                print(f"  event {ev['kind']:<14} at {ev['time_s']:6.2f} s -> {ev['state_entered'] or 'no reaction'}"
-                      f" after {ev['ticks_until_reaction']} ticks; standstill after "
-                      f"{ev['distance_until_standstill_m']} m; clearance {ev['min_obstacle_clearance_m']}"
-                      f"  [{r.controller}] {'; '.join(ev['reasons'])}")  # type: ignore[arg-type]
+                print(
+                    f"  event {ev['kind']:<14} at {ev['time_s']:6.2f} s -> {ev['state_entered'] or 'no reaction'}"
+                    f" after {ev['ticks_until_reaction']} ticks; standstill after "
+                    f"{ev['distance_until_standstill_m']} m; clearance {ev['min_obstacle_clearance_m']}"
+                    f"  [{r.controller}] {'; '.join(ev['reasons'])}"
+                )  # type: ignore[arg-type]
         if args.paper:
             print(
                 "\npaper = Table 3 of Gao et al. 2019 (simulation); docs/model.md explains the differences."

@@ -347,3 +347,113 @@ def client_config(connect: tuple[str, ...], **kwargs: Any) -> zenoh.Config:
     import zenoh
 
     return zenoh.Config.from_json5(json.dumps(client_config_dict(connect, **kwargs)))
+
+
+def router_access_control(
+    robots: dict[str, str], operators: tuple[str, ...], viewers: tuple[str, ...]
+) -> dict[str, Any]:
+    """``access_control`` for a fleet's zenohd router: ``robots`` maps robot_id -> its certificate's CN.
+
+    Each robot may only publish, answer and show liveliness on its own keys; viewers may read every
+    robot; operators may read and command every robot. Default deny: anything else (another CN, a
+    robot commanding a robot, a viewer's command) is dropped by the router. docs/security.md.
+    """
+    read = ["wmr/*/telemetry/**", "wmr/*/status", "wmr/*/alive"]
+    rules: list[dict[str, Any]] = [
+        {
+            "id": "read-in",
+            "permission": "allow",
+            "flows": ["ingress"],
+            "messages": ["declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query"],
+            "key_exprs": read,
+        },
+        {
+            "id": "read-out",
+            "permission": "allow",
+            "flows": ["egress"],
+            "messages": ["put", "delete", "reply", "declare_queryable", "liveliness_token"],
+            "key_exprs": read,
+        },
+        {
+            "id": "command-in",
+            "permission": "allow",
+            "flows": ["ingress"],
+            "messages": ["query", "put"],
+            "key_exprs": ["wmr/*/cmd/**"],
+        },
+        {
+            "id": "command-out",
+            "permission": "allow",
+            "flows": ["egress"],
+            "messages": ["reply", "declare_queryable"],
+            "key_exprs": ["wmr/*/cmd/**"],
+        },
+        {
+            "id": "to-robots",  # what the router forwards to a robot: interest in its data, queries
+            "permission": "allow",
+            "flows": ["egress"],
+            "messages": ["declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query"],
+            "key_exprs": ["wmr/*/telemetry/**", "wmr/*/status", "wmr/*/alive", "wmr/*/cmd/**"],
+        },
+    ]
+    subjects: list[dict[str, Any]] = []
+    policies: list[dict[str, Any]] = []
+    for robot_id, cn in sorted(robots.items()):
+        base = f"wmr/{robot_id}"
+        rules.append(
+            {
+                "id": f"robot-{robot_id}",
+                "permission": "allow",
+                "flows": ["ingress"],
+                "messages": ["put", "delete", "declare_queryable", "reply", "liveliness_token"],
+                "key_exprs": [f"{base}/telemetry/**", f"{base}/status", f"{base}/alive", f"{base}/cmd/**"],
+            }
+        )
+        subjects.append({"id": f"robot-{robot_id}", "cert_common_names": [cn]})
+        policies.append(
+            {
+                "id": f"robot-{robot_id}",
+                "rules": [f"robot-{robot_id}", "to-robots"],
+                "subjects": [f"robot-{robot_id}"],
+            }
+        )
+    if operators:
+        subjects.append({"id": "operators", "cert_common_names": list(operators)})
+        policies.append(
+            {
+                "id": "operators",
+                "rules": ["read-in", "read-out", "command-in", "command-out"],
+                "subjects": ["operators"],
+            }
+        )
+    if viewers:
+        subjects.append({"id": "viewers", "cert_common_names": list(viewers)})
+        policies.append({"id": "viewers", "rules": ["read-in", "read-out"], "subjects": ["viewers"]})
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    }
+
+
+def router_config_dict(
+    listen: tuple[str, ...],
+    *,
+    tls_ca: str,
+    tls_cert: str,
+    tls_key: str,
+    robots: dict[str, str],
+    operators: tuple[str, ...],
+    viewers: tuple[str, ...],
+) -> dict[str, Any]:
+    """A fleet router's config (what docs/security.md shows for zenohd): mTLS and the fleet ACL."""
+    return {
+        "mode": "router",
+        "listen": {"endpoints": list(listen)},
+        "connect": {"endpoints": []},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+        "transport": {"link": {"tls": tls_block(tls_ca, tls_cert, tls_key, True)}},
+        "access_control": router_access_control(robots, operators, viewers),
+    }

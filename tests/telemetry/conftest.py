@@ -214,6 +214,8 @@ def pki(tmp_path_factory: pytest.TempPathFactory) -> Pki:
             "operator": ("op-alice", "DNS:op-alice"),
             "viewer": ("viewer-bob", "DNS:viewer-bob"),
             "stranger": ("mallory", "DNS:mallory"),
+            "router": ("router", "DNS:localhost,IP:127.0.0.1"),
+            "r2": ("r2", "DNS:r2"),
         },
     )
 

@@ -168,3 +168,81 @@ def test_a_certificate_not_in_the_lists_gets_nothing(robot: Robot, pki: Pki) -> 
         assert sub.session is not None
         assert not send_command(sub.session, "r1", "stop", timeout_s=0.5).accepted
     assert len(robot.box()) == before
+
+
+def test_fleet_router_enforces_the_fleet_acl(pki: Pki) -> None:
+    """zenohd's part in a fleet (docs/security.md), played by a router session in this process."""
+    import zenoh
+    from conftest import FakeLoop  # type: ignore[import-not-found]
+
+    from runtime.commands import CommandBox
+    from runtime.telemetry.config import TelemetryConfig, TlsConfig, router_config_dict
+    from runtime.telemetry.publisher import TelemetryNode
+
+    endpoint = f"tls/127.0.0.1:{free_port()}"
+    rcert, rkey = pki.cert("router")
+    router_cfg = router_config_dict(
+        (endpoint,), tls_ca=str(pki.ca), tls_cert=rcert, tls_key=rkey,
+        robots={"r1": "r1", "r2": "r2"}, operators=("op-alice",), viewers=("viewer-bob",),
+    )  # fmt: skip
+    router = zenoh.open(zenoh.Config.from_json5(json.dumps(router_cfg)))
+    nodes: list[tuple[TelemetryNode, FakeLoop]] = []
+    try:
+        for rid in ("r1", "r2"):
+            cert, key = pki.cert("robot" if rid == "r1" else rid)
+            cfg = TelemetryConfig(
+                enabled=True, mode="client", listen=(), connect=(endpoint,),
+                tls=TlsConfig(True, str(pki.ca), cert, key, True),
+            )  # fmt: skip
+            box = CommandBox()
+            node = TelemetryNode(cfg, rid, box, lambda: {})
+            loop = FakeLoop(box)
+            nodes.append((node, loop))
+            node.open()
+            loop.start()
+        (n1, l1), (n2, l2) = nodes
+        with FleetSubscriber((endpoint,), "all", **_tls(pki, "viewer")) as viewer:
+            got: list[Any] = []
+            assert wait_until(
+                lambda: (
+                    bool(got.extend(viewer.drain()))
+                    or {r.robot for r in got if r.kind == "alive"} == {"r1", "r2"}
+                ),
+                3.0,
+            ), "the viewer does not see both robots through the router"
+            for i in range(10):
+                n1.offer_state(_state("r1", i))
+                n2.offer_state(_state("r2", i))
+            assert wait_until(
+                lambda: bool(got.extend(viewer.drain())) or len([r for r in got if r.kind == "state"]) >= 20,
+                3.0,
+            )
+            # r1 cannot speak for r2: the router drops r1's put on r2's key
+            assert n1._session is not None
+            n1._session.put("wmr/r2/telemetry/state", json.dumps(_state("r1", 999)))
+            time.sleep(0.3)
+            got.extend(viewer.drain())
+            assert not [r for r in got if json.loads(r.payload or b"{}").get("tick") == 999]
+            assert viewer.session is not None
+            assert not send_command(viewer.session, "r1", "stop", timeout_s=0.5).accepted
+        op = open_client((endpoint,), **_tls(pki, "operator"), timeout_s=3.0)
+        try:
+            assert send_command(op, "r2", "reset", timeout_s=2.0).accepted
+        finally:
+            op.close()
+        assert [c.name for c in l1.seen] == [] and [c.name for c in l2.seen] == ["reset"]
+    finally:
+        for node, loop in nodes:
+            loop.stop()
+            node.close()
+        router.close()
+
+
+def _state(robot: str, tick: int) -> dict[str, Any]:
+    from runtime.telemetry.schema import state_sample
+
+    z = 0.0
+    return state_sample(
+        robot=robot, t_s=tick / 50, tick=tick, x=z, y=z, yaw=z, x_d=z, y_d=z, phi_d=z, v_d=z, w_d=z, x_e=z,
+        y_e=z, phi_e=z, v=z, w=z, v_c=z, w_c=z, tau_cmd_r=z, tau_cmd_l=z, tau_r=z, tau_l=z,
+    )  # fmt: skip
