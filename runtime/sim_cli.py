@@ -260,8 +260,8 @@ def main_sim(args: argparse.Namespace) -> int:
                     f"  event {ev['kind']:<14} at {ev['time_s']:6.2f} s -> {ev['state_entered'] or 'no reaction'}"
                     f" after {ev['ticks_until_reaction']} ticks; standstill after "
                     f"{ev['distance_until_standstill_m']} m; clearance {ev['min_obstacle_clearance_m']}"
-                    f"  [{r.controller}] {'; '.join(ev['reasons'])}"
-                )  # type: ignore[arg-type]
+                    f"  [{r.controller}] {'; '.join(str(x) for x in ev['reasons'])}"  # type: ignore[attr-defined]
+                )
         if args.paper:
             print(
                 "\npaper = Table 3 of Gao et al. 2019 (simulation); docs/model.md explains the differences."

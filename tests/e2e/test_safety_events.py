@@ -4,6 +4,7 @@ reaches its safe state within its budget; latching, refused resets, recovery, bu
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from typing import Any
 
 import pytest
@@ -108,6 +109,6 @@ def test_restart_after_estop_is_bumpless() -> None:
     assert all(t == (0.0, 0.0) for t in torques[round(1.2 / DT) : estop_end])  # torque off while latched
     # 20 ticks: StarGazer fixes (every 50 ticks) move the pose estimate, which is not a re-engagement effect.
     window = torques[estop_end - 1 : estop_end + 20]
-    steps = [max(abs(a[0] - b[0]), abs(a[1] - b[1])) for a, b in zip(window, window[1:], strict=False)]
+    steps = [max(abs(a[0] - b[0]), abs(a[1] - b[1])) for a, b in itertools.pairwise(window)]
     assert max(steps) < 1.0, f"torque jump {max(steps):.2f} N m on re-engagement"
     assert rt.safety is not None and rt.safety.output.state.value == "RUN"
