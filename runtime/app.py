@@ -94,7 +94,9 @@ class Runtime:
         self._est_n = 0
         self.invalid_commands = 0
         self.limited_ticks = 0
-        self.hooks: list[Callable[[Runtime, float], None]] = []  # fault injection in tests, events later
+        self.hooks: list[Callable[[Runtime, float], None]] = []  # start of tick: fault injection, scripted events
+        # End of every tick (publish stage): (tick, now_s, tau_r, tau_l, safety state). Recording, telemetry.
+        self.tick_observers: list[Callable[[int, float, float, float, str], None]] = []
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -282,6 +284,7 @@ class Runtime:
         end_s = start_s + duration_s if duration_s is not None else math.inf
         period_ns = sched.period_ns
         hooks = self.hooks
+        tick_observers = self.tick_observers
         use_imu_yaw = cfg.estimator.use_imu_yaw
         last_imu_yaw_t = -math.inf
         last_gyro_t = -math.inf
@@ -376,6 +379,10 @@ class Runtime:
                     ee = math.hypot(truth.x_p_m - x, truth.y_p_m - y)
                     self._est_err2 += ee * ee
                     self._est_n += 1
+            if tick_observers:
+                state = safety.output.state.value
+                for observe in tick_observers:
+                    observe(stats.ticks, now_s, tau_r, tau_l, state)
             if not ready_sent:
                 notifier.ready()
                 ready_sent = True
