@@ -10,16 +10,17 @@ What is measured, with real zenoh sessions on 127.0.0.1 (multicast scouting and 
    ``time.perf_counter_ns``, the garbage collector off as on the runtime's hot path. Three runs:
    no subscriber anywhere (zenoh has nowhere to send); a subscriber in a child process, connected
    over TCP loopback (the robot's real case: the viewer is elsewhere); a subscriber in this process.
-2. One-way latency in the third run: the sample carries ``time.monotonic_ns()`` taken right before
-   ``offer_state``; the subscriber's callback reads the same clock on reception (it shares this
-   process's GIL with the publishing thread, which is part of what is measured). Delivery is the
-   fraction of samples received, in the second and third runs.
+2. One-way latency in the second and third runs: the sample carries ``time.monotonic_ns()`` taken
+   right before ``offer_state``; the subscriber's callback reads the same clock on reception
+   (CLOCK_MONOTONIC is system-wide, so a child process can compare it too). In the third run the
+   callback shares this process's GIL with the publishing thread, which is part of what is measured.
+   Delivery is the fraction of samples received, in the same two runs.
 3. What telemetry adds to a tick (from the second run): ``state_sample`` + ``offer_state`` on a tick
    that offers a sample, and that cost spread over the ticks between samples at the default 50 Hz
    telemetry rate (every 10th tick at a 500 Hz loop, every 20th at 1 kHz).
 
 Targets: offer_state with the subscriber process p50 <= 100 us and p99 <= 400 us; one-way latency
-p99 <= 2 ms; delivery >= 99.9 % in both runs. Output (bench/common.py): a table on stdout, or with
+(subscriber process) p99 <= 2 ms; delivery >= 99.9 % in both runs. Output (bench/common.py): a table on stdout, or with
 ``--json`` one JSON object on stdout and the verdict on stderr. Exit 0 when every target is met, else 1.
 """
 
@@ -78,25 +79,24 @@ def _sample(tick: int, mono_ns: int) -> dict[str, Any]:
 
 
 _CHILD = """
-import sys, time, zenoh
+import json, sys, time, zenoh
 from runtime.telemetry.config import client_config
 s = zenoh.open(client_config((sys.argv[1],)))
-n = 0
-def on(_):
-    global n
-    n += 1
+arrivals = []
+def on(sample):  # CLOCK_MONOTONIC is system-wide: comparable with the publisher's
+    arrivals.append((time.monotonic_ns(), sample.payload.to_bytes()))
 sub = s.declare_subscriber("wmr/bench/telemetry/state", on)
 print("ready", flush=True)
 sys.stdin.read()
 time.sleep(0.5)
-print(n, flush=True)
 sub.undeclare()
 s.close()
+print(json.dumps([t - json.loads(b)["mono_ns"] for t, b in arrivals]), flush=True)
 """
 
 
 def _run(samples: int, rate_hz: float, subscriber: str) -> dict[str, Any]:
-    """subscriber: "none", "process" (a client in a child process) or "in-process" (latency measured)."""
+    """subscriber: "none", "process" (a client in a child process) or "in-process" (in this process)."""
     import zenoh
 
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
@@ -155,8 +155,9 @@ def _run(samples: int, rate_hz: float, subscriber: str) -> dict[str, Any]:
             received = len(arrivals)
             latencies = [t - json.loads(b)["mono_ns"] for t, b in arrivals]
         elif child is not None:
-            out_text, _ = child.communicate("", timeout=10.0)
-            received = int(out_text.split()[-1])
+            out_text, _ = child.communicate("", timeout=20.0)
+            latencies = json.loads(out_text.splitlines()[-1])
+            received = len(latencies)
             child = None
     finally:
         gc.enable()
@@ -181,7 +182,7 @@ def _run(samples: int, rate_hz: float, subscriber: str) -> dict[str, Any]:
     if subscriber != "none":
         out["received"] = received
         out["delivery"] = received / samples
-    if subscriber == "in-process":
+    if subscriber != "none":
         out["latency"] = timing_stats(latencies) if latencies else None
         out["latency_max_us"] = max(latencies) / 1e3 if latencies else None
     return out
@@ -209,7 +210,7 @@ def run_all(samples: int, rate_hz: float) -> dict[str, Any]:
     quiet = _run(samples, rate_hz, "none")
     remote = _run(samples, rate_hz, "process")
     local = _run(samples, rate_hz, "in-process")
-    o, lat = remote["offer_state"], local["latency"]
+    o, lat = remote["offer_state"], remote["latency"]
     met = (
         o["median_us"] <= TARGET_OFFER_P50_US
         and o["p99_us"] <= TARGET_OFFER_P99_US
@@ -247,7 +248,7 @@ def _print_report(res: dict[str, Any]) -> None:
             s = r["latency"]
             rows.append(
                 (
-                    "one-way latency",
+                    f"one-way latency ({tag})",
                     s["median_us"],
                     s["p90_us"],
                     s["p99_us"],
@@ -292,7 +293,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         _print_report(res)
     _q, remote, local = res["runs"]
-    o, lat = remote["offer_state"], local["latency"] or {"p99_us": float("nan")}
+    o, lat = remote["offer_state"], remote["latency"] or {"p99_us": float("nan")}
     return verdict(
         res["target_met"],
         f"offer_state p50 {o['median_us']:.1f} us (<= {TARGET_OFFER_P50_US:g}), p99 {o['p99_us']:.1f} us "

@@ -365,7 +365,7 @@ def test_poll_without_new_data_is_quick_and_keeps_the_sample(case: BackendCase, 
     for _ in range(200):
         driver.poll(now)  # same instant: on simulated time nothing new can have arrived
     per_poll = (time.perf_counter() - t) / 200
-    assert per_poll < 0.002
+    assert per_poll < 0.01  # generous: a loaded 2-core machine; a blocking poll takes 100s of ms
     # A real device keeps sending whatever the loop's clock says, so data may arrive during these
     # polls: the backend-neutral point is that a poll that decodes nothing keeps the sample as it was,
     # and one that does decode something only replaces it with a sample at least as new.

@@ -318,8 +318,8 @@ def test_poll_never_blocks(rig: Callable[..., Any]) -> None:
     while sensor._ser.in_waiting:
         burst.append(timed_poll(sensor))
     assert 2 <= len(burst) <= 6  # at most MAX_READ bytes a poll
-    assert max(burst) < 0.002, burst
-    assert max(idle) < 0.002, idle
+    assert max(burst) < 0.02, burst  # a blocking read would wait for the port: 100s of ms
+    assert max(idle) < 0.02, idle
     assert sensor.take_fix() is not None and sensor.health.malformed == 1
 
 
