@@ -87,6 +87,9 @@ class Runtime:
         self.drivers: DriverSet | None = None
         self.estimator = PoseEstimator(cfg.estimator)
         self.controller = build_controller(cfg.controller, cfg.model)
+        self.controller_config = cfg.controller
+        self._last_zeta = (0.0, 0.0)
+        self.trajectory = cfg.trajectory
         self.stop_reason = ""
         self._stop = False
         self.metrics = RunningMetrics()
@@ -94,7 +97,9 @@ class Runtime:
         self._est_n = 0
         self.invalid_commands = 0
         self.limited_ticks = 0
-        self.hooks: list[Callable[[Runtime, float], None]] = []  # start of tick: fault injection, scripted events
+        self.hooks: list[
+            Callable[[Runtime, float], None]
+        ] = []  # start of tick: fault injection, scripted events
         # End of every tick (publish stage): (tick, now_s, tau_r, tau_l, safety state). Recording, telemetry.
         self.tick_observers: list[Callable[[int, float, float, float, str], None]] = []
 
@@ -228,7 +233,8 @@ class Runtime:
                 cfg.model.wheel_radius_m,
                 cfg.model.half_track_m,
             )
-            self.safety.trajectory = cfg.trajectory
+            self.safety.trajectory = self.trajectory
+            self.safety.on_change = self._apply_change
             self.motion_start_s = start_s
             if cfg.loop.realtime.gc_freeze:
                 freeze_heap()
@@ -255,7 +261,6 @@ class Runtime:
         polled = ds.all()
         est = self.estimator
         ctl = self.controller
-        trajectory = cfg.trajectory
         safety = self.safety
         assert safety is not None
         safety.autostart = cfg.loop.autostart
@@ -307,6 +312,7 @@ class Runtime:
             for hook in hooks:
                 hook(self, now_s)
             safety.take_commands(now_s)
+            ctl = self.controller  # a gains change between ticks replaces it
 
             if world_fed_by_loop is not None:
                 # The simulated physics between ticks: timed apart, it is not a cost the robot pays.
@@ -323,6 +329,7 @@ class Runtime:
             if wheels is None:
                 raise DriverFault("wheel drives never reported")  # start-up waited for them: cannot happen
             v, w = body_rates(model, wheels.psi_r_dot, wheels.psi_l_dot)
+            self._last_zeta = (v, w)
             sample = imu.latest() if imu is not None else None
             gyro = None
             if sample is not None and sample.t_s > last_gyro_t:  # only a new sample restarts its hold
@@ -344,7 +351,7 @@ class Runtime:
             x, y, yaw = est.pose()
             t2 = clock()
             # reference: the trajectory at the path time tau, time-scaled by the supervisor's speed scale
-            ref, raw_ref = safety.reference(trajectory)
+            ref, raw_ref = safety.reference(self.trajectory)
             t3 = clock()
             # control
             cmd = ctl.update(Measurement(x, y, yaw, v, w), ref, dt)
@@ -429,6 +436,31 @@ class Runtime:
                     next_gc = now_s + gc_every
                     gc.collect(0)
         return now_s
+
+    def _apply_change(self, name: str, args: tuple[tuple[str, str], ...]) -> tuple[bool, list[str]]:
+        """An operator's trajectory or gains change, between ticks (validated like the config file)."""
+        from runtime.configtools import ConfigError
+        from runtime.live_changes import apply_gains, named_trajectory
+
+        safety = self.safety
+        assert safety is not None
+        try:
+            if name == "trajectory":
+                kind = dict(args).get("name", "")
+                self.trajectory = named_trajectory(kind)
+                safety.trajectory = self.trajectory
+                safety.scaler.reset(0.0, 0.0)
+                safety.reanchor(self.estimator.x, self.estimator.y, back_s=0.0, ahead_s=60.0)
+                return True, [f"trajectory {kind}"]
+            new_cfg = apply_gains(self.controller_config, args)
+        except ConfigError as exc:
+            return False, [str(exc)]
+        v, w = self._last_zeta
+        self.controller = build_controller(new_cfg, self.cfg.model)
+        self.controller.reset(v, w)
+        self.controller_config = new_cfg
+        safety.controller = self.controller
+        return True, ["gains " + " ".join(f"{k}={val}" for k, val in args)]
 
     def first_transition_since(self, t_s: float) -> tuple[float, str, tuple[str, ...], int] | None:
         """The first safety transition at or after runtime time t_s: (t, state, reasons, tick)."""

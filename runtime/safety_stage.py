@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 
 from control.estimator import PoseEstimator
 from control.simulation import TrackingController
@@ -70,6 +71,8 @@ class SafetyStage:
         self._torque_was_enabled = True
         self._tick = 0
         self.autostart = False  # keep asking for a start until the first RUN (set by the runtime)
+        # Live changes (trajectory, gains): the runtime applies them between ticks; returns (ok, reasons).
+        self.on_change: Callable[[str, tuple[tuple[str, str], ...]], tuple[bool, list[str]]] | None = None
         self._next_autostart_s = 0.0
 
     # ------------------------------------------------------------------ start of tick
@@ -100,6 +103,8 @@ class SafetyStage:
                 ok, reasons = sup.command_start()
             elif c.name == "reset":
                 ok, reasons = sup.request_reset()
+            elif c.name in ("trajectory", "gains") and self.on_change is not None:
+                ok, reasons = self.on_change(c.name, c.args)
             else:
                 ok, reasons = False, [f"command {c.name!r} is not handled by the safety stage"]
             self.box.answer(c.token, ok, "; ".join(reasons) if reasons else "accepted")
