@@ -52,6 +52,13 @@ safety:              # docs/safety.md: every threshold, and what the supervisor 
   slow_distance_m: 1.0
   stop_distance_m: 0.35
 
+telemetry:           # zenoh: `wmr telemetry` on this machine finds it with no flags (docs/telemetry.md)
+  enabled: true
+  mode: peer
+  listen: ["tcp/127.0.0.1:7447"]
+  multicast_scouting: false
+  rate_hz: 50
+
 systemd:
   watchdog: true
   status_interval_s: 1.0

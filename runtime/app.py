@@ -31,6 +31,7 @@ from runtime.config import RuntimeConfig
 
 if TYPE_CHECKING:
     from runtime.emulation import EmulatedDevices
+    from runtime.telemetry_stage import TelemetryStage
 from runtime.commands import CommandBox
 from runtime.controller_config import build_controller
 from runtime.log import Throttle, log
@@ -83,6 +84,7 @@ class Runtime:
         self.emulated: EmulatedDevices | None = None
         self.commands = CommandBox()
         self.safety: SafetyStage | None = None
+        self.telemetry: TelemetryStage | None = None
         self.motion_start_s = 0.0
         self.drivers: DriverSet | None = None
         self.estimator = PoseEstimator(cfg.estimator)
@@ -235,6 +237,13 @@ class Runtime:
             )
             self.safety.trajectory = self.trajectory
             self.safety.on_change = self._apply_change
+            if cfg.telemetry.enabled:
+                from runtime.telemetry_stage import TelemetryStage
+
+                safety_status = self.safety.status
+                self.telemetry = TelemetryStage(cfg, self.commands, self.stats, ds, safety_status)
+                self.telemetry.open()
+                self.safety.transition_listeners.append(self.telemetry.on_transition)
             self.motion_start_s = start_s
             if cfg.loop.realtime.gc_freeze:
                 freeze_heap()
@@ -247,6 +256,8 @@ class Runtime:
             # Whatever happened (a fault, a bug, a signal): torque off, drives disabled, devices closed.
             self.notifier.stopping()
             self._shutdown(now_s)
+            if self.telemetry is not None:
+                self.telemetry.close()
             if cfg.loop.realtime.gc_freeze:
                 restore_gc()
         return self._summary(rt_results)
@@ -290,6 +301,7 @@ class Runtime:
         period_ns = sched.period_ns
         hooks = self.hooks
         tick_observers = self.tick_observers
+        telemetry = self.telemetry
         use_imu_yaw = cfg.estimator.use_imu_yaw
         last_imu_yaw_t = -math.inf
         last_gyro_t = -math.inf
@@ -386,6 +398,21 @@ class Runtime:
                     ee = math.hypot(truth.x_p_m - x, truth.y_p_m - y)
                     self._est_err2 += ee * ee
                     self._est_n += 1
+            if telemetry is not None:
+                telemetry.tick(
+                    stats.ticks,
+                    now_s,
+                    (x, y, yaw),
+                    ref,
+                    ctl,
+                    v,
+                    w,
+                    (cmd.right_nm, cmd.left_nm),
+                    (tau_r, tau_l),
+                    safety.output,
+                )
+                if telemetry.link_lost():
+                    self.commands.put("stop", source="operator link lost")
             if tick_observers:
                 state = safety.output.state.value
                 for observe in tick_observers:

@@ -6,7 +6,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from runtime import decode_cli, run_cli, sim_cli
+from runtime import decode_cli, run_cli, sim_cli, telemetry_cli
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -20,6 +20,7 @@ def build_parser() -> argparse.ArgumentParser:
     run_cli.add_parsers(sub)
     sim_cli.add_parser(sub)
     decode_cli.add_parser(sub)
+    telemetry_cli.add_parsers(sub)
     return parser
 
 

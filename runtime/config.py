@@ -26,9 +26,11 @@ from runtime.profiles_config import parse_slip, parse_trajectory
 from runtime.realtime import RealtimeConfig
 from runtime.safety import SafetyConfig
 from runtime.settings_builder import build_settings
+from runtime.telemetry.config import TelemetryConfig, parse_telemetry
 
 DRIVER_KINDS = ("drives", "position", "imu", "ranges", "obstacle", "touch")
 TOP_LEVEL_KEYS = (
+    "telemetry",
     "robot_id",
     "robot",
     "loop",
@@ -104,6 +106,7 @@ class RuntimeConfig:
     safety: SafetyConfig
     systemd: SystemdConfig
     source: str
+    telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
 
     def summary(self) -> dict[str, object]:
         return {
@@ -263,6 +266,7 @@ def parse_config(data: Any, path: Path) -> RuntimeConfig:
         max_overrun_streak=sd.get_int("max_overrun_streak", 50, min=1),
     )
     sd.finish()
+    telemetry = parse_telemetry(top.section("telemetry"), loop_rate_hz=loop.rate_hz, base_dir=path.parent)
     top.finish()
     if not math.isfinite(loop.period_s):
         raise ConfigError("loop.rate_hz", "expected a finite rate")
@@ -279,4 +283,5 @@ def parse_config(data: Any, path: Path) -> RuntimeConfig:
         safety,
         systemd,
         str(path),
+        telemetry,
     )

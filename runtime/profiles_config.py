@@ -16,7 +16,10 @@ P = TypeVar("P")
 
 
 def _parse_profile(
-    sec: Section, base_dir: Path, kind: str, make: Callable[[str, Mapping[str, float]], P],
+    sec: Section,
+    base_dir: Path,
+    kind: str,
+    make: Callable[[str, Mapping[str, float]], P],
     parse_csv: Callable[..., P],
 ) -> P:
     if kind == "csv":

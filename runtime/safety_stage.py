@@ -26,6 +26,7 @@ from runtime.safety import (
     SafetyState,
     SafetySupervisor,
     SpeedScaler,
+    Transition,
 )
 
 _INF = math.inf
@@ -72,6 +73,7 @@ class SafetyStage:
         self._tick = 0
         self.autostart = False  # keep asking for a start until the first RUN (set by the runtime)
         # Live changes (trajectory, gains): the runtime applies them between ticks; returns (ok, reasons).
+        self.transition_listeners: list[Callable[[Transition], None]] = []  # telemetry events
         self.on_change: Callable[[str, tuple[tuple[str, str], ...]], tuple[bool, list[str]]] | None = None
         self._next_autostart_s = 0.0
 
@@ -179,6 +181,8 @@ class SafetyStage:
         self._drive_enable(out, v, w, est)
         for tr in sup.take_transitions():
             self.log.append((tr.t_s, tr.to_state.value, tr.reasons, self._tick))
+            for listener in self.transition_listeners:
+                listener(tr)
             log(
                 "warn" if tr.to_state in (SafetyState.ESTOP, SafetyState.FAULT) else "info",
                 "safety",

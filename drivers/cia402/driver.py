@@ -37,6 +37,7 @@ from typing import Any
 
 import can
 
+from drivers import transport
 from drivers.cia402 import protocol as p
 from drivers.cia402.protocol import PowerState as PS
 from drivers.errors import DriverError, DriverFault, DriverOpenError, DriverTimeout
@@ -183,8 +184,8 @@ class Cia402Drives:
         if s.interface == "socketcan":  # kernel filters; elsewhere python-can would filter in
             kwargs["can_filters"] = self._filters()  # software and recv(0) would stop the drain early
         try:
-            self._bus = can.Bus(
-                interface=s.interface, channel=s.channel, receive_own_messages=False, **kwargs
+            self._bus = transport.open_can_bus(
+                s.interface, s.channel, owner=self.name, receive_own_messages=False, **kwargs
             )
         except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
             raise DriverOpenError(f"{self.name}: cannot open CAN {s.interface}:{s.channel}: {exc}") from exc

@@ -32,6 +32,7 @@ from typing import ClassVar
 
 import can
 
+from drivers import transport
 from drivers.errors import DriverConfigError, DriverError, DriverOpenError
 from drivers.fake.ranges import DEFAULT_RING
 from drivers.interfaces import DriverHealth, ObstacleState, RangeReading, RangeSensorGeometry, TouchState
@@ -293,8 +294,8 @@ def _open_bus(settings: SensorBoardSettings, decoder: BoardDecoder) -> can.BusAB
     interfaces (socketcan, kvaser, vector) say their filters are applied below Python.
     """
     try:
-        bus = can.Bus(
-            interface=settings.interface, channel=settings.channel, can_filters=can_filters(decoder.db)
+        bus = transport.open_can_bus(
+            settings.interface, settings.channel, owner="sensorboard", can_filters=can_filters(decoder.db)
         )
         if not getattr(bus, "_is_filtered", False):
             bus.set_filters(None)

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import serial
 
+from drivers import transport
 from drivers.errors import DriverError, DriverFault, DriverOpenError, DriverTimeout
 from drivers.interfaces import DriverHealth, PositionFix
 from drivers.settings import check_settings, setting
@@ -50,6 +51,7 @@ from drivers.stargazer.protocol import (
     to_fix,
     write_param,
 )
+from drivers.transport import SerialLike
 
 log = logging.getLogger(__name__)
 
@@ -130,7 +132,7 @@ class StarGazerSensor:
         self.health = DriverHealth()
         self.version = ""  # the sensor's Version answer ("" if it gave none)
         self.last_map_id: int | None = None  # the last ~*MAPID| seen
-        self._ser: serial.Serial | None = None
+        self._ser: SerialLike | None = None
         self._decoder = StarGazerDecoder()
         self._active = False
         self._fix: PositionFix | None = None
@@ -170,8 +172,8 @@ class StarGazerSensor:
             return
         cfg = self.settings
         try:
-            self._ser = serial.Serial(
-                port=cfg.port, baudrate=cfg.baudrate, bytesize=serial.EIGHTBITS,
+            self._ser = transport.open_serial(
+                cfg.port, cfg.baudrate, owner=self.name, bytesize=serial.EIGHTBITS,
                 parity=serial.PARITY_NONE, stopbits=serial.STOPBITS_ONE, timeout=0,
                 write_timeout=0.5, xonxoff=False, rtscts=False, dsrdtr=False,
             )  # fmt: skip

@@ -25,6 +25,7 @@ from typing import Any
 
 import serial
 
+from drivers import transport
 from drivers.errors import DriverError, DriverOpenError, DriverTimeout
 from drivers.interfaces import DriverHealth, ImuSample
 from drivers.settings import SettingError, check_settings, setting
@@ -349,8 +350,8 @@ class WitMotionImu:
     def _open_port(self) -> Any:
         cfg = self.settings
         try:
-            return serial.Serial(
-                port=cfg.port, baudrate=cfg.baudrate, timeout=0, write_timeout=1.0, exclusive=True
+            return transport.open_serial(
+                cfg.port, cfg.baudrate, owner=self.name, timeout=0, write_timeout=1.0, exclusive=True
             )
         except (*_SERIAL_ERRORS, ValueError) as exc:
             raise DriverOpenError(f"{self.name}: cannot open {cfg.port}: {exc}") from exc

@@ -22,6 +22,8 @@ if TYPE_CHECKING:
 
 DEFAULT_LISTEN = ("tcp/127.0.0.1:7447",)
 DEFAULT_LISTEN_TLS = ("tls/127.0.0.1:7447",)
+DROP_WAIT_US = 100  # the longest a state put waits for a full zenoh queue before dropping the sample
+DROP_WAIT_FRAGMENTS_US = 1000
 PROTOCOLS = ("tcp", "tls", "udp", "quic", "ws", "unixsock-stream")
 _ENDPOINT = re.compile(r"(?P<proto>[a-z-]+)/(?P<addr>[^\s#?]+)(?:[?#].*)?")
 # A certificate common name as it appears in a subject: printable, no control characters.
@@ -304,11 +306,14 @@ def zenoh_config_dict(cfg: TelemetryConfig, robot_id: str) -> dict[str, Any]:
             exit_on_failure=False,
             retry={"period_init_ms": 500, "period_max_ms": 4000, "period_increase_factor": 2},
         )
+    # DROP waits this long for room in a full queue before it drops (zenoh's default: 1 ms): the loop
+    # must not wait, so keep it short. Events (BLOCK) are not concerned.
+    drop = {"wait_before_drop": DROP_WAIT_US, "max_wait_before_drop_fragments": DROP_WAIT_FRAGMENTS_US}
+    link: dict[str, Any] = {"tx": {"queue": {"congestion_control": {"drop": drop}}}}
     if cfg.tls.enabled:
         t = cfg.tls
-        out["transport"] = {
-            "link": {"tls": tls_block(t.ca_file, t.cert_file, t.key_file, t.require_client_auth)}
-        }
+        link["tls"] = tls_block(t.ca_file, t.cert_file, t.key_file, t.require_client_auth)
+    out["transport"] = {"link": link}
     if cfg.access_control.enabled:
         a = cfg.access_control
         out["access_control"] = access_control_rules(robot_id, a.operators, a.viewers)

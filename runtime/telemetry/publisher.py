@@ -6,8 +6,9 @@ Keys (``<id>`` is robot_id):
   express. ``offer_state(sample)`` serialises and puts in the caller's thread and never blocks: when
   zenoh's queue is full the sample is dropped by zenoh. What we can count (a put that raised) is in
   ``drops``; zenoh 1.x does not report its own DROP discards to the application (no per-publisher
-  counter in the Python API, and the transport statistics need a zenoh built with its ``stats``
-  feature), so a subscriber sees loss as gaps in ``tick``.
+  counter in the Python API, and the admin space's ``_stats`` come back empty in the 1.10 wheel:
+  a compile-time zenoh feature), so a subscriber sees loss as gaps in ``tick``. DROP waits at most
+  ``DROP_WAIT_US`` (100 us, set by ``zenoh_config``) for room in a full queue before dropping.
 - ``wmr/<id>/telemetry/events``: RELIABLE + BLOCK, every event delivered; published by a small
   background thread fed by a bounded queue, so ``offer_event`` never blocks either. An overflow of
   that queue is counted (``events_dropped``) and logged (``event_queue_overflow``, once a second).
@@ -32,6 +33,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import math
 import os
 import queue
 import re
@@ -60,11 +62,13 @@ if TYPE_CHECKING:
 EVENT_QUEUE_CAPACITY = 256
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
 _GAIN_KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_.]{0,63}")
+_GAIN_VALUE = re.compile(r"[A-Za-z0-9_.+-]{1,64}")
 _EVENT = re.compile(r"[a-z][a-z0-9_]*")
 _LEVELS = ("debug", "info", "warn", "error")
 _STOP = object()
 
 _open_nodes: weakref.WeakSet[TelemetryNode] = weakref.WeakSet()
+_forked_leftovers: list[object] = []  # a forked child's inherited zenoh objects, never dropped
 
 
 def _after_fork_in_child() -> None:
@@ -84,7 +88,8 @@ def parse_command(key: str, payload: str) -> tuple[str, tuple[tuple[str, str], .
 
     The key is ``wmr/<id>/cmd/<name>`` (``<id>`` may be a wildcard: fleet-wide commands); the payload
     is empty, the trajectory name (``trajectory``) or ``KEY=VALUE`` pairs separated by spaces or
-    commas (``gains``).
+    commas (``gains``). This is the syntax only: the loop checks names, keys and values against the
+    configuration's rules (runtime/live_changes.py) and answers with its reason.
     """
     parts = key.split("/")
     if len(parts) != 4 or parts[0] != "wmr" or parts[2] != "cmd":
@@ -104,13 +109,13 @@ def parse_command(key: str, payload: str) -> tuple[str, tuple[tuple[str, str], .
         args: list[tuple[str, str]] = []
         for item in items:
             k, sep, v = item.partition("=")
-            if not sep or not _GAIN_KEY.fullmatch(k):
-                return f"gains: expected KEY=VALUE, got {item!r}"
+            if not sep or not _GAIN_KEY.fullmatch(k) or not _GAIN_VALUE.fullmatch(v):
+                return f"gains: expected KEY=VALUE (a number or a word such as tanh), got {item!r}"
             try:
                 f = float(v)
             except ValueError:
-                return f"gains: {k} must be a number, got {v!r}"
-            if f != f or f in (float("inf"), float("-inf")):
+                f = 0.0  # a word (switching=tanh): the loop checks it like the config does
+            if not math.isfinite(f):
                 return f"gains: {k} must be finite, got {v!r}"
             args.append((k, v))
         return name, tuple(args)
@@ -205,6 +210,7 @@ class TelemetryNode:
         except zenoh.ZError as exc:
             self.close()
             raise TelemetryError(f"telemetry: declaring {self.robot_id}'s keys failed: {exc}") from None
+        self._events = queue.Queue(EVENT_QUEUE_CAPACITY)  # fresh: a reopen must not inherit a stop mark
         self._event_thread = threading.Thread(
             target=self._event_worker, name="wmr-telemetry-events", daemon=True
         )
@@ -257,7 +263,9 @@ class TelemetryNode:
         )
 
     def _forked(self) -> None:
-        # In a forked child: zenoh's threads are not there; forget the session without touching it.
+        # In a forked child zenoh's threads are not there: forget the session without touching it, and
+        # keep the zenoh objects referenced for good (dropping one runs its undeclare, which could hang).
+        _forked_leftovers.append((self._session, self._state_pub, self._event_pub, self._decls))
         self._session = None
         self._state_pub = self._event_pub = None
         self._decls = []

@@ -9,7 +9,7 @@ from typing import Any
 
 import jsonschema
 import pytest
-from conftest import free_port  # type: ignore[import-not-found]
+from conftest import free_port
 
 from runtime.commands import Command
 from runtime.telemetry.schema import COMMAND_REPLY_SCHEMA, TELEMETRY_SCHEMA
@@ -51,8 +51,8 @@ def test_unknown_or_malformed_command_refused_with_a_reason_and_logged(
     s = client(endpoint)
     out = send_command(s, "r1", "fly")
     assert not out.accepted and "unknown command 'fly'" in out.reason
-    bad = send_command(s, "r1", "gains", "mu_v=fast")
-    assert not bad.accepted and "must be a number" in bad.reason
+    bad = send_command(s, "r1", "gains", "mu_v=inf")
+    assert not bad.accepted and "must be finite" in bad.reason
     assert loop.seen == [], "a refused command must never reach the box"
     err = capsys.readouterr().err
     assert "level=warn event=command_refused robot=r1 command=fly" in err
@@ -114,7 +114,7 @@ def test_link_lost_only_with_link_loss_stop(
     make_node: Callable[..., Any], client: Callable[..., Any]
 ) -> None:
     import zenoh
-    from conftest import wait_until  # type: ignore[import-not-found]
+    from conftest import wait_until
 
     from runtime.telemetry.config import client_config
 
@@ -134,3 +134,28 @@ def test_link_lost_only_with_link_loss_stop(
     assert other is not None
     other.close()
     assert not plain.link_lost(), "without link_loss_stop losing operators is never reported"
+
+
+def test_full_box_refuses_at_once(make_node: Callable[..., Any], client: Callable[..., Any]) -> None:
+    node, loop, endpoint = make_node("r1", command_timeout_s=0.1)
+    loop.stop()
+    node.box.capacity = 1
+    s = client(endpoint)
+    assert "no answer from the loop" in send_command(s, "r1", "stop").reason  # queued, unanswered
+    t0 = time.monotonic()
+    full = send_command(s, "r1", "start")
+    assert not full.accepted and "command box full" in full.reason
+    assert time.monotonic() - t0 < 0.5
+    assert node.box.refused == 1
+
+
+def test_a_taken_port_is_a_telemetry_error(make_node: Callable[..., Any]) -> None:
+    from runtime.commands import CommandBox
+    from runtime.telemetry.config import TelemetryConfig
+    from runtime.telemetry.publisher import TelemetryError, TelemetryNode
+
+    _n, _l, endpoint = make_node("r1")
+    other = TelemetryNode(TelemetryConfig(enabled=True, listen=(endpoint,)), "r2", CommandBox(), dict)
+    with pytest.raises(TelemetryError, match="cannot open the zenoh session"):
+        other.open()
+    assert not other.is_open

@@ -56,7 +56,7 @@ def test_robot_config_in_security_md_is_what_the_code_builds() -> None:
     )
     expected = json.dumps(zenoh_config_dict(cfg, "r1"))
     robot = next(b for b in blocks(SECURITY, "json5") if 'mode: "peer"' in b)
-    for key in KEYS:
+    for key in (*KEYS, "transport/link/tx/queue/congestion_control/drop"):
         assert zenoh_json(robot, key) == zenoh_json(expected, key), key  # both as zenoh reads them
 
 

@@ -9,7 +9,7 @@ from collections.abc import Callable
 from typing import Any
 
 import jsonschema
-from conftest import wait_until  # type: ignore[import-not-found]
+from conftest import wait_until
 
 from runtime.telemetry.publisher import TelemetryNode
 from runtime.telemetry.schema import STATE_SCHEMA, STATUS_SCHEMA, TELEMETRY_SCHEMA, state_sample
@@ -154,3 +154,34 @@ def test_closed_node_offers_nothing_and_never_raises(make_node: Callable[..., An
     assert node.offer_state(tick_sample("r1", 0, 50.0)) is False
     assert node.offer_event("late") is False
     node.close()  # idempotent
+
+
+_FORK_SCRIPT = """
+import os, sys
+from runtime.commands import CommandBox
+from runtime.telemetry.config import TelemetryConfig
+from runtime.telemetry.publisher import TelemetryNode
+node = TelemetryNode(TelemetryConfig(enabled=True, listen=(sys.argv[1],)), "r1", CommandBox(), dict).open()
+pid = os.fork()
+if pid == 0:
+    print("child", node.is_open, node.offer_state({"a": 1}), flush=True)
+    node.close()
+    sys.exit(0)
+_, status = os.waitpid(pid, 0)
+print("parent", node.is_open, node.offer_state({"a": 1}), os.waitstatus_to_exitcode(status), flush=True)
+node.close()
+"""
+
+
+def test_a_forked_child_sees_the_node_closed_and_exits_cleanly() -> None:
+    import subprocess
+    import sys
+
+    from conftest import ROOT, free_port
+
+    r = subprocess.run(
+        [sys.executable, "-c", _FORK_SCRIPT, f"tcp/127.0.0.1:{free_port()}"],
+        capture_output=True, text=True, timeout=30, cwd=ROOT,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.splitlines() == ["child False False", "parent True True 0"], r.stdout + r.stderr

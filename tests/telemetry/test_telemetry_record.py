@@ -12,7 +12,7 @@ from typing import Any
 import jsonschema
 import pytest
 from mcap.reader import make_reader
-from test_telemetry_pubsub import tick_sample  # type: ignore[import-not-found]
+from test_telemetry_pubsub import tick_sample
 
 from runtime.telemetry.publisher import TelemetryNode
 from runtime.telemetry.schema import EVENT_SCHEMA, STATE_SCHEMA, STATUS_SCHEMA
@@ -79,6 +79,7 @@ def test_record_then_plot(feeding: str, tmp_path: Path, capsys: pytest.CaptureFi
         assert topics.get(f"wmr/{robot}/telemetry/state", 0) >= 40
         assert topics.get(f"wmr/{robot}/telemetry/events", 0) >= 1
         assert topics.get(f"wmr/{robot}/status", 0) == 1
+    pytest.importorskip("matplotlib", reason="--plot needs the plot extra (matplotlib)")
     png = tmp_path / "run.png"
     assert cli(["telemetry", "--plot", str(out), "--out", str(png)]) == 0
     assert png.stat().st_size > 10_000 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -106,6 +106,8 @@ def test_state_sample_is_cheap() -> None:
         ("wmr/*/cmd/estop", "", ("estop", ())),
         ("wmr/r1/cmd/trajectory", "figure8", ("trajectory", (("name", "figure8"),))),
         ("wmr/r1/cmd/gains", "mu_v=1.5, k1=2", ("gains", (("mu_v", "1.5"), ("k1", "2")))),
+        ("wmr/r1/cmd/gains", "switching=tanh", ("gains", (("switching", "tanh"),))),
+        ("wmr/r1/cmd/trajectory", "figure-eight", ("trajectory", (("name", "figure-eight"),))),
     ],
 )
 def test_commands_parsed(key: str, payload: str, expected: object) -> None:
@@ -123,7 +125,8 @@ def test_commands_parsed(key: str, payload: str, expected: object) -> None:
         ("wmr/r1/cmd/trajectory", "../etc", "needs a name"),
         ("wmr/r1/cmd/gains", "", "KEY=VALUE"),
         ("wmr/r1/cmd/gains", "mu_v", "expected KEY=VALUE"),
-        ("wmr/r1/cmd/gains", "mu_v=fast", "must be a number"),
+        ("wmr/r1/cmd/gains", "mu_v=1;reboot", "expected KEY=VALUE"),
+        ("wmr/r1/cmd/gains", "mu_v=", "expected KEY=VALUE"),
         ("wmr/r1/cmd/gains", "mu_v=nan", "must be finite"),
     ],
 )

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import ROOT, Pki, free_port, wait_until  # type: ignore[import-not-found]
+from conftest import ROOT, Pki, free_port, wait_until
 
 from runtime.telemetry.subscriber import FleetSubscriber, TelemetryClientError, open_client, send_command
 from runtime.telemetry_cli import main as cli
@@ -173,7 +173,7 @@ def test_a_certificate_not_in_the_lists_gets_nothing(robot: Robot, pki: Pki) -> 
 def test_fleet_router_enforces_the_fleet_acl(pki: Pki) -> None:
     """zenohd's part in a fleet (docs/security.md), played by a router session in this process."""
     import zenoh
-    from conftest import FakeLoop  # type: ignore[import-not-found]
+    from conftest import FakeLoop
 
     from runtime.commands import CommandBox
     from runtime.telemetry.config import TelemetryConfig, TlsConfig, router_config_dict
