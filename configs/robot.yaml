@@ -66,6 +66,24 @@ safety:
   torque_limit_nm: 20.0
   wheel_speed_limit_radps: 30.0
 
+telemetry:           # docs/security.md: making the CA and the certificates
+  enabled: true
+  mode: peer
+  listen: ["tls/0.0.0.0:7447"]   # pin to the operator network's interface address on the robot
+  multicast_scouting: false
+  rate_hz: 50
+  link_loss_stop: false          # the e-stop never depends on the network
+  tls:
+    enabled: true
+    ca_file: tls/ca.crt          # relative to this file: /etc/wmr/tls/
+    cert_file: tls/robot.crt
+    key_file: tls/robot.key
+    require_client_auth: true
+  access_control:
+    enabled: true
+    operators: ["operator-alice"]
+    viewers: ["dashboard"]
+
 systemd:
   watchdog: true
   status_interval_s: 1.0

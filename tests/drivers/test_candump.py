@@ -25,16 +25,30 @@ def test_golden_lines() -> None:
 
 
 def test_errors_name_the_line() -> None:
-    items = list(parse_log(["(1.0) can0 123#00", "garbage", "(x) can0 123#00", "(1.0) can0 12#00",
-                            "(1.0) can0 123#0", "(1.0) can0 123#" + "00" * 9]))
+    items = list(
+        parse_log(
+            [
+                "(1.0) can0 123#00",
+                "garbage",
+                "(x) can0 123#00",
+                "(1.0) can0 12#00",
+                "(1.0) can0 123#0",
+                "(1.0) can0 123#" + "00" * 9,
+            ]
+        )
+    )
     assert isinstance(items[0], LoggedFrame)
     errors = [i for i in items if isinstance(i, ParseError)]
     assert [e.line_no for e in errors] == [2, 3, 4, 5, 6]
 
 
 def test_round_trip() -> None:
-    for line in ("(1436509052.249713) can0 123#DEADBEEF", "(1.500000) can1 1F334455#11", "(2.000000) can0 080#",
-                 "(4.000000) can0 20000040#0000000000000000"):
+    for line in (
+        "(1436509052.249713) can0 123#DEADBEEF",
+        "(1.500000) can1 1F334455#11",
+        "(2.000000) can0 080#",
+        "(4.000000) can0 20000040#0000000000000000",
+    ):
         f = parse_line(line)
         assert isinstance(f, LoggedFrame)
         assert parse_line(format_line(f)) == f

@@ -424,7 +424,9 @@ def test_poll_reads_at_most_max_frames_per_tick_and_never_blocks(
     t = time.perf_counter()
     for k in range(200):
         touch.poll(2.0 + k * 0.001)  # an empty bus: recv(timeout=0) returns at once
-    assert (time.perf_counter() - t) / 200 < 0.01  # generous for a loaded machine; blocking would be far slower
+    assert (
+        time.perf_counter() - t
+    ) / 200 < 0.01  # generous for a loaded machine; blocking would be far slower
 
 
 def test_lifecycle(channel: str, board: can.BusABC) -> None:

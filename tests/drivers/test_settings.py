@@ -118,7 +118,9 @@ def test_every_backend_settings_have_valid_defaults(kind: str, backend: str) -> 
 
 
 def test_registry_unknown_backend_lists_the_known_ones() -> None:
-    with pytest.raises(DriverConfigError, match=r"unknown imu backend 'xsens'; known imu backends: fake, witmotion"):
+    with pytest.raises(
+        DriverConfigError, match=r"unknown imu backend 'xsens'; known imu backends: fake, witmotion"
+    ):
         registry.settings_type("imu", "xsens")
     with pytest.raises(
         DriverConfigError, match="known kinds: drives, position, imu, ranges, obstacle, touch"

@@ -34,25 +34,38 @@ def test_run_telemetry_and_commands(tmp_path: Path) -> None:
     sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     sock.bind(str(notify))
     sock.settimeout(20.0)
-    proc = subprocess.Popen([*WMR, "run", "--config", str(path), "--no-status"], env={**os.environ,
-                            "NOTIFY_SOCKET": str(notify)}, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [*WMR, "run", "--config", str(path), "--no-status"],
+        env={**os.environ, "NOTIFY_SOCKET": str(notify)},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         while sock.recv(4096) != b"READY=1":
             pass
-        sub = subprocess.run([*WMR, "telemetry", *endpoint, "--robot", "e2e", "--json", "--duration", "2"],
-                             capture_output=True, text=True, timeout=30)
+        sub = subprocess.run(
+            [*WMR, "telemetry", *endpoint, "--robot", "e2e", "--json", "--duration", "2"],
+            capture_output=True,
+            text=True,
+            timeout=30,
+        )
         assert sub.returncode == 0, sub.stderr
         samples = [json.loads(line) for line in sub.stdout.splitlines() if line.strip()]
         states = [s for s in samples if s.get("schema", "").startswith("wmr.telemetry.state")]
         assert len(states) >= 50  # 50 Hz for 2 s, with slack for start-up
         assert all(s["robot"] == "e2e" for s in states)
-        stop = subprocess.run([*WMR, "cmd", "e2e", "stop", *endpoint], capture_output=True, text=True, timeout=30)
+        stop = subprocess.run(
+            [*WMR, "cmd", "e2e", "stop", *endpoint], capture_output=True, text=True, timeout=30
+        )
         assert stop.returncode == 0, stop.stdout + stop.stderr
-        bad = subprocess.run([*WMR, "cmd", "e2e", "gains", "k1=-1", *endpoint], capture_output=True, text=True,
-                             timeout=30)
+        bad = subprocess.run(
+            [*WMR, "cmd", "e2e", "gains", "k1=-1", *endpoint], capture_output=True, text=True, timeout=30
+        )
         assert bad.returncode == 1 and "k1" in bad.stdout + bad.stderr
-        start = subprocess.run([*WMR, "cmd", "e2e", "start", *endpoint], capture_output=True, text=True,
-                               timeout=30)
+        start = subprocess.run(
+            [*WMR, "cmd", "e2e", "start", *endpoint], capture_output=True, text=True, timeout=30
+        )
         assert start.returncode in (0, 1)  # refused while still ramping down is a valid answer; it answered
         assert "accepted" in start.stdout + start.stderr or "refused" in start.stdout + start.stderr
         proc.send_signal(signal.SIGTERM)

@@ -46,6 +46,7 @@ TOP_LEVEL = (
     "sim",
     "safety",
     "systemd",
+    "telemetry",
 )
 
 # --------------------------------------------------------------------------- reading the doc
@@ -294,6 +295,10 @@ def _broken_copy(tmp_path: Path, mutate: Mutation, base: Path = SIM_PATH) -> Pat
     mutate(cfg)
     path = tmp_path / "broken.yaml"
     path.write_text(yaml.safe_dump(cfg, sort_keys=False), encoding="utf-8")
+    # robot.yaml's telemetry uses TLS with certificates beside the file (tls/): stand-ins for the check.
+    (tmp_path / "tls").mkdir(exist_ok=True)
+    for name in ("ca.crt", "robot.crt", "robot.key"):
+        (tmp_path / "tls" / name).write_text("placeholder\n")
     return path
 
 
@@ -340,11 +345,14 @@ def test_robot_id_with_trailing_newline_is_rejected(
     assert "configuration error: robot_id: " in err
 
 
-def test_check_config_accepts_the_robot_config(capsys: pytest.CaptureFixture[str]) -> None:
-    """configs/robot.yaml (real drivers, no sim) passes: check-config opens no device."""
-    code, out, err = _check(ROBOT_PATH, capsys)
+def test_check_config_accepts_the_robot_config(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """configs/robot.yaml (real drivers, no sim) passes, with its TLS files in place: check-config opens
+    no device; without the certificates it names the missing file."""
+    code, out, err = _check(_broken_copy(tmp_path, lambda c: None, base=ROBOT_PATH), capsys)
     assert code == 0, err
     assert "OK" in out
+    code, _, err = _check(ROBOT_PATH, capsys)
+    assert code == 2 and "telemetry.tls.ca_file: file not found" in err
 
 
 def _rate_and_bitrate(rate_hz: float, bitrate: int) -> Mutation:
