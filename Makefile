@@ -29,9 +29,13 @@ lint: $(STAMP)
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
 
+# Every benchmark prints a table and TARGET MET/MISSED; '-' lets the others run when one misses.
 bench: $(STAMP)
-	$(BIN)/python -m bench.controller_step
-	$(BIN)/python -m bench.sim_speed
+	-$(BIN)/python -m bench.controller_step
+	-$(BIN)/python -m bench.sim_speed
+	-$(BIN)/python -m bench.tick_compute
+	-$(BIN)/python -m bench.loop_latency
+	-$(BIN)/python -m bench.telemetry
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache
