@@ -128,7 +128,9 @@ def s2(p: RobotParams) -> Matrix:
 
 def u2(p: RobotParams, phi: float, phi_dot: float) -> Matrix:
     """U2 = -S1^-1 U1 = -M_bar^-1 V_bar, so f(zeta) = U2 zeta."""
-    out: Matrix = -np.asarray(np.linalg.solve(reduced_inertia(p), reduced_coriolis(p, phi, phi_dot)), dtype=np.float64)
+    out: Matrix = -np.asarray(
+        np.linalg.solve(reduced_inertia(p), reduced_coriolis(p, phi, phi_dot)), dtype=np.float64
+    )
     return out
 
 

@@ -82,7 +82,9 @@ class PiController:
             dt_s > 0.0
             and math.isfinite(dt_s)
             and math.isfinite(m.x_m + m.y_m + m.phi_rad + m.v_mps + m.w_radps)
-            and math.isfinite(ref.x_m + ref.y_m + ref.phi_rad + ref.v_mps + ref.w_radps + ref.v_dot + ref.w_dot)
+            and math.isfinite(
+                ref.x_m + ref.y_m + ref.phi_rad + ref.v_mps + ref.w_radps + ref.v_dot + ref.w_dot
+            )
         ):
             return ZERO_TORQUE_INVALID
         k = self.law.compute(m, ref)

@@ -185,12 +185,48 @@ class Plant:
             # Unrolled RK4 over the 7 states (tuple comprehensions cost ~2x here).
             x, y, p, a, c, v, w = s
             k1 = deriv(s, sl0, tr, tl)
-            k2 = deriv((x + hh * k1[0], y + hh * k1[1], p + hh * k1[2], a + hh * k1[3], c + hh * k1[4],
-                        v + hh * k1[5], w + hh * k1[6]), slm, tr, tl)
-            k3 = deriv((x + hh * k2[0], y + hh * k2[1], p + hh * k2[2], a + hh * k2[3], c + hh * k2[4],
-                        v + hh * k2[5], w + hh * k2[6]), slm, tr, tl)
-            k4 = deriv((x + h * k3[0], y + h * k3[1], p + h * k3[2], a + h * k3[3], c + h * k3[4],
-                        v + h * k3[5], w + h * k3[6]), sl1, tr, tl)
+            k2 = deriv(
+                (
+                    x + hh * k1[0],
+                    y + hh * k1[1],
+                    p + hh * k1[2],
+                    a + hh * k1[3],
+                    c + hh * k1[4],
+                    v + hh * k1[5],
+                    w + hh * k1[6],
+                ),
+                slm,
+                tr,
+                tl,
+            )
+            k3 = deriv(
+                (
+                    x + hh * k2[0],
+                    y + hh * k2[1],
+                    p + hh * k2[2],
+                    a + hh * k2[3],
+                    c + hh * k2[4],
+                    v + hh * k2[5],
+                    w + hh * k2[6],
+                ),
+                slm,
+                tr,
+                tl,
+            )
+            k4 = deriv(
+                (
+                    x + h * k3[0],
+                    y + h * k3[1],
+                    p + h * k3[2],
+                    a + h * k3[3],
+                    c + h * k3[4],
+                    v + h * k3[5],
+                    w + h * k3[6],
+                ),
+                sl1,
+                tr,
+                tl,
+            )
             h6 = h / 6.0
             s = (
                 x + h6 * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0]),

@@ -29,8 +29,11 @@ class DriverHealth:
 
     def as_dict(self) -> dict[str, float | int | str]:
         return {
-            "messages": self.messages, "malformed": self.malformed, "dropped": self.dropped,
-            "timeouts": self.timeouts, "errors": self.errors,
+            "messages": self.messages,
+            "malformed": self.malformed,
+            "dropped": self.dropped,
+            "timeouts": self.timeouts,
+            "errors": self.errors,
             "last_rx_s": self.last_rx_s if math.isfinite(self.last_rx_s) else None,  # type: ignore[dict-item]
             "last_error": self.last_error,
         }

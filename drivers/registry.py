@@ -57,7 +57,10 @@ BACKENDS: dict[tuple[str, str], tuple[str, str]] = {
         "drivers.stargazer.driver:StarGazerSensor",
         "drivers.stargazer.driver:StarGazerSettings",
     ),
-    ("imu", "witmotion"): ("drivers.witmotion.driver:WitMotionImu", "drivers.witmotion.driver:WitMotionSettings"),
+    ("imu", "witmotion"): (
+        "drivers.witmotion.driver:WitMotionImu",
+        "drivers.witmotion.driver:WitMotionSettings",
+    ),
     ("ranges", "sensorboard"): (
         "drivers.sensorboard.driver:SensorBoardRanges",
         "drivers.sensorboard.driver:SensorBoardSettings",

@@ -6,7 +6,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from runtime import decode_cli, run_cli, sim_cli, telemetry_cli
+from runtime import decode_cli, replay_cli, run_cli, sim_cli, telemetry_cli
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -21,6 +21,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim_cli.add_parser(sub)
     decode_cli.add_parser(sub)
     telemetry_cli.add_parsers(sub)
+    replay_cli.add_parsers(sub)  # replay, export-can
     return parser
 
 

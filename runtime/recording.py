@@ -31,17 +31,18 @@ tick's recorded inputs are used up, so the trailing one is implied; the ones in 
 wait that timed out in ``open()``, then a frame) are not.
 
 *Never blocking the loop.* The loop side only appends a tuple to a bounded deque (no encoding, no
-I/O, no lock). A writer thread encodes (JSON, Foxglove reads it with the JSON schemas registered
-here) and writes (zstd chunks). It works while the loop sleeps: the loop's ``sleep_until`` is
-wrapped to tell it the next deadline, and it stops ``margin_us`` before it, so it does not hold the
-GIL when the loop wakes; before the first tick and when the loop has not slept for a while
-(``open()``, ``activate()``), it runs freely. When the deque is full, inputs are dropped and counted,
+I/O, no lock). A writer thread encodes (runtime/recformat.py: ROS 1 messages and JSON, which
+Foxglove decodes from the schemas in the file) and writes (zstd chunks). It works while the loop
+sleeps: the loop's ``sleep_until`` is wrapped to tell it the next deadline, and it stops
+``margin_us`` before it, so it does not hold the GIL when the loop wakes; before the first tick and
+when the loop has not slept for a while (``open()``, ``activate()``), it runs in short bursts. When the deque is full, inputs are dropped and counted,
 and a gap marker (``/recorder/gap``: first and last tick of the gap, how many) is written where
 they were lost: a replay compares only what precedes the first gap.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -56,7 +57,8 @@ from typing import IO, TYPE_CHECKING, Any
 
 import can
 
-from drivers.transport import SerialLike, TransportFactory, get_transport_factory
+from drivers.transport import SerialLike, TransportFactory, get_transport_factory, transport_factory
+from runtime import recformat as rf
 from runtime.clock import sleep_until_ns
 
 if TYPE_CHECKING:
@@ -64,58 +66,12 @@ if TYPE_CHECKING:
     from runtime.commands import Command
     from runtime.config import RuntimeConfig
 
-FORMAT = "wmr-recording"
-FORMAT_VERSION = 1
-
-TOPIC_CONFIG = "/config"
-TOPIC_TICKS = "/ticks"
-TOPIC_CLOCK = "/clock/startup"
-TOPIC_COMMANDS = "/commands"
-TOPIC_TRANSPORT = "/transport"
-TOPIC_GAP = "/recorder/gap"
-TOPIC_SUMMARY = "/recorder/summary"
-
-# Segments: 0 = startup, 2k + 1 = tick k, 2k + 2 = after tick k (one int, cheap to stamp on the loop side).
-SEG_STARTUP = 0
-
-
-def seg_tick(k: int) -> int:
-    return 2 * k + 1
-
-
-def seg_after(k: int) -> int:
-    return 2 * k + 2
-
-
-def seg_phase(seg: int) -> tuple[str, int]:
-    """("startup", -1), ("tick", k) or ("after", k)."""
-    if seg <= 0:
-        return "startup", -1
-    k, r = divmod(seg - 1, 2)
-    return ("tick", k) if r == 0 else ("after", k)
-
-
-def phase_seg(phase: str, tick: int) -> int:
-    if phase == "startup":
-        return SEG_STARTUP
-    if phase == "tick":
-        return seg_tick(tick)
-    if phase == "after":
-        return seg_after(tick)
-    raise ValueError(f"unknown phase {phase!r}")
-
 
 def enc_float(x: float) -> float | str:
     """JSON for a float: finite ones as numbers (Python's repr round-trips exactly), the rest as text."""
     if math.isfinite(x):
         return x
     return "nan" if x != x else ("inf" if x > 0 else "-inf")
-
-
-def dec_float(v: Any) -> float:
-    if isinstance(v, str):
-        return float(v)
-    return float(v)
 
 
 def jsonable(value: Any) -> Any:
@@ -131,87 +87,6 @@ def jsonable(value: Any) -> Any:
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return jsonable(dataclasses.asdict(value))
     return repr(value)
-
-
-# ---------------------------------------------------------------------------------------- schemas
-
-_FRAME_PROPS: dict[str, Any] = {
-    "tick": {"type": "integer", "description": "tick index (-1: startup)"},
-    "phase": {"type": "string", "enum": ["startup", "tick", "after"]},
-    "kind": {"type": "string", "enum": ["frame", "none", "error"]},
-    "id": {"type": "integer"},
-    "data": {"type": "string", "description": "payload, hex"},
-    "dlc": {"type": "integer"},
-    "ext": {"type": "boolean"},
-    "rtr": {"type": "boolean"},
-    "err": {"type": "boolean"},
-    "fd": {"type": "boolean"},
-    "brs": {"type": "boolean"},
-    "esi": {"type": "boolean"},
-    "ts": {"type": "number", "description": "the bus's timestamp of the frame (s)"},
-    "channel": {"type": ["string", "integer", "null"]},
-    "timeout": {"type": ["number", "null"], "description": "recv() timeout (s)"},
-    "error": {"type": "object"},
-}
-SCHEMAS: dict[str, dict[str, Any]] = {
-    "wmr.CanFrame": {"type": "object", "properties": _FRAME_PROPS},
-    "wmr.SerialBytes": {
-        "type": "object",
-        "properties": {
-            "tick": {"type": "integer"},
-            "phase": {"type": "string"},
-            "kind": {"type": "string", "enum": ["data", "empty", "error"]},
-            "data": {"type": "string", "description": "bytes, hex"},
-            "size": {"type": "integer", "description": "bytes asked for"},
-            "where": {"type": "string"},
-            "error": {"type": "object"},
-        },
-    },
-    "wmr.Tick": {
-        "type": "object",
-        "properties": {
-            "tick": {"type": "integer"},
-            "t_ns": {"type": "integer", "description": "loop clock at the tick's start (ns)"},
-            "now_s": {"type": "number"},
-            "overrun_streak": {"type": "integer"},
-            "missed_ticks": {"type": "integer"},
-            "tau_r_nm": {"type": ["number", "string", "null"]},
-            "tau_l_nm": {"type": ["number", "string", "null"]},
-            "state": {"type": ["string", "null"]},
-            "complete": {"type": "boolean"},
-        },
-    },
-    "wmr.Config": {"type": "object"},
-    "wmr.StartupClock": {"type": "object", "properties": {"values_ns": {"type": "array"}}},
-    "wmr.Commands": {"type": "object"},
-    "wmr.TransportEvent": {"type": "object"},
-    "wmr.Gap": {
-        "type": "object",
-        "properties": {
-            "first_tick": {"type": "integer"},
-            "first_phase": {"type": "string"},
-            "last_tick": {"type": "integer"},
-            "last_phase": {"type": "string"},
-            "dropped": {"type": "integer"},
-            "dropped_total": {"type": "integer"},
-        },
-    },
-    "wmr.Summary": {"type": "object"},
-}
-
-TOPIC_SCHEMA = {
-    TOPIC_CONFIG: "wmr.Config",
-    TOPIC_TICKS: "wmr.Tick",
-    TOPIC_CLOCK: "wmr.StartupClock",
-    TOPIC_COMMANDS: "wmr.Commands",
-    TOPIC_TRANSPORT: "wmr.TransportEvent",
-    TOPIC_GAP: "wmr.Gap",
-    TOPIC_SUMMARY: "wmr.Summary",
-}
-
-
-def stream_topic(kind: str, key: str, direction: str) -> str:
-    return f"/{kind}/{key}/{direction}"
 
 
 # ---------------------------------------------------------------------------------------- items
@@ -240,6 +115,9 @@ class RecordingSummary:
     gaps: int
     ticks: int
     error: str = ""
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
 
     def text(self) -> str:
         s = (
@@ -298,7 +176,7 @@ class RecordingCanBus(can.BusABC):
 
     def __init__(self, inner: can.BusABC, rec: Recorder, sid: int) -> None:
         self._inner: can.BusABC | None = None
-        super().__init__(channel=getattr(inner, "channel", None))
+        super().__init__(channel="recording")
         self._inner = inner
         self._rec = rec
         self._sid = sid
@@ -316,6 +194,10 @@ class RecordingCanBus(can.BusABC):
     @property
     def state(self) -> can.BusState:
         return self.inner.state
+
+    @state.setter
+    def state(self, new_state: can.BusState) -> None:
+        self.inner.state = new_state
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         rec = self._rec
@@ -456,6 +338,7 @@ class Recorder:
         buffer_items: int = 65536,
         margin_us: float = 300.0,
         chunk_bytes: int = 65536,
+        batch_ms: float = 20.0,
         realtime: bool = True,
         config_text: str | None = None,
         inner_factory: TransportFactory | None = None,
@@ -471,10 +354,13 @@ class Recorder:
         self.version = __version__
         self.config_text = config_text if config_text is not None else _config_text(cfg)
         self._file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 (closed by the writer thread)
-        self._writer = Writer(self._file, chunk_size=1 << 40, compression=CompressionType.ZSTD)
+        # Data-section CRC on: a reader finds a changed byte anywhere, not only inside the chunks.
+        self._writer = Writer(
+            self._file, chunk_size=1 << 40, compression=CompressionType.ZSTD, enable_data_crcs=True
+        )
         self.q: deque[tuple[Any, ...]] = deque()
         self.cap = buffer_items
-        self.seg = SEG_STARTUP
+        self.seg = rf.SEG_STARTUP
         self.dropped = 0
         self.gaps = 0
         self._gap_n = 0
@@ -485,6 +371,7 @@ class Recorder:
         self._inner_clock: Callable[[], int] = _mono
         self._inner_sleep: Callable[[int], None] = sleep_until_ns
         self._sleep_deadline = 0
+        self._slept = 0  # deadline of the last sleep since the end of the previous tick (0: none)
         self._realtime = realtime
         self._margin_ns = int(margin_us * 1000)
         self._chunk_target = chunk_bytes
@@ -504,15 +391,23 @@ class Recorder:
         self._wall0 = time.time_ns()
         self._thread = threading.Thread(target=self._run_writer, name="wmr-recorder", daemon=True)
         # writer-thread state
-        self._channels: dict[tuple[int, str] | str, int] = {}
+        self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._pending: dict[int, tuple[Any, ...]] = {}
         self._tick_start: dict[int, tuple[Any, ...]] = {}
+        self._batches: dict[tuple[int, str], tuple[int, list[Any]]] = {}
+        self._batch_ns = int(batch_ms * 1e6)
+        self._tick_mono: dict[int, int] = {}
         self._chunk_pending = 0
-        self._seq = 0
+        self.failed = False
+        self.paused = False  # benchmarks: the writer waits (the loop side timed alone)
         self._thread.start()
 
     # ------------------------------------------------------------------ wiring
+
+    def transports(self) -> contextlib.AbstractContextManager[TransportFactory]:
+        """``with recorder.transports(): runtime.run()``: every bus and port opened is recorded."""
+        return transport_factory(self.factory)
 
     def attach(self, runtime: Runtime) -> None:
         """Tick hook (start) and observer (end), clock and sleep wrappers, commands as taken."""
@@ -543,24 +438,37 @@ class Recorder:
         return t
 
     def sleep_until(self, deadline_ns: int) -> None:
-        self._sleep_deadline = deadline_ns
+        self._sleep_deadline = self._slept = deadline_ns
         self._kick.set()
         self._inner_sleep(deadline_ns)
 
     def on_tick_start(self, runtime: Runtime, now_s: float) -> None:
+        """Tick hook (start of every tick): the tick's clock, sleep, overrun streak, missed ticks."""
         st = runtime.stats
         k = st.ticks
         self.seg = 2 * k + 1
+        slept, self._slept = self._slept, 0
         log = self._clock_log
         if log is not None:
             self._clock_log = None
             self.snapshot_config()
-            self.put((_CLOCK, 0, SEG_STARTUP, _mono(), log))
-        self.put(
-            (_TICK, 0, self.seg, _mono(), k, self._last_clock, now_s, st.overrun_streak, st.missed_ticks)
+            self.put((_CLOCK, 0, rf.SEG_STARTUP, _mono(), log))
+        tick = (
+            _TICK,
+            0,
+            self.seg,
+            _mono(),
+            k,
+            self._last_clock,
+            slept,
+            now_s,
+            st.overrun_streak,
+            st.missed_ticks,
         )
+        self.put(tick)
 
     def on_tick(self, tick: int, now_s: float, tau_r: float, tau_l: float, state: str) -> None:
+        """Tick observer (end of every tick): the outputs."""
         self.put((_END, 0, self.seg, _mono(), tick, tau_r, tau_l, state))
         self.seg = 2 * tick + 2
 
@@ -584,8 +492,8 @@ class Recorder:
         self._config_sent = True
         cfg = self.cfg
         body = {
-            "format": FORMAT,
-            "format_version": FORMAT_VERSION,
+            "format": rf.FORMAT,
+            "format_version": rf.FORMAT_VERSION,
             "version": self.version,
             "robot_id": cfg.robot_id,
             "source": cfg.source,
@@ -594,6 +502,7 @@ class Recorder:
             "devices": cfg.sim.devices if cfg.sim is not None else "real",
             "yaml": self.config_text,
             "drivers": driver_snapshot(rt, cfg),
+            "batch_ms": self._batch_ns / 1e6,
             "python": sys.version.split()[0],
         }
         self.put((_CONFIG, 0, self.seg, _mono(), body))
@@ -624,7 +533,7 @@ class Recorder:
             self.snapshot_config(force=True)
             if self._clock_log is not None:  # no tick ran (start-up failed): keep the clock anyway
                 log, self._clock_log = self._clock_log, None
-                self.put((_CLOCK, 0, SEG_STARTUP, _mono(), log))
+                self.put((_CLOCK, 0, rf.SEG_STARTUP, _mono(), log))
             if self._gap_n:
                 self.q.append(
                     (_GAP, 0, self.seg, _mono(), self._gap_first_seg, self._gap_last_seg, self._gap_n)
@@ -663,12 +572,15 @@ class Recorder:
             self._finish_file()
         except Exception as exc:  # disk full, I/O error: the loop goes on, the recording says why
             self.error = f"{type(exc).__name__}: {exc}"
-            with _suppress():
+            self.failed = True
+            with contextlib.suppress(Exception):
                 self._file.close()
 
     def _window(self, closing: bool) -> int:
         """Until when the writer may work now (0: not now)."""
         now = _mono()
+        if self.paused and not closing:
+            return 0
         if closing or not self._realtime:
             return now + 1_000_000_000_000
         stop = self._sleep_deadline - self._margin_ns
@@ -688,20 +600,22 @@ class Recorder:
             if self._chunk_pending >= self._chunk_target:
                 left = end - _mono()
                 if closing or left > 700_000 or self._chunk_pending >= 8 * self._chunk_target:
-                    self._writer.flush()
+                    self._writer.flush()  # type: ignore[no-untyped-call]
                     self._chunk_pending = 0
 
     def _start_file(self) -> None:
         w = self._writer
         w.start(profile="", library=f"wmr-runtime {self.version}")
-        for name, schema in SCHEMAS.items():
+        for name, text in rf.ROS1_SCHEMAS.items():
+            self._schemas[name] = w.register_schema(name, "ros1msg", text.encode())
+        for name, schema in rf.JSON_SCHEMAS.items():
             self._schemas[name] = w.register_schema(name, "jsonschema", json.dumps(schema).encode())
         cfg = self.cfg
         w.add_metadata(
             "wmr",
             {
-                "format": FORMAT,
-                "format_version": str(FORMAT_VERSION),
+                "format": rf.FORMAT,
+                "format_version": str(rf.FORMAT_VERSION),
                 "version": self.version,
                 "robot_id": cfg.robot_id,
                 "rate_hz": repr(cfg.loop.rate_hz),
@@ -715,8 +629,8 @@ class Recorder:
             )
 
     def _finish_file(self) -> None:
-        for sid in list(self._pending):
-            self._pending.pop(sid)
+        self._pending.clear()
+        self._flush_batches()
         for k in sorted(self._tick_start):
             self._emit_tick(self._tick_start.pop(k), None)
         end = dict(self._end)
@@ -729,8 +643,8 @@ class Recorder:
                 "error": self.error,
             }
         )
-        self._emit(TOPIC_SUMMARY, self._log_time(_mono()), end)
-        self._writer.finish()
+        self._emit_json(rf.TOPIC_SUMMARY, self._log_time(_mono()), end)
+        self._writer.finish()  # type: ignore[no-untyped-call]
         self._file.close()
 
     def _log_time(self, mono_ns: int) -> int:
@@ -739,187 +653,217 @@ class Recorder:
     def _channel(self, topic: str, metadata: dict[str, str] | None = None) -> int:
         ch = self._channels.get(topic)
         if ch is None:
-            schema = TOPIC_SCHEMA.get(topic)
-            if schema is None:
-                schema = "wmr.CanFrame" if topic.startswith("/can/") else "wmr.SerialBytes"
-            ch = self._writer.register_channel(topic, "json", self._schemas[schema], metadata or {})
+            schema = rf.schema_for_topic(topic)
+            encoding = "ros1" if "/" in schema else "json"
+            ch = self._writer.register_channel(topic, encoding, self._schemas[schema], metadata or {})
             self._channels[topic] = ch
         return ch
 
-    def _emit(self, topic: str, log_time: int, body: dict[str, Any]) -> None:
-        data = json.dumps(body, separators=(",", ":"), allow_nan=False).encode()
-        self._seq += 1
-        self._writer.add_message(self._channel(topic), log_time, data, log_time, self._seq)
+    def _add_message(self, channel: int, log_time: int, data: bytes) -> None:
+        self._writer.add_message(channel, log_time, data, log_time, 0)
         self.messages += 1
-        self._chunk_pending += len(data) + 40
+        self._chunk_pending += len(data) + 47  # record header and message index entry
 
-    def _stream_topic(self, sid: int, direction: str) -> str:
+    def _emit_json(self, topic: str, log_time: int, body: dict[str, Any]) -> None:
+        data = json.dumps(body, separators=(",", ":"), allow_nan=False).encode()
+        self._add_message(self._channel(topic), log_time, data)
+
+    def _stream_channel(self, sid: int, direction: str) -> int:
         s = self._streams[sid]
-        topic = stream_topic(s.kind, s.key, direction)
+        topic = rf.stream_topic(s.kind, s.key, direction)
         if topic not in self._channels:
             meta = {"owner": s.owner, "stream": s.key, "kind": s.kind, "direction": direction}
             meta.update({k: json.dumps(v) for k, v in s.params.items()})
             self._channel(topic, meta)
-        return topic
+        return self._channels[topic]
+
+    # batches: one message per stream and direction for up to batch_ms (at most 128 items)
+
+    def _add(self, sid: int, direction: str, mono: int, item: Any) -> None:
+        key = (sid, direction)
+        b = self._batches.get(key)
+        if b is not None and (len(b[1]) >= 128 or mono - b[0] > self._batch_ns):
+            self._flush_batch(key)
+            b = None
+        if b is None:
+            b = (mono, [])
+            self._batches[key] = b
+        # Receive time: after the start of the item's tick (the log time of its /ticks message), or in
+        # the start-up phase after the start of the recording (metadata created_unix_ns).
+        base = self._mono0 if item.phase == 0 else self._tick_mono.get(item.tick, b[0])
+        item.us = (mono - base) // 1000
+        b[1].append(item)
+
+    def _flush_batch(self, key: tuple[int, str]) -> None:
+        mono, items = self._batches.pop(key)
+        sid, direction = key
+        if self._streams[sid].kind == "can":
+            data = rf.encode_can_batch(items)
+        else:
+            data = rf.encode_serial_batch(items)
+        self._add_message(self._stream_channel(sid, direction), self._log_time(mono), data)
+
+    def _flush_batches(self) -> None:
+        for key in list(self._batches):
+            self._flush_batch(key)
 
     def _handle(self, item: tuple[Any, ...]) -> None:
         tag, sid, seg, mono = item[0], item[1], item[2], item[3]
-        if tag == _CAN_RX or tag == _SER_RX:
+        if tag in (_CAN_RX, _SER_RX):
             empty = item[4] is None if tag == _CAN_RX else not item[4]
             pending = self._pending.pop(sid, None)
             if pending is not None and pending[2] == seg:
-                self._handle_input(pending)
+                self._input(pending)
             if empty:
-                self._pending[sid] = item  # written only if something follows on this stream in this segment
+                self._pending[sid] = item  # kept only if something follows on this stream in this segment
             else:
-                self._handle_input(item)
+                self._input(item)
             return
-        if tag == _TICK or tag == _END:
-            self._pending.clear()
+        if tag in (_TICK, _END):
+            self._pending.clear()  # trailing empty reads of the segment that ends: implied
             if tag == _TICK:
                 self._tick_start[item[4]] = item
+                self._tick_mono[item[4]] = mono
+                self._tick_mono.pop(item[4] - 64, None)
+                # Batches are written when full, or here once older than batch_ms (all of them at the
+                # first tick: the start-up is on file before the loop's first output), so a file cut
+                # short (power loss) lacks at most the last batch_ms of inputs.
+                first = item[4] == 0
+                for key in [k for k, b in self._batches.items() if first or mono - b[0] > self._batch_ns]:
+                    self._flush_batch(key)
             else:
                 self._emit_tick(self._tick_start.pop(item[4], None), item)
             return
-        pending = self._pending.pop(sid, None) if tag == _ERR and item[5] not in ("send", "write") else None
-        if pending is not None and pending[2] == seg:
-            self._handle_input(pending)
+        if tag == _ERR and item[5] not in ("send", "write"):
+            pending = self._pending.pop(sid, None)
+            if pending is not None and pending[2] == seg:
+                self._input(pending)
         lt = self._log_time(mono)
-        phase, tick = seg_phase(seg)
+        phase, tick = rf.seg_phase(seg)
+        phase_name = rf.PHASES[phase]
         if tag == _CAN_TX:
-            body = _frame_body(item[4])
-            body.update({"tick": tick, "phase": phase, "kind": "frame"})
-            self._emit(self._stream_topic(sid, "tx"), lt, body)
+            self._add(sid, "tx", mono, _can_item(item[4], phase, tick, 0, None))
         elif tag == _SER_TX:
-            self._emit(
-                self._stream_topic(sid, "tx"),
-                lt,
-                {"tick": tick, "phase": phase, "kind": "data", "data": item[4].hex()},
+            self._add(
+                sid, "tx", mono, rf.SerialItem(rf.KIND_DATA, phase, tick, 0, len(item[4]), "write", item[4])
             )
         elif tag == _ERR:
-            self._emit_error(item, lt, tick, phase)
+            self._error(item, phase, tick)
         elif tag == _EVENT:
             s = self._streams[sid]
-            body = {
-                "tick": tick,
-                "phase": phase,
-                "stream": s.key,
-                "kind": s.kind,
-                "owner": s.owner,
-                "event": item[4],
-            }
+            body = {"tick": tick, "phase": phase_name, "stream": s.key, "kind": s.kind, "owner": s.owner}
+            body["event"] = item[4]
             if item[4] == "open_failed":
                 body["error"] = item[5]
             elif item[5] is not None:
                 body["params"] = item[5]
-            self._emit(TOPIC_TRANSPORT, lt, body)
+            self._emit_json(rf.TOPIC_TRANSPORT, lt, body)
         elif tag == _CMD:
             cmds = [{"name": n, "args": [list(a) for a in args], "source": src} for n, args, src in item[4]]
-            self._emit(TOPIC_COMMANDS, lt, {"tick": tick, "phase": phase, "items": cmds, "estop": item[5]})
+            body = {"tick": tick, "phase": phase_name, "items": cmds, "estop": item[5]}
+            self._emit_json(rf.TOPIC_COMMANDS, lt, body)
         elif tag == _CLOCK:
-            self._emit(TOPIC_CLOCK, lt, {"values_ns": item[4]})
+            self._emit_json(rf.TOPIC_CLOCK, lt, {"values_ns": item[4]})
         elif tag == _GAP:
-            p0, t0 = seg_phase(item[4])
-            p1, t1 = seg_phase(item[5])
+            p0, t0 = rf.seg_phase(item[4])
+            p1, t1 = rf.seg_phase(item[5])
             body = {
                 "first_tick": t0,
-                "first_phase": p0,
+                "first_phase": rf.PHASES[p0],
                 "last_tick": t1,
-                "last_phase": p1,
+                "last_phase": rf.PHASES[p1],
                 "dropped": item[6],
                 "dropped_total": self.dropped,
             }
-            self._emit(TOPIC_GAP, lt, body)
+            self._emit_json(rf.TOPIC_GAP, lt, body)
         elif tag == _CONFIG:
-            self._emit(TOPIC_CONFIG, lt, item[4])
+            self._emit_json(rf.TOPIC_CONFIG, lt, item[4])
 
-    def _handle_input(self, item: tuple[Any, ...]) -> None:
-        tag, sid, seg, mono = item[0], item[1], item[2], item[3]
-        phase, tick = seg_phase(seg)
-        lt = self._log_time(mono)
-        if tag == _CAN_RX:
-            msg = item[4]
-            if msg is None:
-                body: dict[str, Any] = {"tick": tick, "phase": phase, "kind": "none", "timeout": item[5]}
-            else:
-                body = _frame_body(msg)
-                body.update({"tick": tick, "phase": phase, "kind": "frame"})
-            self._emit(self._stream_topic(sid, "rx"), lt, body)
-        else:
-            data = item[4]
-            kind = "data" if data else "empty"
-            body = {"tick": tick, "phase": phase, "kind": kind, "data": data.hex(), "size": item[5]}
-            self._emit(self._stream_topic(sid, "rx"), lt, body)
-
-    def _emit_error(self, item: tuple[Any, ...], lt: int, tick: int, phase: str) -> None:
-        sid, exc, where, extra = item[1], item[4], item[5], item[6]
-        s = self._streams[sid]
+    def _error(self, item: tuple[Any, ...], phase: int, tick: int) -> None:
+        sid, mono, exc, where, extra = item[1], item[3], item[4], item[5], item[6]
         direction = "tx" if where in ("send", "write") else "rx"
-        body: dict[str, Any] = {"tick": tick, "phase": phase, "kind": "error", "where": where}
-        body["error"] = error_spec(exc)
-        if isinstance(extra, can.Message):
-            body.update(_frame_body(extra))
-        elif isinstance(extra, bytes):
-            body["data"] = extra.hex()
-        body["kind"] = "error"
-        self._emit(self._stream_topic(sid, direction), lt, body)
+        err = json.dumps(error_spec(exc))
+        if self._streams[sid].kind == "can":
+            ci = (
+                _can_item(extra, phase, tick, 0, None)
+                if isinstance(extra, can.Message)
+                else rf.CanItem(0, phase, tick)
+            )
+            ci.kind, ci.error = rf.KIND_ERROR, err
+            self._add(sid, direction, mono, ci)
+        else:
+            data = extra if isinstance(extra, bytes) else b""
+            self._add(sid, direction, mono, rf.SerialItem(rf.KIND_ERROR, phase, tick, 0, 0, where, data, err))
+
+    def _input(self, item: tuple[Any, ...]) -> None:
+        tag, sid, seg, mono = item[0], item[1], item[2], item[3]
+        phase, tick = rf.seg_phase(seg)
+        if tag == _CAN_RX:
+            msg, timeout = item[4], item[5]
+            t_us = -1 if timeout is None else round(float(timeout) * 1e6)
+            if msg is None:
+                ci = rf.CanItem(rf.KIND_NONE, phase, tick, timeout_us=t_us)
+            else:
+                ci = _can_item(msg, phase, tick, t_us, self._log_time(mono))
+            self._add(sid, "rx", mono, ci)
+        else:
+            data = bytes(item[4])
+            kind = rf.KIND_DATA if data else rf.KIND_EMPTY
+            self._add(sid, "rx", mono, rf.SerialItem(kind, phase, tick, 0, item[5], "read", data))
 
     def _emit_tick(self, start: tuple[Any, ...] | None, end: tuple[Any, ...] | None) -> None:
-        body: dict[str, Any] = {}
-        if start is not None:
-            _, _, _, mono, k, t_ns, now_s, streak, missed = start
-            body.update(
-                {
-                    "tick": k,
-                    "t_ns": t_ns,
-                    "now_s": enc_float(now_s),
-                    "overrun_streak": streak,
-                    "missed_ticks": missed,
-                }
-            )
-        if end is not None:
-            _, _, _, mono, k, tau_r, tau_l, state = end
-            body.update(
-                {
-                    "tick": k,
-                    "tau_r_nm": enc_float(tau_r),
-                    "tau_l_nm": enc_float(tau_l),
-                    "state": state,
-                    "complete": True,
-                }
-            )
-            self._ticks += 1
-        else:
-            body.update({"tau_r_nm": None, "tau_l_nm": None, "state": None, "complete": False})
         assert start is not None or end is not None
-        self._emit(TOPIC_TICKS, self._log_time(mono), body)
+        k, t_ns, slept, now_s, streak, missed = -1, 0, 0, math.nan, 0, 0
+        tau_r = tau_l = math.nan
+        state = ""
+        mono = 0
+        if start is not None:
+            _, _, _, mono, k, t_ns, slept, now_s, streak, missed = start
+        if end is not None:
+            _, _, _, mono_end, k, tau_r, tau_l, state = end
+            mono = mono or mono_end
+            self._ticks += 1
+        msg = rf.TickMsg(k, t_ns, slept, now_s, streak, missed, tau_r, tau_l, state, end is not None)
+        self._add_message(self._channel(rf.TOPIC_TICKS), self._log_time(mono), rf.encode_tick(msg))
 
 
-def _frame_body(msg: can.Message) -> dict[str, Any]:
-    body: dict[str, Any] = {"id": msg.arbitration_id, "data": bytes(msg.data).hex(), "dlc": msg.dlc}
+def _can_item(msg: can.Message, phase: int, tick: int, timeout_us: int, rx_wall_ns: int | None) -> rf.CanItem:
+    flags = 0
     if msg.is_extended_id:
-        body["ext"] = True
+        flags |= rf.F_EXT
     if msg.is_remote_frame:
-        body["rtr"] = True
+        flags |= rf.F_RTR
     if msg.is_error_frame:
-        body["err"] = True
+        flags |= rf.F_ERR
     if msg.is_fd:
-        body["fd"] = True
+        flags |= rf.F_FD
         if msg.bitrate_switch:
-            body["brs"] = True
+            flags |= rf.F_BRS
         if msg.error_state_indicator:
-            body["esi"] = True
-    body["ts"] = enc_float(msg.timestamp)
-    if msg.channel is not None:
-        body["channel"] = msg.channel if isinstance(msg.channel, str | int) else str(msg.channel)
+            flags |= rf.F_ESI
     if not msg.is_rx:
-        body["is_rx"] = False
-    return body
+        flags |= rf.F_TX_ECHO
+    data = bytes(msg.data)
+    age = rf.NO_AGE
+    ts = msg.timestamp
+    if rx_wall_ns is not None and ts and math.isfinite(ts):
+        age = max(-(2**31) + 1, min(2**31 - 1, round(rx_wall_ns / 1000 - ts * 1e6)))
+    return rf.CanItem(
+        rf.KIND_FRAME, phase, tick, 0, msg.arbitration_id, flags, msg.dlc, data, age, timeout_us
+    )
 
 
-class _suppress:
-    def __enter__(self) -> None:
-        return None
+def start_recording(
+    path: str | os.PathLike[str], cfg: RuntimeConfig, runtime: Runtime, **kwargs: Any
+) -> Recorder:
+    """A recorder writing to ``path``, attached to ``runtime`` (``wmr run --record``).
 
-    def __exit__(self, *exc: object) -> bool:
-        return True
+    ValueError when there is nothing to record: fake drivers read the simulated plant, not a device."""
+    if cfg.sim is not None and cfg.sim.devices == "fake":
+        raise ValueError(
+            "the fake drivers read the simulated plant directly: there is no device input to record "
+            "(record the robot, or the emulated robot: sim.devices: emulated)"
+        )
+    rec = Recorder(path, cfg, **kwargs)
+    rec.attach(runtime)
+    return rec

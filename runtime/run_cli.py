@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import signal
 import sys
@@ -33,6 +34,13 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds of motion")
     p.add_argument("--json", action="store_true", help="print the end-of-run summary as JSON")
     p.add_argument("--no-status", action="store_true", help="no live status line on the terminal")
+    p.add_argument(
+        "--record",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="record every driver input and every tick's outputs to FILE (MCAP; docs/replay.md)",
+    )
     p.set_defaults(func=main_run)
     c = sub.add_parser(
         "check-config",
@@ -119,18 +127,31 @@ def main_run(args: argparse.Namespace) -> int:
         return 2
     status = None if (args.no_status or args.json) else status_stream_for_terminal()
     runtime = Runtime(cfg, status_stream=status)
+    recorder = None
+    if args.record is not None:
+        from runtime.recording import start_recording
+
+        try:
+            recorder = start_recording(args.record, cfg, runtime)
+        except (OSError, ValueError) as exc:
+            print(f"wmr run: --record {args.record}: {exc}", file=sys.stderr)
+            return 2
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
         runtime.request_stop(f"{signal.Signals(signum).name} received")
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    failure = ""
     try:
-        summary = runtime.run(args.duration)
+        with recorder.transports() if recorder is not None else contextlib.nullcontext():
+            summary = runtime.run(args.duration)
     except (StartupError, DriverError) as exc:
+        failure = str(exc)
         log("error", "run_failed", error=str(exc))
         print(f"wmr run: {exc}", file=sys.stderr)
         return 1
     except Exception as exc:  # a bug: the robot was already brought to a safe state by Runtime.run
+        failure = f"internal error: {exc!r}"
         log("error", "run_crashed", error=repr(exc), traceback=traceback.format_exc().replace("\n", " | "))
         print(f"wmr run: internal error: {exc!r} (drives were stopped)", file=sys.stderr)
         return 1
@@ -138,8 +159,16 @@ def main_run(args: argparse.Namespace) -> int:
         for s, h in previous.items():
             signal.signal(s, h)
         runtime.notifier.close()
+        rec_summary = recorder.close(runtime.stop_reason, failure) if recorder is not None else None
+        if rec_summary is not None and failure:
+            print(f"wmr run: {rec_summary.text()}", file=sys.stderr)
     if args.json:
-        print(json.dumps(summary_dict(cfg, summary)))
+        out = summary_dict(cfg, summary)
+        if rec_summary is not None:
+            out["recording"] = rec_summary.as_dict()
+        print(json.dumps(out))
     else:
         print_summary(cfg, summary)
+        if rec_summary is not None:
+            print(f"  {rec_summary.text()}")
     return 0

@@ -1,0 +1,343 @@
+"""What ``wmr run --record`` adds to a tick: the loop with and without the recorder, at 500 Hz in real time.
+
+Usage: ``python -m bench.recording [--seconds S] [--pairs N] [--emulated] [--json]``
+
+What is measured:
+
+1. A recording of the emulated robot (``--seconds`` of motion, default 8, recorded first) replayed
+   at its own pace (``wmr replay --realtime``: each tick starts at its recorded time, on the
+   monotonic clock): the real CiA 402, StarGazer, WitMotion and sensor-board drivers decode the
+   recorded inputs and the whole stack runs, with outputs identical to the recording, so both arms
+   do exactly the same work, at 500 Hz, with no emulator threads in the process. Arm A replays;
+   arm B replays and records (``Recorder`` on top of the replay's transports: the wrappers on every
+   bus and port, the tick hook and observer, the clock and sleep wrappers, and the writer thread
+   with its zstd chunks, to a file in a temporary directory; its windows are the loop's real sleeps).
+   A and B alternate, ``--pairs`` times (default 3). Timed on the monotonic clock by a tick hook and
+   observer of the bench (the runtime's own histograms run on the replay's clock): compute, from the
+   end of the pacing sleep to the end of the tick's observers (the recorder's hook and observer
+   included), and wake latency (how late the pacing sleep returned). The figure is B's tick p99
+   minus A's, per pair, and its median over the pairs (and the same for the mean).
+2. The loop-side cost of one recorded call, timed alone: ``RecordingCanBus.recv`` over a bus that
+   returns a frame at once, against that bus alone (200 000 calls each, garbage collector off).
+3. With ``--emulated``, an A/B on the emulated robot itself, ``wmr run`` as it is (emulator threads
+   in the process advance the plant and share the GIL: much noisier), from the runtime's histograms.
+
+Target: the recorder adds at most 50 us to the tick's p99 (median over the pairs), and drops
+nothing. Output (bench/common.py): a table on stdout, or with ``--json`` one JSON object on stdout
+and the verdict on stderr. Exit 0 when the target is met, else 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import gc
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import can
+
+from bench.common import emit_json, machine_description, print_table, python_description, verdict
+from bench.replay import record_emulated
+from drivers.transport import TransportFactory
+from runtime.app import Runtime
+from runtime.config import RuntimeConfig
+from runtime.recording import Recorder, RecordingCanBus, RecordingTransportFactory
+from runtime.replay import Recording, Replayer, read_recording, replay_config
+from runtime.sdnotify import SdNotifier
+
+TARGET_ADDED_P99_US = 50.0
+
+
+def _loop_figures(rt: Runtime, rec: Recorder | None) -> dict[str, Any]:
+    st = rt.stats
+    out: dict[str, Any] = {
+        "ticks": st.ticks,
+        "tick": st.tick.summary(),
+        "wake": st.wake.summary(),
+        "overruns": st.overruns,
+        "missed_ticks": st.missed_ticks,
+    }
+    if rec is not None:
+        s = rec.close()
+        out["recording"] = {"messages": s.messages, "bytes": s.bytes, "dropped": s.dropped, "error": s.error}
+    return out
+
+
+class _PacedRecorder(Recorder):
+    """A recorder on a paced replay: the loop's deadlines are the recording's, on the replay's clock;
+    the writer's windows need them on the monotonic clock (when the loop really sleeps)."""
+
+    to_real: Callable[[int], int] = staticmethod(lambda d: d)
+
+    def sleep_until(self, deadline_ns: int) -> None:
+        self._slept = deadline_ns
+        self._sleep_deadline = self.to_real(deadline_ns)
+        self._kick.set()
+        self._inner_sleep(deadline_ns)
+
+
+def run_paced(rec: Recording, cfg: RuntimeConfig, out: Path | None) -> dict[str, Any]:
+    """The recording replayed at its own pace (``wmr replay --realtime``), recorded to ``out`` if given.
+
+    The loop runs the real drivers' decoding and the whole stack on the recorded inputs and ticks,
+    with identical outputs, so both arms do the same work; the pacing sleep is in the replay's tick
+    hook. Timed here on the monotonic clock (the runtime's own histograms run on the replay's clock):
+    compute from the end of the pacing sleep to the end of the tick's observers, and wake latency
+    (how late the pacing sleep returned)."""
+    rp = Replayer(rec, cfg)
+    compute = TickHistogram()
+    wake = TickHistogram()
+    marks = {"t": 0}
+    recorder: list[Recorder] = []
+    marks_end: list[Callable[[int, float, float, float, str], None]] = []
+
+    def on_runtime(rt: Runtime) -> None:
+        def start(runtime: Runtime, now_s: float) -> None:
+            t = time.monotonic_ns()
+            k = runtime.stats.ticks
+            if k < len(rec.ticks):
+                target = rp._wall0_ns + (rec.ticks[k].t_ns - rp._first_ns)
+                wake.record(max(0, t - target))
+            marks["t"] = t
+
+        def end(tick: int, now_s: float, tau_r: float, tau_l: float, state: str) -> None:
+            compute.record(time.monotonic_ns() - marks["t"])
+
+        rt.hooks.append(start)  # after the replay's hook (it paces), before the recorder's
+        rt.tick_observers.append(end)
+        marks_end.append(end)
+        if out is not None:
+            r = _PacedRecorder(out, cfg)
+            r.to_real = lambda d: rp._wall0_ns + (d - rp._first_ns)
+            recorder.append(r)
+
+    def wrap(factory: TransportFactory) -> TransportFactory:
+        if not recorder:
+            return factory
+        r = recorder[0]
+        r.factory = RecordingTransportFactory(r, factory)
+        rt = rp._runtime
+        assert rt is not None
+        r.attach(rt)
+        timer = marks_end[0]
+        rt.tick_observers.remove(timer)  # the timing observer last: it sees what the recorder's cost
+        rt.tick_observers.append(timer)
+        return r.factory
+
+    result = rp.run(realtime=True, on_runtime=on_runtime, wrap_factory=wrap)
+    out_d: dict[str, Any] = {
+        "ticks": result.ticks_replayed,
+        "identical": result.identical,
+        "tick": compute.summary(),
+        "wake": wake.summary(),
+        "overruns": sum(1 for v in compute.values if v > 2_000_000),
+        "missed_ticks": 0,
+    }
+    if recorder:
+        s = recorder[0].close()
+        out_d["recording"] = {
+            "messages": s.messages,
+            "bytes": s.bytes,
+            "dropped": s.dropped,
+            "error": s.error,
+        }
+    return out_d
+
+
+class TickHistogram:
+    """Per-tick durations (ns) and their percentiles (us)."""
+
+    def __init__(self) -> None:
+        self.values: list[int] = []
+
+    def record(self, ns: int) -> None:
+        self.values.append(ns)
+
+    def summary(self) -> dict[str, float]:
+        v = sorted(self.values)
+        if not v:
+            return {}
+
+        def pct(q: float) -> float:
+            return round(v[min(len(v) - 1, int(q / 100.0 * len(v)))] / 1000.0, 1)
+
+        return {
+            "count": len(v),
+            "p50_us": pct(50),
+            "p99_us": pct(99),
+            "p99_9_us": pct(99.9),
+            "max_us": round(v[-1] / 1000.0, 1),
+            "mean_us": round(sum(v) / len(v) / 1000.0, 2),
+        }
+
+
+def run_emulated(seconds: float, out: Path | None) -> dict[str, Any]:
+    from runtime.config import load_config
+    from runtime.recording import start_recording
+    from runtime.telemetry.config import TelemetryConfig
+
+    cfg = load_config()
+    assert cfg.sim is not None
+    cfg = dataclasses.replace(
+        cfg, sim=dataclasses.replace(cfg.sim, devices="emulated"), telemetry=TelemetryConfig()
+    )
+    rt = Runtime(cfg, notifier=SdNotifier(None), status_stream=None)
+    recorder = start_recording(out, cfg, rt) if out is not None else None
+    if recorder is not None:
+        with recorder.transports():
+            rt.run(seconds)
+    else:
+        rt.run(seconds)
+    return _loop_figures(rt, recorder)
+
+
+class _Instant(can.BusABC):
+    def __init__(self) -> None:
+        super().__init__(channel="instant")
+        self.msg = can.Message(arbitration_id=0x181, data=bytes(8), is_extended_id=False)
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        return self.msg
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        return None
+
+
+def per_call_cost(tmp: Path, n: int = 200_000) -> dict[str, float]:
+    from runtime.config import load_config
+
+    cfg = load_config()
+    inner = _Instant()
+    rec = Recorder(tmp / "calls.mcap", cfg, buffer_items=n + 10, realtime=True)
+    rec.paused = True  # the writer stays off while timing: the loop side alone
+    wrapped = RecordingCanBus(inner, rec, rec.new_stream("can", "bench", {}))
+    gc.disable()
+    try:
+        t0 = time.perf_counter_ns()
+        for _ in range(n):
+            inner.recv(0.0)
+        t1 = time.perf_counter_ns()
+        for _ in range(n):
+            wrapped.recv(0.0)
+        t2 = time.perf_counter_ns()
+    finally:
+        gc.enable()
+    rec.q.clear()
+    rec.paused = False
+    rec.close()
+    wrapped.shutdown()
+    return {"bare_ns": (t1 - t0) / n, "recorded_ns": (t2 - t1) / n, "added_ns": ((t2 - t1) - (t1 - t0)) / n}
+
+
+def _p99(run: dict[str, Any], key: str) -> float:
+    return float(run[key].get("p99_us", 0.0))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m bench.recording", description=__doc__.split("\n")[0])
+    p.add_argument("--seconds", type=float, default=8.0, help="seconds of motion per run")
+    p.add_argument("--pairs", type=int, default=3)
+    p.add_argument("--emulated", action="store_true", help="also A/B on the emulated robot itself")
+    p.add_argument("--json", action="store_true")
+    args = p.parse_args(argv)
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        source = tmp / "source.mcap"
+        record_emulated(source, args.seconds)
+        rec = read_recording(source)
+        cfg = replay_config(rec)
+        pairs = []
+        for i in range(args.pairs):
+            a = run_paced(rec, cfg, None)
+            b = run_paced(rec, cfg, tmp / f"b{i}.mcap")
+            pairs.append({"without": a, "with": b})
+        emulated = []
+        if args.emulated:
+            for i in range(args.pairs):
+                a = run_emulated(args.seconds, None)
+                b = run_emulated(args.seconds, tmp / f"e{i}.mcap")
+                emulated.append({"without": a, "with": b})
+        calls = per_call_cost(tmp)
+    deltas = sorted(_p99(x["with"], "tick") - _p99(x["without"], "tick") for x in pairs)
+    median_delta = deltas[len(deltas) // 2]
+    mean_deltas = sorted(
+        float(x["with"]["tick"].get("mean_us", 0)) - float(x["without"]["tick"].get("mean_us", 0))
+        for x in pairs
+    )
+    dropped = sum(int(x["with"]["recording"]["dropped"]) for x in pairs)
+    met = median_delta <= TARGET_ADDED_P99_US and dropped == 0
+    if args.json:
+        emit_json(
+            {
+                "benchmark": "recording",
+                "date": datetime.now(UTC).isoformat(timespec="seconds"),
+                "machine": machine_description(),
+                "python": python_description(),
+                "seconds": args.seconds,
+                "fed": pairs,
+                "emulated": emulated,
+                "per_call": calls,
+                "added_tick_p99_us_median": median_delta,
+                "added_tick_mean_us": mean_deltas,
+                "target_met": met,
+            }
+        )
+    else:
+        rows = []
+        for name, runs in (("paced", pairs), ("emulated", emulated)):
+            for i, x in enumerate(runs):
+                for arm in ("without", "with"):
+                    r = x[arm]
+                    rec_s = r.get("recording", {})
+                    rows.append(
+                        [
+                            f"{name} {i + 1} {arm}",
+                            r["ticks"],
+                            r["tick"].get("p50_us", 0),
+                            r["tick"].get("p99_us", 0),
+                            r["tick"].get("p99_9_us", 0),
+                            r["tick"].get("mean_us", 0),
+                            r["wake"].get("p99_us", 0),
+                            r["overruns"],
+                            r["missed_ticks"],
+                            rec_s.get("bytes", ""),
+                            rec_s.get("dropped", ""),
+                        ]
+                    )
+        print_table(
+            [
+                "run",
+                "ticks",
+                "tick p50",
+                "tick p99",
+                "tick p99.9",
+                "tick mean",
+                "wake p99",
+                "overruns",
+                "missed",
+                "bytes",
+                "dropped",
+            ],
+            rows,
+        )
+        print(
+            f"per recorded recv(): {calls['bare_ns']:.0f} ns bare, {calls['recorded_ns']:.0f} ns recorded "
+            f"(+{calls['added_ns']:.0f} ns)"
+        )
+        print("tick p99 added (with - without), per pair: " + ", ".join(f"{d:+.0f} us" for d in deltas))
+        print("tick mean added (with - without), per pair: " + ", ".join(f"{d:+.1f} us" for d in mean_deltas))
+    return verdict(
+        met,
+        f"recording adds {median_delta:+.0f} us to the tick p99 (median of {args.pairs} pairs), {dropped} inputs dropped",
+        json_mode=args.json,
+    )
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,190 @@
+"""The recorder's other paths: a writer that falls behind (drops counted, gaps marked, the replay
+compares up to the gap), library errors recorded and raised again, capture directories, refusals."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import can
+import pytest
+import yaml
+from rec_helpers import KEPT, emulated_yaml
+
+from drivers import transport
+from runtime.app import Runtime
+from runtime.cli import main
+from runtime.config import RuntimeConfig, load_config
+from runtime.export import export_can
+from runtime.recording import Recorder, start_recording
+from runtime.replay import ErrorItem, item_wall_ns, read_recording, replay_file
+from runtime.sdnotify import SdNotifier
+
+
+def _cfg(tmp_path: Path) -> RuntimeConfig:
+    path = tmp_path / "emulated.yaml"
+    path.write_text(yaml.safe_dump(emulated_yaml()), encoding="utf-8")
+    return load_config(path)
+
+
+def _record(
+    path: Path, cfg: RuntimeConfig, seconds: float, recorder: Recorder | None = None, **kw: Any
+) -> Recorder:
+    rt = Runtime(cfg, notifier=SdNotifier(None), status_stream=None)
+    rec = recorder if recorder is not None else Recorder(path, cfg, **kw)
+    rec.attach(rt)
+    with rec.transports():
+        summary = rt.run(seconds)
+    rec.close(summary.reason)
+    return rec
+
+
+class _StallingRecorder(Recorder):
+    """The disk stalls once (0.4 s) while the loop runs: the writer falls behind."""
+
+    stalled = False
+
+    def _add_message(self, channel: int, log_time: int, data: bytes) -> None:
+        if not self.stalled and self._ticks > 150:
+            self.stalled = True
+            time.sleep(0.4)
+        super()._add_message(channel, log_time, data)
+
+
+def test_a_writer_that_falls_behind_drops_counts_and_marks_the_gap(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    cfg = _cfg(tmp_path)
+    path = tmp_path / "gap.mcap"
+    rec = _StallingRecorder(path, cfg, buffer_items=400)
+    _record(path, cfg, 1.2, rec)
+    s = rec.close()
+    assert rec.stalled
+    assert s.dropped > 0 and s.gaps >= 1 and not s.error, s
+    assert "inputs dropped" in s.text()
+    r = read_recording(path)
+    assert r.gaps and sum(int(g["dropped"]) for g in r.gaps) == s.dropped
+    gap_tick = r.first_gap_tick()
+    assert gap_tick is not None and 100 < gap_tick < len(r.ticks)
+    code = main(["replay", str(path)])
+    out = capsys.readouterr().out
+    assert code == 0, out  # identical up to the gap
+    assert "gap(s)" in out and f"compared up to tick {gap_tick - 1} only" in out
+    assert f"every output of {gap_tick} ticks" in out
+
+
+def test_a_tiny_buffer_loses_the_start_up_and_nothing_can_be_compared(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    cfg = _cfg(tmp_path)
+    path = tmp_path / "tiny.mcap"
+    rec = _record(path, cfg, 0.3, buffer_items=8)
+    s = rec.close()
+    assert s.dropped > 0 and s.gaps >= 1
+    assert main(["replay", str(path)]) == 1
+    out = capsys.readouterr().out
+    assert "no tick could be compared" in out
+
+
+class _FlakyBus(can.BusABC):
+    """A virtual bus whose TX queue is full on every 40th send (ENOBUFS), as SocketCAN's can be."""
+
+    def __init__(self, inner: can.BusABC) -> None:
+        super().__init__(channel="flaky")
+        self._inner = inner
+        self._n = 0
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        return self._inner.recv(timeout)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._n += 1
+        if self._n % 40 == 0:
+            raise can.CanOperationError("Failed to transmit: No buffer space available", error_code=105)
+        self._inner.send(msg, timeout)
+
+    def shutdown(self) -> None:
+        self._inner.shutdown()
+        super().shutdown()
+
+
+class _FlakyFactory(transport.TransportFactory):
+    def open_can_bus(self, interface: str, channel: str, *, owner: str = "", **kwargs: Any) -> can.BusABC:
+        bus = super().open_can_bus(interface, channel, owner=owner, **kwargs)
+        return _FlakyBus(bus) if owner == "cia402" else bus
+
+
+def test_send_errors_are_recorded_and_raised_again_at_the_same_sends(tmp_path: Path) -> None:
+    cfg = _cfg(tmp_path)
+    path = tmp_path / "flaky.mcap"
+    _record(path, cfg, 0.8, inner_factory=_FlakyFactory())
+    rec = read_recording(path)
+    errors = [e for items in rec.streams["cia402"].tx.values() for e in items if isinstance(e, ErrorItem)]
+    assert len(errors) > 10
+    result = replay_file(path)
+    assert result.identical, (result.first, result.mismatches)
+
+
+def test_a_capture_directory_replays_and_records_a_baseline(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rec = read_recording(KEPT)
+    cap = tmp_path / "capture"
+    cap.mkdir()
+    with (cap / "can.log").open("w", encoding="utf-8") as f:
+        export_can(rec, f)
+    kinds = {"stargazer": "position", "witmotion_imu": "imu"}
+    serial: dict[str, Any] = {}
+    for s in rec.streams.values():
+        if s.kind == "serial":
+            lines = [f"({item_wall_ns(rec, it) / 1e9:.6f}) {it.data.hex()}" for _, it in s.rx_times]
+            (cap / f"{kinds[s.owner]}.log").write_text("\n".join(lines) + "\n", encoding="utf-8")
+            serial[kinds[s.owner]] = {"file": f"{kinds[s.owner]}.log"}
+    robot = yaml.safe_load(str(rec.config["yaml"]))
+    robot.pop("sim")
+    robot["telemetry"] = {"enabled": False}
+    robot["drivers"] = {
+        k: {"backend": v["backend"], "settings": v["settings"]} for k, v in rec.config["drivers"].items()
+    }
+    (cap / "robot.yaml").write_text(yaml.safe_dump(robot), encoding="utf-8")
+    end = rec.tick_log_ns[-1] / 1e9 - 0.05  # before the recorded shutdown (the drives disabled)
+    manifest = {
+        "format": "wmr-capture/1",
+        "config": "robot.yaml",
+        "end_unix_s": end,
+        "can": {"file": "can.log"},
+        "serial": serial,
+    }
+    (cap / "manifest.yaml").write_text(yaml.safe_dump(manifest), encoding="utf-8")
+    baseline = tmp_path / "baseline.mcap"
+    assert main(["replay", str(cap), "--record-out", str(baseline)]) == 0
+    out = capsys.readouterr().out
+    assert "nothing to compare" in out and "RUN" in out and "FAULT" not in out
+    assert main(["replay", str(baseline)]) == 0  # the capture's replay, recorded, replays bit for bit
+    assert "IDENTICAL" in capsys.readouterr().out
+    (cap / "manifest.yaml").write_text("format: wmr-capture/1\n", encoding="utf-8")
+    assert main(["replay", str(cap)]) == 2
+    assert "config" in capsys.readouterr().err
+
+
+def test_recording_the_fake_robot_or_to_a_bad_path_is_a_usage_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["run", "--duration", "1", "--no-status", "--record", str(tmp_path / "x.mcap")]) == 2
+    assert "no device input to record" in capsys.readouterr().err
+    cfg = tmp_path / "e.yaml"
+    cfg.write_text(yaml.safe_dump(emulated_yaml()), encoding="utf-8")
+    assert main(["run", "--config", str(cfg), "--record", str(tmp_path / "no" / "such" / "dir.mcap")]) == 2
+    assert "--record" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="no device input to record"):
+        c = load_config()
+        start_recording(tmp_path / "y.mcap", c, Runtime(c, notifier=SdNotifier(None)))
+
+
+def test_the_transport_factory_is_installed_and_restored() -> None:
+    default = transport.get_transport_factory()
+    mine = transport.TransportFactory()
+    with transport.transport_factory(mine):
+        assert transport.get_transport_factory() is mine
+    assert transport.get_transport_factory() is default
