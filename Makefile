@@ -36,6 +36,8 @@ bench: $(STAMP)
 	-$(BIN)/python -m bench.tick_compute
 	-$(BIN)/python -m bench.loop_latency
 	-$(BIN)/python -m bench.telemetry
+	-$(BIN)/python -m bench.recording
+	-$(BIN)/python -m bench.replay
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache

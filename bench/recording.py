@@ -210,29 +210,56 @@ class _Instant(can.BusABC):
 
 
 def per_call_cost(tmp: Path, n: int = 200_000) -> dict[str, float]:
+    """ns added per call by the recorder's loop-side code (the writer held off), and per tick."""
     from runtime.config import load_config
 
     cfg = load_config()
     inner = _Instant()
-    rec = Recorder(tmp / "calls.mcap", cfg, buffer_items=n + 10, realtime=True)
+    rec = Recorder(tmp / "calls.mcap", cfg, buffer_items=8 * n + 10, realtime=True)
     rec.paused = True  # the writer stays off while timing: the loop side alone
     wrapped = RecordingCanBus(inner, rec, rec.new_stream("can", "bench", {}))
-    gc.disable()
-    try:
+    rt = Runtime(cfg, notifier=SdNotifier(None), status_stream=None)
+    rec.attach(rt)
+
+    def timed(fn: Callable[[], object]) -> float:
         t0 = time.perf_counter_ns()
         for _ in range(n):
-            inner.recv(0.0)
-        t1 = time.perf_counter_ns()
-        for _ in range(n):
-            wrapped.recv(0.0)
-        t2 = time.perf_counter_ns()
+            fn()
+        return (time.perf_counter_ns() - t0) / n
+
+    msg = inner.msg
+    gc.disable()
+    try:
+        bare_recv = timed(lambda: inner.recv(0.0))
+        rec_recv = timed(lambda: wrapped.recv(0.0))
+        bare_send = timed(lambda: inner.send(msg, 0.0))
+        rec_send = timed(lambda: wrapped.send(msg, 0.0))
+        bare_clock = timed(time.monotonic_ns)
+        rec_clock = timed(rec.clock)
+
+        def hook_and_observer() -> None:
+            rec.on_tick_start(rt, 0.0)
+            rec.on_tick(0, 0.0, 1.0, 1.0, "RUN")
+
+        hooks = timed(hook_and_observer)
     finally:
         gc.enable()
     rec.q.clear()
     rec.paused = False
     rec.close()
     wrapped.shutdown()
-    return {"bare_ns": (t1 - t0) / n, "recorded_ns": (t2 - t1) / n, "added_ns": ((t2 - t1) - (t1 - t0)) / n}
+    out = {
+        "recv_bare_ns": bare_recv,
+        "recv_added_ns": rec_recv - bare_recv,
+        "send_added_ns": rec_send - bare_send,
+        "clock_added_ns": rec_clock - bare_clock,
+        "hook_and_observer_ns": hooks,
+    }
+    # Calls per tick of the emulated robot at 500 Hz: ~14.5 recv (12.5 frames, one empty per bus),
+    # ~3.4 send, ~3 serial calls (read / in_waiting), 10 clock reads, one hook and one observer.
+    per_tick = 14.5 * out["recv_added_ns"] + 6.4 * out["send_added_ns"] + 10 * out["clock_added_ns"] + hooks
+    out["estimated_per_tick_us"] = per_tick / 1000.0
+    return out
 
 
 def _p99(run: dict[str, Any], key: str) -> float:
@@ -327,8 +354,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             rows,
         )
         print(
-            f"per recorded recv(): {calls['bare_ns']:.0f} ns bare, {calls['recorded_ns']:.0f} ns recorded "
-            f"(+{calls['added_ns']:.0f} ns)"
+            f"loop side, added per call: recv +{calls['recv_added_ns']:.0f} ns, send +{calls['send_added_ns']:.0f} ns, "
+            f"clock +{calls['clock_added_ns']:.0f} ns, hook and observer {calls['hook_and_observer_ns']:.0f} ns; "
+            f"about {calls['estimated_per_tick_us']:.1f} us a tick"
         )
         print("tick p99 added (with - without), per pair: " + ", ".join(f"{d:+.0f} us" for d in deltas))
         print("tick mean added (with - without), per pair: " + ", ".join(f"{d:+.1f} us" for d in mean_deltas))

@@ -401,6 +401,8 @@ class Recorder:
         self._chunk_pending = 0
         self.failed = False
         self.paused = False  # benchmarks: the writer waits (the loop side timed alone)
+        self.late_steps = 0  # writer steps that ended more than 50 us past their window (diagnostics)
+        self.late_max_ns = 0
         self._thread.start()
 
     # ------------------------------------------------------------------ wiring
@@ -587,14 +589,17 @@ class Recorder:
         if stop > now:
             return stop  # the loop sleeps until its deadline
         if now - self._sleep_deadline > 100_000_000:
-            return now + 2_000_000  # not ticking (open, activate, start-up): short bursts
+            # Not sleeping for 100 ms: before the first tick (open, the start-up wait) short bursts;
+            # in the loop (a blocking activate(), or an overloaded loop) very short ones.
+            return now + (2_000_000 if self._clock_log is not None else 200_000)
         return 0  # the loop is running: keep off the GIL
 
     def _drain(self, end: int, closing: bool) -> None:
         q = self.q
         handle = self._handle
+        now = _mono()
         while q:
-            if _mono() >= end:
+            if now >= end:
                 return
             handle(q.popleft())
             if self._chunk_pending >= self._chunk_target:
@@ -602,6 +607,10 @@ class Recorder:
                 if closing or left > 700_000 or self._chunk_pending >= 8 * self._chunk_target:
                     self._writer.flush()  # type: ignore[no-untyped-call]
                     self._chunk_pending = 0
+            now = _mono()
+            if now > end + 50_000 and not closing:  # past the window: the loop may have waited for us
+                self.late_steps += 1
+                self.late_max_ns = max(self.late_max_ns, now - end)
 
     def _start_file(self) -> None:
         w = self._writer

@@ -49,6 +49,7 @@ import can
 from drivers.errors import DriverError
 from drivers.transport import SerialLike, TransportFactory, transport_factory
 from runtime import recformat as rf
+from runtime.clock import sleep_until_ns
 from runtime.commands import Command, CommandBox
 from runtime.config import DriverConfig, RuntimeConfig
 
@@ -903,22 +904,33 @@ class ReplayCanBus(can.BusABC):
 
 
 class ReplaySerial:
+    """A port serving its recorded reads: ``read()`` returns the next recorded chunk (split if the
+    driver asks for less), ``in_waiting`` its size; a recorded exception is raised again."""
+
     def __init__(self, cursor: _StreamCursor) -> None:
         self._c = cursor
+        self._off = 0  # bytes of the current chunk already returned (a read smaller than the chunk)
+        self._off_seg = -1
         self.is_open = True
+
+    def _peek(self) -> Any:
+        seg = self._c.where.seg
+        if seg != self._off_seg:  # a new tick: what was left of a chunk belonged to the last one
+            self._off_seg, self._off = seg, 0
+        return self._c.peek_rx()
 
     @property
     def in_waiting(self) -> int:
-        item = self._c.peek_rx()
+        item = self._peek()
         if isinstance(item, ErrorItem):
             if item.where == "in_waiting":
                 self._c.next_rx()
                 raise item.make()
             return 0
-        return len(item) if item is not None else 0
+        return len(item) - self._off if item is not None else 0
 
     def read(self, size: int = 1) -> bytes:
-        item = self._c.peek_rx()
+        item = self._peek()
         if isinstance(item, ErrorItem):
             if item.where == "read":
                 self._c.next_rx()
@@ -926,8 +938,13 @@ class ReplaySerial:
             return b""
         if item is None:
             return b""
+        off = self._off
+        if size < len(item) - off:
+            self._off = off + size
+            return bytes(item[off : off + size])
+        self._off = 0
         self._c.next_rx()
-        return bytes(item)
+        return bytes(item[off:])
 
     def write(self, data: bytes) -> int | None:
         c = self._c
@@ -1168,8 +1185,6 @@ class Replayer:
         )  # what the safety stage saw (a replay has no overruns of its own)
         self._starts.append((now_s, st.missed_ticks))
         if self.realtime:
-            from runtime.clock import sleep_until_ns
-
             sleep_until_ns(self._wall0_ns + (t.t_ns - self._first_ns))
 
     def _on_end(self, tick: int, now_s: float, tau_r: float, tau_l: float, state: str) -> None:
