@@ -20,7 +20,7 @@ from enum import Enum
 from control.eso import Eso
 from control.kinematic import KinematicLaw
 from control.params import PAPER_ROBOT, KinematicGains, RobotParams
-from control.types import ZERO_TORQUE_INVALID, Measurement, Reference, WheelTorques
+from control.types import ZERO_TORQUE_INVALID, Measurement, Reference, WheelTorques, step_inputs_finite
 
 
 class Switching(Enum):
@@ -129,14 +129,7 @@ class AsmcController:
             self._applied = (tau_r_nm, tau_l_nm)
 
     def update(self, m: Measurement, ref: Reference, dt_s: float) -> WheelTorques:
-        if not (
-            dt_s > 0.0
-            and math.isfinite(dt_s)
-            and math.isfinite(m.x_m + m.y_m + m.phi_rad + m.v_mps + m.w_radps)
-            and math.isfinite(
-                ref.x_m + ref.y_m + ref.phi_rad + ref.v_mps + ref.w_radps + ref.v_dot + ref.w_dot
-            )
-        ):
+        if not step_inputs_finite(m, ref, dt_s):
             return ZERO_TORQUE_INVALID
         v, w = m.v_mps, m.w_radps
         g = self.gains

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 from control.kinematic import KinematicLaw
 from control.params import PAPER_ROBOT, KinematicGains, RobotParams
-from control.types import ZERO_TORQUE_INVALID, Measurement, Reference, WheelTorques
+from control.types import ZERO_TORQUE_INVALID, Measurement, Reference, WheelTorques, step_inputs_finite
 
 
 @dataclass(frozen=True, slots=True)
@@ -78,14 +78,7 @@ class PiController:
         """Nothing to do: the PI loop has no model of the applied torque (anti-windup uses its own limit)."""
 
     def update(self, m: Measurement, ref: Reference, dt_s: float) -> WheelTorques:
-        if not (
-            dt_s > 0.0
-            and math.isfinite(dt_s)
-            and math.isfinite(m.x_m + m.y_m + m.phi_rad + m.v_mps + m.w_radps)
-            and math.isfinite(
-                ref.x_m + ref.y_m + ref.phi_rad + ref.v_mps + ref.w_radps + ref.v_dot + ref.w_dot
-            )
-        ):
+        if not step_inputs_finite(m, ref, dt_s):
             return ZERO_TORQUE_INVALID
         k = self.law.compute(m, ref)
         self.v_c, self.w_c = k.v_c, k.w_c

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple, Protocol
 
 
@@ -76,3 +77,14 @@ class WheelTorques(NamedTuple):
 
 
 ZERO_TORQUE_INVALID = WheelTorques(0.0, 0.0, False)
+
+
+def step_inputs_finite(m: Measurement, ref: Reference, dt_s: float) -> bool:
+    """A controller step's inputs are usable: dt > 0 and every number finite (a sum is finite only if
+    all its terms are, and costs one call instead of twelve)."""
+    return (
+        dt_s > 0.0
+        and math.isfinite(dt_s)
+        and math.isfinite(m.x_m + m.y_m + m.phi_rad + m.v_mps + m.w_radps)
+        and math.isfinite(ref.x_m + ref.y_m + ref.phi_rad + ref.v_mps + ref.w_radps + ref.v_dot + ref.w_dot)
+    )
