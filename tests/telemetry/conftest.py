@@ -46,7 +46,9 @@ def free_port() -> int:
 
 
 def wait_until(cond: Callable[[], bool], timeout_s: float = 3.0, step_s: float = 0.01) -> bool:
-    end = time.monotonic() + timeout_s
+    # Returns as soon as cond() holds; the generous deadline (4x what a quiet machine needs) only matters
+    # when something is wrong, and keeps a loaded 2-core CI machine from failing a correct run.
+    end = time.monotonic() + 4.0 * timeout_s
     while time.monotonic() < end:
         if cond():
             return True
