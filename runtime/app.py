@@ -214,11 +214,6 @@ class Runtime:
         now_s = 0.0
         try:
             self._open()
-            # After the drivers are open: threads they started (emulators, bus readers) keep the default policy.
-            rt_results = apply_realtime(cfg.loop.realtime)
-            for setting, outcome, detail in rt_results:
-                level = "info" if outcome == "applied" else "warn"
-                log(level, "realtime", setting=setting, outcome=outcome, detail=detail)
             ds = self.drivers
             assert ds is not None
             t0_ns = sched.start()
@@ -245,6 +240,12 @@ class Runtime:
                 self.telemetry.open()
                 self.safety.transition_listeners.append(self.telemetry.on_transition)
             self.motion_start_s = start_s
+            # Last, just before the loop: threads started so far (drivers, emulators, zenoh) keep the default
+            # policy; only the loop thread runs SCHED_FIFO on its CPU.
+            rt_results = apply_realtime(cfg.loop.realtime)
+            for setting, outcome, detail in rt_results:
+                level = "info" if outcome == "applied" else "warn"
+                log(level, "realtime", setting=setting, outcome=outcome, detail=detail)
             if cfg.loop.realtime.gc_freeze:
                 freeze_heap()
             now_s = self._loop(sched, t0_ns, start_s, period_s, duration_s)
