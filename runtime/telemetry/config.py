@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -255,6 +256,17 @@ def access_control_rules(
     ]
     subjects: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
+    return _acl(rules, subjects, policies, operators, viewers)
+
+
+def _acl(
+    rules: list[dict[str, Any]],
+    subjects: list[dict[str, Any]],
+    policies: list[dict[str, Any]],
+    operators: Sequence[str],
+    viewers: Sequence[str],
+) -> dict[str, Any]:
+    """The access_control block: default deny; operators may read and command, viewers only read."""
     if operators:
         subjects.append({"id": "operators", "cert_common_names": list(operators)})
         policies.append(
@@ -422,25 +434,7 @@ def router_access_control(
                 "subjects": [f"robot-{robot_id}"],
             }
         )
-    if operators:
-        subjects.append({"id": "operators", "cert_common_names": list(operators)})
-        policies.append(
-            {
-                "id": "operators",
-                "rules": ["read-in", "read-out", "command-in", "command-out"],
-                "subjects": ["operators"],
-            }
-        )
-    if viewers:
-        subjects.append({"id": "viewers", "cert_common_names": list(viewers)})
-        policies.append({"id": "viewers", "rules": ["read-in", "read-out"], "subjects": ["viewers"]})
-    return {
-        "enabled": True,
-        "default_permission": "deny",
-        "rules": rules,
-        "subjects": subjects,
-        "policies": policies,
-    }
+    return _acl(rules, subjects, policies, operators, viewers)
 
 
 def router_config_dict(
