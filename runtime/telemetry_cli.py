@@ -283,21 +283,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Standalone entry (``python -m runtime.telemetry_cli telemetry|cmd ...``); usage errors return 2."""
-    parser = build_parser()
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as exc:
-        return int(exc.code) if isinstance(exc.code, int) else 2
-    if not hasattr(args, "func"):
-        parser.print_help(sys.stderr)
-        return 2
-    try:
-        code: int = args.func(args)
-    except KeyboardInterrupt:
-        return 130
-    except BrokenPipeError:
-        return 0
-    return code
+    from runtime.cli import run_parser  # lazily: runtime.cli imports this module
+
+    return run_parser(build_parser(), argv)
 
 
 if __name__ == "__main__":
