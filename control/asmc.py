@@ -17,7 +17,7 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 
-from control.eso import Eso
+from control.eso import Eso, ObserverUnstable
 from control.kinematic import KinematicLaw
 from control.params import PAPER_ROBOT, KinematicGains, RobotParams
 from control.types import ZERO_TORQUE_INVALID, Measurement, Reference, WheelTorques, step_inputs_finite
@@ -137,8 +137,14 @@ class AsmcController:
         if obs is not None:
             if self._started:
                 tr, tl = self._applied
-                self.d_hat_v = obs[0].update(v, self._f_v + (tr + tl) * self._s2v, dt_s)
-                self.d_hat_w = obs[1].update(w, self._f_w + (tr - tl) * self._s2w, dt_s)
+                try:
+                    d_v = obs[0].update(v, self._f_v + (tr + tl) * self._s2v, dt_s)
+                    d_w = obs[1].update(w, self._f_w + (tr - tl) * self._s2w, dt_s)
+                except ObserverUnstable:
+                    # An observer that cannot step at this dt (a clamped dt after a stall, a live
+                    # change): no usable torque; the supervisor picks the fail-safe. Never raise.
+                    return ZERO_TORQUE_INVALID
+                self.d_hat_v, self.d_hat_w = d_v, d_w
             else:
                 obs[0].reset(v)
                 obs[1].reset(w)

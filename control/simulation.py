@@ -52,6 +52,7 @@ class SimSetup:
     load_ripple_nm: tuple[float, float] = (0.0, 0.0)
     load_ripple_hz: float = 0.0
     rolling_resistance: float = 0.0
+    friction_mu: float = 0.0  # bounds the drives' quick stop in the loop (runtime/events); 0: not limited
     torque_limit_nm: float = math.inf
     max_substep_s: float = 0.001
 

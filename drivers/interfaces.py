@@ -135,6 +135,16 @@ class WheelDrives(Driver, Protocol):
         """Send the commanded torques: one bus transaction (SYNC + RPDOs on CAN)."""
         ...
 
+    def quick_stop(self) -> None:
+        """Stop both wheels on the drives' own quick stop ramp (CiA 402 quick stop, option code 2:
+        decelerate, then torque off at standstill), so the stop does not depend on the host loop.
+        Never blocks; torque commands are ignored until ``activate()``."""
+        ...
+
+    def reset_fault(self, now_s: float) -> str:
+        """Try a fault reset of the drives (bounded time): "" once no fault remains, else why not."""
+        ...
+
 
 @runtime_checkable
 class PositionSensor(Driver, Protocol):

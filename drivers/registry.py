@@ -52,7 +52,7 @@ BACKENDS: dict[tuple[str, str], tuple[str, str]] = {
     ),
     ("touch", "fake"): ("drivers.fake.ranges:FakeTouchSensor", "drivers.fake.ranges:FakeTouchSettings"),
     # Real devices.
-    ("drives", "cia402"): ("drivers.cia402.driver:Cia402Drives", "drivers.cia402.driver:Cia402Settings"),
+    ("drives", "cia402"): ("drivers.cia402.driver:Cia402Drives", "drivers.cia402.settings:Cia402Settings"),
     ("position", "stargazer"): (
         "drivers.stargazer.driver:StarGazerSensor",
         "drivers.stargazer.driver:StarGazerSettings",

@@ -13,7 +13,7 @@ import dataclasses
 import os
 from typing import Any
 
-from drivers.cia402.driver import Cia402Settings
+from drivers.cia402.settings import Cia402Settings
 from drivers.emulators.cia402_drive import Cia402DriveEmulator
 from drivers.emulators.sensorboard import SensorBoardEmulator
 from drivers.emulators.stargazer import StarGazerEmulator

@@ -70,6 +70,7 @@ class SafetyStage:
             maxlen=max_log
         )  # t, state, reasons, tick
         self._torque_was_enabled = True
+        self._drives_were_enabled = True
         self._tick = 0
         self.autostart = False  # keep asking for a start until the first RUN (set by the runtime)
         # Live changes (trajectory, gains): the runtime applies them between ticks; returns (ok, reasons).
@@ -104,7 +105,7 @@ class SafetyStage:
             elif c.name == "start":
                 ok, reasons = sup.command_start()
             elif c.name == "reset":
-                ok, reasons = sup.request_reset()
+                ok, reasons = self._reset(now_s)
             elif c.name in ("trajectory", "gains") and self.on_change is not None:
                 ok, reasons = self.on_change(c.name, c.args)
             else:
@@ -112,6 +113,16 @@ class SafetyStage:
             self.box.answer(c.token, ok, "; ".join(reasons) if reasons else "accepted")
             level = "info" if ok else "warn"
             log(level, "command", name=c.name, source=c.source, accepted=ok, reason="; ".join(reasons))
+
+    def _reset(self, now_s: float) -> tuple[bool, list[str]]:
+        """An operator reset: a latched drive fault is first reset in the drives (the fault-reset edge
+        of CiA 402); the supervisor then judges the reset on the drives' fault as it is now."""
+        drives = self.drivers.drives
+        if self.output.awaiting_reset and drives.fault:
+            why = drives.reset_fault(now_s)
+            if why:
+                log("warn", "drive_fault_reset_refused", reason=why)
+        return self.supervisor.request_reset(drives.fault)
 
     def reference(self, trajectory: Trajectory) -> tuple[Reference, Reference]:
         """(scaled reference for the controller, the trajectory's own sample at tau)."""
@@ -194,11 +205,15 @@ class SafetyStage:
 
     def _drive_enable(self, out: SafetyOutput, v: float, w: float, est: PoseEstimator) -> None:
         drives = self.drivers.drives
-        if not out.drives_enabled and drives.enabled:
-            drives.command(0.0, 0.0)
-            drives.deactivate()
-        elif out.drives_enabled and not drives.enabled:
+        if not out.drives_enabled:
+            if self._drives_were_enabled:
+                # ESTOP and FAULT: an active stop by the drives' own quick stop ramp (stop category 1,
+                # torque off at standstill), not a coast; it runs in the drives, not in this loop.
+                drives.command(0.0, 0.0)
+                drives.quick_stop()
+        elif not drives.enabled:
             drives.activate()
+        self._drives_were_enabled = out.drives_enabled
         if out.torque_enabled and not self._torque_was_enabled:
             # Re-engagement after torque was off (ESTOP/FAULT, a touch): the robot may have rolled
             # away from the frozen reference. Re-anchor the path time at the closest point of the
@@ -234,11 +249,9 @@ class SafetyStage:
         """Decisions taken so far (the tick index the transition log refers to)."""
         return self._tick
 
-    def first_transition_since(self, t_s: float) -> tuple[float, str, tuple[str, ...], int] | None:
-        for entry in self.log:
-            if entry[0] >= t_s:
-                return entry
-        return None
+    def transitions_since(self, t_s: float) -> list[tuple[float, str, tuple[str, ...], int]]:
+        """The logged transitions at or after t_s, oldest first: (t, state, reasons, tick)."""
+        return [entry for entry in self.log if entry[0] >= t_s]
 
     def status(self) -> dict[str, object]:
         out = self.output

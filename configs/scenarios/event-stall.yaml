@@ -1,4 +1,5 @@
-# Scripted event: the loop hangs for 0.2 s at 2 s -> missed ticks, the drives' stream goes stale.
+# Scripted event: the loop hangs for 0.2 s at 2 s -> missed ticks -> STOP; the controlled stop follows its
+# ramp and is not escalated to ESTOP for the residual creep back to the frozen reference.
 name: event-stall
 description: "the loop hangs for 0.2 s at 2 s -> missed ticks, the drives' stream goes stale"
 duration_s: 6.0

@@ -1,7 +1,7 @@
-# A bumper press at 2 s: torque off on the same tick, ESTOP latched; a reset and a start at 6.5 s
-# (after the robot has coasted to rest) resume motion bumplessly.
+# A bumper press at 2 s: ESTOP on the same tick, the drives stop on their quick stop ramp; a reset and a start at 6.5 s
+# (the robot stands still) resume motion bumplessly.
 name: event-touch
-description: "touch at 2 s -> ESTOP same tick; reset at 6.5 s (the robot has coasted to rest), start at 6.6 s"
+description: "touch at 2 s -> ESTOP same tick; quick stop by the drives; reset at 6.5 s, start at 6.6 s"
 duration_s: 10.0
 dt_s: 0.002
 trajectory: {kind: line, vx_mps: 0.5, vy_mps: 0.0}

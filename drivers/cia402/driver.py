@@ -18,13 +18,11 @@ counted in ``health.dropped`` and dropped: the loop never sees a CAN exception.
 Faults (``fault``, latched until ``activate()`` succeeds after a fault reset): EMCY (code and
 meaning), a drive in fault or leaving operation enabled (statusword), a heartbeat silent for
 ``heartbeat_timeout_s``, no PDO for ``pdo_timeout_s``, a boot-up or an NMT state other than
-operational, CAN bus-off. A fault stops commanding torque at once (zero, then the stop controlword).
+operational, CAN bus-off. A fault stops commanding torque at once: the faulted drive runs its fault
+reaction and the other its quick stop (0x605A/0x605E = 2, ramp 0x6085, written at start-up);
+``quick_stop()`` does the same for both (e-stop, touch). ``reset_fault()`` is the operator's reset.
 
-Why not the ``canopen`` package: its Network runs a python-can Notifier thread on the bus, so frames
-would be handled in another thread than the control loop (locks, jitter, no deterministic order of
-RPDO/SYNC against feedback); it drops CAN error frames (no bus-off detection) and does not time
-heartbeats out. The subset needed here (expedited SDO, NMT, fixed PDO mapping, heartbeat, EMCY)
-is small, and keeping it single-threaded and non-blocking in poll/write is the point.
+Why not the ``canopen`` package (its Notifier thread, dropped error frames): docs/drivers.md.
 """
 
 from __future__ import annotations
@@ -40,65 +38,11 @@ import can
 from drivers import transport
 from drivers.cia402 import protocol as p
 from drivers.cia402.protocol import PowerState as PS
+from drivers.cia402.settings import Cia402Settings
 from drivers.errors import DriverError, DriverFault, DriverOpenError, DriverTimeout
 from drivers.interfaces import DriverHealth, WheelState
-from drivers.settings import SettingError, check_settings, setting
 
-_BITRATES = (10_000, 20_000, 50_000, 100_000, 125_000, 250_000, 500_000, 800_000, 1_000_000)
 _CYCLE_S = 0.01  # blocking phases: how long one RPDO/SYNC cycle waits for both TPDO1
-
-
-@dataclass(frozen=True, slots=True)
-class Cia402Settings:
-    """Settings of the CiA 402 wheel drives (backend ``cia402``)."""
-
-    interface: str = setting("socketcan", doc="python-can interface (socketcan; virtual in tests)")
-    channel: str = setting("can0", doc="python-can channel (the SocketCAN interface name)")
-    bitrate: int = setting(
-        1_000_000, unit="bit/s", choices=_BITRATES, doc="CAN bitrate (set on the interface)"
-    )
-    right_node_id: int = setting(1, min=1, max=127, doc="CANopen node id of the right wheel drive")
-    left_node_id: int = setting(2, min=1, max=127, doc="CANopen node id of the left wheel drive")
-    master_node_id: int = setting(127, min=1, max=127, doc="node id of our heartbeat (COB 0x700 + id)")
-    rated_torque_mNm: int = setting(
-        0, unit="mN m", min=0, max=0xFFFF_FFFF, doc="motor rated torque (0x6076); 0 = read it from the drive"
-    )
-    counts_per_rev: int = setting(16384, unit="counts/rev", min=1, doc="position actual counts per motor rev")
-    gear_ratio: float = setting(1.0, gt=0.0, doc="motor revs per wheel rev (1 = direct drive)")
-    velocity_units_per_rev_per_s: float = setting(
-        0.0, min=0.0, doc="0x606C units per motor rev/s: 0 = counts/s (counts_per_rev), 60 = rpm"
-    )
-    right_sign: int = setting(1, choices=(1, -1), doc="motor direction of the right wheel")
-    left_sign: int = setting(-1, choices=(1, -1), doc="motor direction of the left wheel (mirrored)")
-    heartbeat_timeout_s: float = setting(0.1, unit="s", gt=0.0, doc="a drive silent this long is a fault")
-    pdo_timeout_s: float = setting(0.1, unit="s", gt=0.0, doc="no TPDO from a drive this long is a fault")
-    producer_heartbeat_ms: int = setting(
-        20, unit="ms", min=1, max=65535, doc="heartbeat period of the drives (0x1017) and of the master"
-    )
-    consumer_heartbeat_ms: int = setting(
-        100, unit="ms", min=0, max=65535, doc="drive faults when our heartbeat is silent this long (0x1016)"
-    )
-    sdo_timeout_s: float = setting(0.2, unit="s", gt=0.0, doc="wait for one SDO answer")
-    sdo_retries: int = setting(2, min=0, max=10, doc="SDO retries after a timeout")
-    startup_timeout_s: float = setting(3.0, unit="s", gt=0.0, doc="bound of open() and of activate()")
-    max_frames_per_poll: int = setting(64, min=1, doc="frames read per poll at most")
-    stop_mode: str = setting("disable", choices=("disable", "quick_stop"), doc="how deactivate() stops")
-
-    def __post_init__(self) -> None:
-        check_settings(self)
-        ids = (self.right_node_id, self.left_node_id, self.master_node_id)
-        if len(set(ids)) != 3:
-            raise SettingError("left_node_id", "node ids of right, left and master all different", ids)
-        if self.consumer_heartbeat_ms and self.consumer_heartbeat_ms < 2 * self.producer_heartbeat_ms:
-            got = self.consumer_heartbeat_ms
-            raise SettingError(
-                "consumer_heartbeat_ms", f"0 or >= 2 * producer ({2 * self.producer_heartbeat_ms})", got
-            )
-        if self.heartbeat_timeout_s * 1000.0 < 2 * self.producer_heartbeat_ms:
-            hb = self.heartbeat_timeout_s
-            raise SettingError(
-                "heartbeat_timeout_s", f">= 2 producer periods ({self.producer_heartbeat_ms} ms)", hb
-            )
 
 
 @dataclass(slots=True)
@@ -176,6 +120,40 @@ class Cia402Drives:
             tau_l_nm = tau_l_nm if math.isfinite(tau_l_nm) else 0.0
         self._cmd = (tau_r_nm, tau_l_nm)
 
+    def quick_stop(self) -> None:
+        """Both drives to QUICK STOP ACTIVE from the next write: they ramp down on 0x6085 and switch
+        themselves off at standstill (0x605A = 2). Never blocks."""
+        self._active = False
+        self._cmd = (0.0, 0.0)
+        self._target = PS.QUICK_STOP_ACTIVE
+
+    def reset_fault(self, now_s: float) -> str:
+        """Fault reset (controlword bit 7 edge) up to *switched on* (no torque), bounded in time; the
+        latched fault is cleared only once both drives are there and their heartbeats are back."""
+        if not self._fault:
+            return ""
+        if self._bus is None:
+            return "the CAN bus is closed"
+        for n in self._nodes:
+            if n.hb_lost or now_s - n.last_hb_s > self.settings.heartbeat_timeout_s:
+                return f"no heartbeat from node {n.node_id} ({n.side})"
+        self._starting = True
+        try:
+            self._reconfigure_rebooted()
+            deadline = time.monotonic() + min(self.settings.startup_timeout_s, 0.5)
+            reset = self._drive_to(PS.SWITCHED_ON, deadline, True, False)
+        except DriverError as exc:
+            return f"fault reset failed: {exc}"
+        finally:
+            self._starting = False
+        if not reset:
+            states = ", ".join(f"node {n.node_id} ({n.side}) {n.state}" for n in self._nodes)
+            return f"still faulted after a fault reset: {states}"
+        self._fault = ""
+        self._target = PS.SWITCHED_ON
+        self._rebase = True
+        return ""
+
     def open(self) -> None:
         if self._bus is not None:
             return
@@ -202,11 +180,7 @@ class Cia402Drives:
             return
         self._starting = True
         try:
-            for n in self._nodes:
-                if n.reconfigure:  # the drive rebooted: its mapping and heartbeats are gone
-                    self._configure(n)
-                    self._send(p.nmt(p.NMT_START, n.node_id))
-                    n.reconfigure = False
+            self._reconfigure_rebooted()
             self._cmd = (0.0, 0.0)
             self._drive_to(
                 PS.OPERATION_ENABLED, time.monotonic() + self.settings.startup_timeout_s, True, True
@@ -221,6 +195,13 @@ class Cia402Drives:
         self._active = True
         self._target = PS.OPERATION_ENABLED
         self._rebase = True
+
+    def _reconfigure_rebooted(self) -> None:
+        for n in self._nodes:
+            if n.reconfigure:  # the drive rebooted: its mapping and heartbeats are gone
+                self._configure(n)
+                self._send(p.nmt(p.NMT_START, n.node_id))
+                n.reconfigure = False
 
     def deactivate(self) -> None:
         self._active = False
@@ -393,7 +374,8 @@ class Cia402Drives:
             self.health.last_error = reason
         self._active = False
         self._cmd = (0.0, 0.0)
-        self._target = self._stop_target
+        # A fault of one drive: that drive runs its fault reaction (0x605E), the other brakes with it.
+        self._target = PS.QUICK_STOP_ACTIVE
 
     def _angles(self) -> tuple[float, float]:
         cpr, g = self.settings.counts_per_rev, self.settings.gear_ratio
@@ -483,8 +465,9 @@ class Cia402Drives:
 
     def _configure(self, n: _Node) -> None:
         s = self.settings
+        decel = p.radps_to_velocity(s.quick_stop_decel_radps2, self._upr, s.gear_ratio)  # per s, per s
         for w in p.configuration_writes(
-            n.node_id, s.master_node_id, s.producer_heartbeat_ms, s.consumer_heartbeat_ms
+            n.node_id, s.master_node_id, s.producer_heartbeat_ms, s.consumer_heartbeat_ms, decel
         ):
             self._sdo_write(n, w)
         n.rated_mNm = s.rated_torque_mNm or int.from_bytes(self._sdo_read(n, 0x6076, 0), "little")

@@ -482,8 +482,24 @@ def pdo_mapping_writes(
     ]
 
 
-def configuration_writes(node: int, master: int, producer_ms: int, consumer_ms: int) -> list[SdoWrite]:
-    """Everything the driver writes to a drive in pre-operational, in order."""
+#: 0x605A and 0x605E written at start-up: 2 = ramp on 0x6085, then switch on disabled / fault.
+QUICK_STOP_RAMP_THEN_DISABLE = 2
+
+
+def configuration_writes(
+    node: int, master: int, producer_ms: int, consumer_ms: int, quick_stop_decel: int | None = None
+) -> list[SdoWrite]:
+    """Everything the driver writes to a drive in pre-operational, in order. ``quick_stop_decel``
+    (0x606C units/s^2): the quick stop ramp, with option codes 0x605A and 0x605E set to use it."""
+    quick_stop = (
+        [
+            SdoWrite(0x605A, 0, QUICK_STOP_RAMP_THEN_DISABLE, 2),
+            SdoWrite(0x605E, 0, QUICK_STOP_RAMP_THEN_DISABLE, 2),
+            SdoWrite(0x6085, 0, quick_stop_decel, 4),
+        ]
+        if quick_stop_decel is not None
+        else []
+    )
     unused = [
         SdoWrite(0x1400 + n - 1, 1, pdo_cob_id("rpdo", n, node) | PDO_INVALID, 4, True) for n in (2, 3, 4)
     ]
@@ -497,6 +513,7 @@ def configuration_writes(node: int, master: int, producer_ms: int, consumer_ms: 
         *pdo_mapping_writes("tpdo", 2, node, TPDO2_MAP),
         *unused,
         SdoWrite(0x6060, 0, MODE_CST, 1),
+        *quick_stop,
         SdoWrite(0x1016, 1, master << 16 | consumer_ms, 4),
     ]
 

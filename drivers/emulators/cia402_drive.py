@@ -123,6 +123,10 @@ def default_od(node: int, rated_mNm: int, heartbeat_ms: int) -> dict[Key, _Entry
     put(0x606C, 0, 0, 4, signed=True, access="ro", m=True)
     put(0x6071, 0, 0, 2, signed=True, m=True)
     put(0x6076, 0, rated_mNm, 4)
+    put(0x605A, 0, 2, 2, signed=True)  # quick stop option code: ramp (0x6085), then switch on disabled
+    put(0x605E, 0, 0, 2, signed=True)  # fault reaction option code: 0 = power stage off (coast)
+    put(0x6085, 0, 0, 4)  # quick stop deceleration, 0x606C units/s (0: the drive's fastest ramp)
+    put(0x6072, 0, 2000, 2)  # max torque, per mille of rated
     put(0x6077, 0, 0, 2, signed=True, access="ro", m=True)
     put(0x6502, 0, 1 << 9, 4, access="ro")  # supported drive modes: CST
     return od
@@ -305,6 +309,7 @@ class Cia402DriveEmulator:
             self._bus.send(can.Message(arbitration_id=frame.cob_id, data=frame.data, is_extended_id=False))
 
     def _timers(self, now: float) -> None:
+        self._brakes_done(now)
         for d in self._drives.values():
             period = d.get(0x1017) / 1000.0
             if period > 0.0 and now >= d.next_hb_s:
@@ -382,16 +387,68 @@ class Cia402DriveEmulator:
         if old == PS.FAULT and d.power != PS.FAULT:
             d.od[(0x603F, 0)].value = d.od[(0x1001, 0)].value = 0
             self._send(p.emcy(d.node_id, 0x0000, 0))  # error reset
+        if d.power == PS.QUICK_STOP_ACTIVE and old == PS.OPERATION_ENABLED:
+            if d.get(0x605A) in (0, 3, 4, 7, 8):  # 0: disable drive; 3/4, 7/8 (current/voltage limit):
+                d.power = PS.SWITCH_ON_DISABLED  # not emulated: treated as torque off
+            else:
+                self._brake(d, now)
+        elif d.power not in (PS.QUICK_STOP_ACTIVE, PS.FAULT_REACTION_ACTIVE):
+            self._release(d)
         if old == PS.OPERATION_ENABLED and d.power != PS.OPERATION_ENABLED:
             self._apply_torques(now)
 
     def _enter_fault(self, d: _Drive, code: int, now: float) -> None:
-        d.power = PS.FAULT
+        """A fault: with fault reaction 0x605E = 2 an enabled drive first decelerates on its quick stop
+        ramp (FAULT REACTION ACTIVE), then enters FAULT at standstill; else the power stage goes off."""
+        powered = d.power in (PS.OPERATION_ENABLED, PS.QUICK_STOP_ACTIVE)
+        if powered and d.get(0x605E) == 2:
+            d.power = PS.FAULT_REACTION_ACTIVE
+            self._brake(d, now)
+        else:
+            d.power = PS.FAULT
+            self._release(d)
         register = error_register(code)
         d.od[(0x603F, 0)].value, d.od[(0x1001, 0)].value = code, register
         self.emcy_log.append((d.node_id, code))
         self._apply_torques(now)
         self._send(p.emcy(d.node_id, code, register))
+
+    # ------------------------------------------------------------------ the drive's own quick stop
+
+    def _wheel(self, d: _Drive) -> int:
+        return self.node_ids.index(d.node_id)
+
+    def _brake(self, d: _Drive, now: float) -> None:
+        """Decelerate the wheel on the quick stop ramp (0x6085) within the max torque (0x6072): the
+        world runs the ramp in its own time, so it does not depend on the master's SYNCs."""
+        decel_units = d.get(0x6085)
+        # 0x606C units/s^2 -> motor rev/s^2 -> wheel rad/s^2; 0 = the fastest ramp the torque allows
+        decel = decel_units / self.units_per_rev_per_s / self.gear_ratio * 2.0 * math.pi or 1e3
+        limit = d.get(0x6072) / 1000.0 * p.permille_to_torque(1000, d.get(0x6076), self.gear_ratio)
+        with self.world.lock:
+            self.world.advance(now)
+            self.world.quick_stop(self._wheel(d), decel, limit)
+
+    def _release(self, d: _Drive) -> None:
+        with self.world.lock:
+            self.world.release(self._wheel(d))
+
+    def _brakes_done(self, now: float) -> None:
+        """At standstill: quick stop (option 1, 2) -> switch on disabled; fault reaction -> fault."""
+        for d in self._drives.values():
+            if d.power in (PS.QUICK_STOP_ACTIVE, PS.FAULT_REACTION_ACTIVE):
+                with self.world.lock:
+                    self.world.advance(now)
+                    done = self.world.stopped_by_drive(self._wheel(d))
+                if not done:
+                    continue
+                if d.power == PS.FAULT_REACTION_ACTIVE:
+                    d.power = PS.FAULT
+                elif d.get(0x605A) in (1, 2):
+                    d.power = PS.SWITCH_ON_DISABLED
+                else:
+                    continue  # option codes 5, 6: stay in quick stop active, holding
+                self._release(d)
 
     def _apply_torques(self, now: float) -> None:
         """Advance the world to now with the torques held, then hold the drives' torques from now."""

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from drivers.errors import DriverFault
 from drivers.fake.world import FakeDriver, SimWorld
 from drivers.interfaces import WheelState
 from drivers.settings import check_settings, setting
@@ -26,6 +27,12 @@ class FakeDriveSettings:
     )
     rate_noise_radps: float = setting(0.0, unit="rad/s", min=0.0, doc="std of white noise on the wheel rates")
     torque_limit_nm: float = setting(0.0, unit="N m", min=0.0, doc="the drive's own torque clamp; 0 = none")
+    quick_stop_decel_radps2: float = setting(
+        40.0, unit="rad/s^2", gt=0.0, doc="wheel deceleration of the drives' own quick stop ramp (0x6085)"
+    )
+    quick_stop_torque_nm: float = setting(
+        20.0, unit="N m", gt=0.0, doc="the drive's torque limit while it runs its quick stop (0x6072)"
+    )
 
     def __post_init__(self) -> None:
         check_settings(self)
@@ -42,6 +49,8 @@ class FakeWheelDrives(FakeDriver):
         self._applied = (0.0, 0.0)
         self._latest: WheelState | None = None
         self._fault = ""
+        self._fault_persists = False  # a fault a fault reset cannot clear (a broken power stage)
+        self._quick_stopped = False
 
     @property
     def enabled(self) -> bool:
@@ -51,16 +60,50 @@ class FakeWheelDrives(FakeDriver):
     def fault(self) -> str:
         return self._fault
 
-    def inject_fault(self, text: str) -> None:
-        """A drive fault (an EMCY, a lost heartbeat): the drive removes torque until activate() resets it."""
+    def inject_fault(self, text: str, *, wheel: int = 0, persistent: bool = False) -> None:
+        """A fault of one drive (an EMCY): that drive runs its fault reaction, its own quick stop ramp
+        (0x605E = 2), and ignores torque commands until a fault reset; ``persistent``: the reset is
+        refused. The other drive is stopped by the master (the supervisor's FAULT: quick_stop)."""
         self._fault = text
+        self._fault_persists = persistent
         self.health.errors += 1
         self.health.last_error = text
+        self._brake(wheel)
+
+    def quick_stop(self) -> None:
+        """Both drives decelerate on their own ramp (CiA 402 quick stop, option code 2) and remove
+        torque at standstill; the world runs the ramp, so it does not depend on the host loop."""
+        self._active = False
+        self._cmd = (0.0, 0.0)
+        self._quick_stopped = True
+        if self.opened:
+            self._brake(0)
+            self._brake(1)
+
+    def reset_fault(self, now_s: float) -> str:
+        """A fault reset (controlword bit 7 edge): "" once the drives are out of fault, else why not."""
+        if not self._fault:
+            return ""
+        if self._fault_persists:
+            return f"{self._fault} persists after a fault reset"
+        if now_s < self.silent_until_s:
+            return "the drives are still silent"
+        self._fault = ""
+        return ""
 
     def activate(self) -> None:
-        """Enable operation; like a CiA 402 drive, this first resets a fault."""
+        """Enable operation, from a quick stop too; a fault that persists refuses it."""
+        if self._fault and self._fault_persists:
+            raise DriverFault(f"{self.name}: cannot enable: {self._fault}")
         super().activate()
         self._fault = ""
+        self._quick_stopped = False
+        self.world.release(0)
+        self.world.release(1)
+
+    def _brake(self, wheel: int) -> None:
+        s = self.settings
+        self.world.quick_stop(wheel, s.quick_stop_decel_radps2, s.quick_stop_torque_nm)
 
     def latest(self) -> WheelState | None:
         return self._latest

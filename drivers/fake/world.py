@@ -53,6 +53,7 @@ class SimWorld:
         load_ripple_nm: tuple[float, float] = (0.0, 0.0),
         load_ripple_hz: float = 0.0,
         rolling_resistance: float = 0.0,
+        friction_mu: float = 0.0,
         max_substep_s: float = 0.001,
         obstacles: Iterable[Obstacle] = (),
         robot_radius_m: float = 0.35,
@@ -78,12 +79,19 @@ class SimWorld:
         )
         self.obstacles: list[Obstacle] = list(obstacles)
         self.robot_radius_m = robot_radius_m
+        # The most brake torque the floor transmits per wheel, mu m g r / 2 (inf: not limited).
+        p = self.plant.params
+        self.traction_torque_nm = (
+            friction_mu * p.mass_kg * 9.80665 * p.wheel_radius_m / 2.0 if friction_mu > 0.0 else math.inf
+        )
         self.touch_override: bool | None = None  # scripted presses: True/False wins over geometry
         self.max_advance_s = max_advance_s
         self.skipped_s = 0.0  # runtime time not integrated because an advance was capped
         self.rejected_torques = 0  # apply_torque calls with a non-finite value (replaced by 0)
         self._now: float | None = None
         self._torque = (0.0, 0.0)
+        # The drives' own quick stop, per wheel (right, left): None, or the ramp the drive runs.
+        self._brakes: list[DriveBrake | None] = [None, None]
         self._state: PlantState | None = None
         # Emulators run in threads of their own; they hold this lock around advance/apply/state.
         self.lock = threading.RLock()
@@ -123,9 +131,58 @@ class SimWorld:
         if dt > self.max_advance_s:
             step = self.max_advance_s
             self.skipped_s += dt - step
-        self.plant.step(self._torque[0], self._torque[1], step)
+        if self._brakes[0] is None and self._brakes[1] is None:
+            self.plant.step(self._torque[0], self._torque[1], step)
+        else:
+            self._step_braking(step)
         self._now = now_s
         self._state = None
+
+    def _step_braking(self, step: float) -> None:
+        """The drives' own speed loop at BRAKE_LOOP_S: the stop does not depend on the host loop."""
+        n = max(1, math.ceil(step / BRAKE_LOOP_S - 1e-9))
+        h = step / n
+        plant = self.plant
+        for _ in range(n):
+            s = plant.state()
+            rates = (s.psi_r_dot, s.psi_l_dot)
+            tau = list(self._torque)
+            for i, brake in enumerate(self._brakes):
+                if brake is not None:
+                    tau[i] = brake.torque(rates[i], h)
+            self._torque = (tau[0], tau[1])
+            plant.step(tau[0], tau[1], h)
+
+    # ------------------------------------------------------------------ the drives' quick stop
+
+    def quick_stop(self, wheel: int, decel_radps2: float, torque_limit_nm: float) -> None:
+        """Wheel 0 (right) or 1 (left): its drive decelerates it on its own ramp (CiA 402 quick stop,
+        option code 2), then removes torque at standstill. Started once; a running ramp is kept."""
+        with self.lock:
+            if self._brakes[wheel] is None:
+                s = self.state()
+                rate = s.psi_r_dot if wheel == 0 else s.psi_l_dot
+                limit = min(torque_limit_nm, self.traction_torque_nm)
+                self._brakes[wheel] = DriveBrake(rate, decel_radps2, limit)
+
+    def release(self, wheel: int) -> None:
+        """The drive is back under the master's torque command (re-enabled), held torque 0."""
+        with self.lock:
+            if self._brakes[wheel] is not None:
+                self._brakes[wheel] = None
+                tau = list(self._torque)
+                tau[wheel] = 0.0
+                self._torque = (tau[0], tau[1])
+
+    def braking(self, wheel: int) -> bool:
+        """The wheel's drive runs its quick stop ramp (and has not reached standstill yet)."""
+        brake = self._brakes[wheel]
+        return brake is not None and not brake.done
+
+    def stopped_by_drive(self, wheel: int) -> bool:
+        """The wheel's drive has finished its quick stop: standstill, torque off."""
+        brake = self._brakes[wheel]
+        return brake is not None and brake.done
 
     # ------------------------------------------------------------------ robot
 
@@ -135,14 +192,20 @@ class SimWorld:
         return self._torque
 
     def apply_torque(self, tau_r_nm: float, tau_l_nm: float) -> None:
-        """Hold these wheel torques from now on; a non-finite value becomes 0 and is counted."""
+        """Hold these wheel torques from now on; a non-finite value becomes 0 and is counted. A wheel
+        whose drive runs its quick stop ignores it (the drive, not the master, sets its torque)."""
         if not math.isfinite(tau_r_nm):
             tau_r_nm = 0.0
             self.rejected_torques += 1
         if not math.isfinite(tau_l_nm):
             tau_l_nm = 0.0
             self.rejected_torques += 1
-        self._torque = (float(tau_r_nm), float(tau_l_nm))
+        held = self._torque
+        brakes = self._brakes
+        self._torque = (
+            float(tau_r_nm) if brakes[0] is None else held[0],
+            float(tau_l_nm) if brakes[1] is None else held[1],
+        )
 
     def state(self) -> PlantState:
         """The true robot now (cached until the next advance or reset)."""
@@ -190,6 +253,42 @@ class SimWorld:
             math.hypot(ob.x_m - s.x_p_m, ob.y_m - s.y_p_m) < ob.radius_m + self.robot_radius_m
             for ob in self.obstacles
         )
+
+
+#: The drives' internal speed loop period during a quick stop (s) and its gain (N m per rad/s): about
+#: 70 rad/s of bandwidth on the paper robot's wheel (0.14 kg m^2 of reduced inertia per wheel).
+BRAKE_LOOP_S = 0.001
+BRAKE_GAIN_NM_PER_RADPS = 10.0
+#: |wheel rate| below which a drive at the end of its ramp is at standstill and removes torque.
+BRAKE_STANDSTILL_RADPS = 0.05
+
+
+class DriveBrake:
+    """One drive's quick stop: a speed ramp from the wheel rate at the start down to zero at
+    ``decel_radps2``, tracked by a proportional speed loop with the drive's torque limit; at the end
+    of the ramp and standstill the power stage is switched off (option code 2)."""
+
+    __slots__ = ("target", "decel", "limit", "done")
+
+    def __init__(self, rate_radps: float, decel_radps2: float, torque_limit_nm: float) -> None:
+        self.target = rate_radps
+        self.decel = decel_radps2
+        self.limit = torque_limit_nm
+        self.done = False
+
+    def torque(self, rate_radps: float, h: float) -> float:
+        if self.done:
+            return 0.0
+        t = self.target
+        step = self.decel * h
+        t = t - step if t > step else (t + step if t < -step else 0.0)
+        self.target = t
+        if t == 0.0 and abs(rate_radps) < BRAKE_STANDSTILL_RADPS:
+            self.done = True
+            return 0.0
+        tau = BRAKE_GAIN_NM_PER_RADPS * (t - rate_radps)
+        lim = self.limit
+        return lim if tau > lim else (-lim if tau < -lim else tau)
 
 
 def _disk_in_cone(dx: float, dy: float, radius: float, c: float, s: float, half: float) -> float:

@@ -142,7 +142,12 @@ class SafetySupervisor:
         self._vw = (0.0, 0.0)
         self._obstacle_stop = False
         self._sat_since = _INF
-        self._stop_deadline = _INF
+        # The monitored stop: armed when a STOP starts while moving, from the speed then (v0, w0) and
+        # the ramp time it was given; see _stop_too_slow.
+        self._stop_t0 = _INF
+        self._stop_v0 = 0.0
+        self._stop_w0 = 0.0
+        self._stop_ramp_s = 0.0
         self._pending_start = False
         self._pending_stop = False
         self._pending_estop = False
@@ -198,12 +203,18 @@ class SafetySupervisor:
         self._pending_start = True
         return True, []
 
-    def request_reset(self) -> tuple[bool, list[str]]:
+    def request_reset(self, drive_fault: str | None = None) -> tuple[bool, list[str]]:
         """Leave ESTOP/FAULT (to STOP awaiting start, or RUN if ``require_start_after_reset`` is off).
-        Refused, with the reasons, while a latching cause persists or the robot still moves."""
+        Refused, with the reasons, while a latching cause persists or the robot still moves.
+        ``drive_fault``: the drives' fault now (after a fault reset), instead of the last tick's."""
         if self._latched is None:
             return False, [f"nothing to reset: state {self._state.value}"]
-        reasons = self._persisting(_LATCHING)
+        if drive_fault is None:
+            reasons = self._persisting(_LATCHING)
+        else:
+            reasons = self._persisting(_LATCHING & ~_B_DRIVE_FAULT)
+            if drive_fault:
+                reasons.insert(0, f"drive fault: {drive_fault}")
         if self._moving:
             v, w = self._vw
             reasons.append(f"robot still moving ({v:.2f} m/s, {w:.2f} rad/s)")
@@ -297,9 +308,15 @@ class SafetySupervisor:
             mask |= _B_OP_ESTOP
             rs.append((_B_OP_ESTOP, "operator e-stop"))
         moving = not (abs(v) <= cfg.holding_speed_mps and abs(w) <= cfg.holding_yaw_rate_radps)
-        if moving and now > self._stop_deadline:
+        if moving and now > self._stop_t0 and self._stop_too_slow(now, v, w):
             mask |= _B_STOP_MONITOR
-            rs.append((_B_STOP_MONITOR, f"stop not reached in time (still {v:.2f} m/s, {w:.2f} rad/s)"))
+            rs.append(
+                (
+                    _B_STOP_MONITOR,
+                    f"stop not progressing as commanded (still {v:.2f} m/s, {w:.2f} rad/s "
+                    f"{now - self._stop_t0:.2f} s after a stop from {self._stop_v0:.2f} m/s)",
+                )
+            )
 
         # --- STOP, start needed once cleared
         if position_on:
@@ -446,12 +463,14 @@ class SafetySupervisor:
         stopping = state is SafetyState.STOP
         holding = stopping and not moving
         if stopping and moving:
-            if self._stop_deadline == _INF and cfg.stop_monitor_margin_s > 0.0:
+            if self._stop_t0 == _INF and cfg.stop_monitor_margin_s > 0.0:
                 ramp_v = abs(v) / cfg.decel_mps2
                 ramp_w = max(abs(pr), abs(pl)) / cfg.wheel_accel_limit_radps2
-                self._stop_deadline = now + max(ramp_v, ramp_w) + cfg.stop_monitor_margin_s
+                self._stop_t0 = now
+                self._stop_v0, self._stop_w0 = abs(v), abs(w)
+                self._stop_ramp_s = max(ramp_v, ramp_w)
         else:
-            self._stop_deadline = _INF
+            self._stop_t0 = _INF
         self._moving = moving
         self._vw = (v, w)
 
@@ -509,6 +528,22 @@ class SafetySupervisor:
         return tau_r, tau_l
 
     # ------------------------------------------------------------------ internals (off the quiet path)
+
+    def _stop_too_slow(self, now: float, v: float, w: float) -> bool:
+        """Whether a STOP is slower than the deceleration it was given: after ``stop_monitor_margin_s``
+        (the controller's lag), |v| and |w| must stay under the commanded ramp from (v0, w0) down to
+        zero over the ramp time, plus a standstill tolerance (encoder resolution, noise, the
+        controller's own slow correction towards the frozen reference), else ESTOP."""
+        cfg = self.config
+        elapsed = now - self._stop_t0 - cfg.stop_monitor_margin_s
+        if elapsed <= 0.0:
+            return False
+        ramp = self._stop_ramp_s
+        left = 1.0 - elapsed / ramp if ramp > elapsed else 0.0
+        return (
+            abs(v) > self._stop_v0 * left + cfg.stop_monitor_speed_mps
+            or abs(w) > self._stop_w0 * left + cfg.stop_monitor_yaw_rate_radps
+        )
 
     def _stale(self, i: int, t: float, now: float, seen: int, rs: Reasons) -> int:
         if t == -_INF and not seen & (1 << i):

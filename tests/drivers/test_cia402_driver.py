@@ -16,7 +16,8 @@ import can
 import pytest
 
 from drivers.cia402 import protocol as p
-from drivers.cia402.driver import Cia402Drives, Cia402Settings
+from drivers.cia402.driver import Cia402Drives
+from drivers.cia402.settings import Cia402Settings
 from drivers.cia402.protocol import PowerState as PS
 from drivers.emulators.cia402_drive import Cia402DriveEmulator
 from drivers.errors import DriverFault, DriverTimeout
@@ -240,8 +241,16 @@ def test_emcy_faults_with_the_code_and_stops_both_drives(make_rig: Callable[...,
     assert "node 2 (left)" in fault and "EMCY 0x2310" in fault and "overcurrent" in fault
     assert rig.drives.health.errors >= 1 and not rig.drives.enabled
     rig.tick(0.03, (1.0, 1.0))
-    assert rig.world.torque == (0.0, 0.0)  # the healthy right drive was stopped too
-    assert rig.emu.power_state(1) == PS.SWITCH_ON_DISABLED
+    # The healthy right drive brakes with the faulted one (quick stop), the left runs its fault
+    # reaction (0x605E = 2, written at start-up); both switch the power stage off at standstill.
+    assert rig.emu.power_state(1) in (PS.QUICK_STOP_ACTIVE, PS.SWITCH_ON_DISABLED)
+    assert rig.emu.od_value(2, 0x605E) == 2 and rig.emu.od_value(1, 0x605A) == 2
+    rig.tick_until(
+        lambda: rig.emu.power_state(1) == PS.SWITCH_ON_DISABLED and rig.emu.power_state(2) == PS.FAULT, 1.0
+    )
+    truth = rig.world.state()
+    assert abs(truth.psi_r_dot) < 0.1 and abs(truth.psi_l_dot) < 0.1
+    assert rig.world.torque == (0.0, 0.0)
     rig.drives.activate()
     assert rig.drives.enabled and rig.drives.fault == ""
 
@@ -328,8 +337,13 @@ def test_runtime_death_makes_the_drive_fault_and_drop_torque(make_rig: Callable[
     last = rig.tick(0.05, (2.0, -1.0))
     assert rig.world.torque == (2.0, -1.0)
     t_last = time.monotonic()  # the runtime dies: no write (SYNC, heartbeat) any more
-    took = wait_until(lambda: rig.emu.power_state(1) == PS.FAULT and rig.world.torque == (0.0, 0.0), 0.3)
+    # The drive misses our heartbeat (0x1016, 100 ms) and runs its fault reaction on its own: the
+    # quick stop ramp (0x605E = 2), then FAULT with the power stage off at standstill.
+    took = wait_until(lambda: rig.emu.power_state(1) in (PS.FAULT_REACTION_ACTIVE, PS.FAULT), 0.3)
     assert took <= 0.1 + 0.01 and time.monotonic() - t_last >= 0.1 - 0.025
+    wait_until(lambda: rig.emu.power_state(1) == PS.FAULT and rig.world.torque == (0.0, 0.0), 1.0)
+    truth = rig.world.state()
+    assert abs(truth.psi_r_dot) < 0.1 and abs(truth.psi_l_dot) < 0.1  # braked, not coasting
     assert (1, 0x8130) in rig.emu.emcy_log and (2, 0x8130) in rig.emu.emcy_log
     rig.drives.poll(last + 0.12)
     assert "0x8130" in rig.drives.fault
@@ -350,7 +364,8 @@ def test_deactivate_gives_zero_torque_and_disabled(
     assert rig.emu.power_state(1) == rig.emu.power_state(2) == stopped
     rig.tick(0.05, (1.0, 1.0))
     assert rig.world.torque == (0.0, 0.0) and rig.drives.fault == ""
-    assert rig.emu.power_state(1) == stopped
+    # Quick stop option code 2: at standstill the drive leaves quick stop for switch on disabled.
+    assert rig.emu.power_state(1) in (stopped, PS.SWITCH_ON_DISABLED)
     rig.drives.activate()
     rig.tick(0.02)
     assert rig.world.torque == (0.0, 0.0)  # the command does not survive a deactivate

@@ -24,7 +24,7 @@ from typing import Any
 import pytest
 
 from drivers import registry
-from drivers.cia402.driver import Cia402Settings
+from drivers.cia402.settings import Cia402Settings
 from drivers.emulators.cia402_drive import Cia402DriveEmulator
 from drivers.emulators.sensorboard import SensorBoardEmulator
 from drivers.emulators.stargazer import StarGazerEmulator

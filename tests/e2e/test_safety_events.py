@@ -106,7 +106,9 @@ def test_restart_after_estop_is_bumpless() -> None:
     )
     # The first torque after the ESTOP period is where the drives were re-engaged (at the reset).
     estop_end = next(i for i in range(round(1.5 / DT), len(torques)) if torques[i] != (0.0, 0.0))
-    assert all(t == (0.0, 0.0) for t in torques[round(1.2 / DT) : estop_end])  # torque off while latched
+    # While latched the master commands no torque: the drives brake on their own quick stop ramp
+    # (opposing the motion), then hold torque off at standstill.
+    assert all(t == (0.0, 0.0) for t in torques[round(2.0 / DT) : estop_end])
     # 20 ticks: StarGazer fixes (every 50 ticks) move the pose estimate, which is not a re-engagement effect.
     window = torques[estop_end - 1 : estop_end + 20]
     steps = [max(abs(a[0] - b[0]), abs(a[1] - b[1])) for a, b in itertools.pairwise(window)]

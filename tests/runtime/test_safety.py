@@ -349,11 +349,42 @@ def test_a_stop_that_does_not_reach_standstill_escalates_to_estop() -> None:
     rig = Rig().started(v=0.5)
     rig.sup.command_stop()
     rig.tick()
-    budget = 0.5 / rig.cfg.decel_mps2 + rig.cfg.stop_monitor_margin_s
-    out, took = rig.run_until(lambda o: o.state is not STOP, budget + 0.1)  # the robot keeps 0.5 m/s
+    cfg = rig.cfg
+    # The robot keeps 0.5 m/s: caught once the commanded ramp (0.5 m/s to 0 over 0.5 / decel, after
+    # the margin) has come down by more than the tolerance.
+    ramp = 0.5 / cfg.decel_mps2
+    budget = cfg.stop_monitor_margin_s + ramp * cfg.stop_monitor_speed_mps / 0.5
+    out, took = rig.run_until(lambda o: o.state is not STOP, budget + 0.1)
     assert out.state is ESTOP and took == pytest.approx(budget, abs=2 * DT)
-    assert any(r.startswith("stop not reached in time") for r in out.reasons)
+    assert any(r.startswith("stop not progressing as commanded") for r in out.reasons)
     assert rig.sup.counters["stop_monitor"] == 1
+
+
+def test_a_stop_decelerating_as_commanded_is_not_escalated_for_residual_creep() -> None:
+    """Issue 10.2: a robot that follows the stop ramp and then creeps at -0.02 m/s (the controller
+    driving back to the frozen reference) is not e-stopped."""
+    rig = Rig().started(v=0.5)
+    rig.sup.command_stop()
+    rig.tick(v_mps=0.5)
+    ramp = 0.5 / rig.cfg.decel_mps2
+    t0 = rig.now
+    while rig.now - t0 < 6.0:
+        late = max(0.0, rig.now - t0 - 0.3)  # lagging the ramp by 0.3 s
+        v = max(0.0, 0.5 * (1.0 - late / ramp))
+        out = rig.tick(v_mps=v if v > 0.0 else -0.02)
+        assert out.state is STOP, out.reasons
+    assert rig.sup.counters["stop_monitor"] == 0
+
+
+def test_a_stop_that_stalls_half_way_escalates() -> None:
+    rig = Rig().started(v=0.5)
+    rig.sup.command_stop()
+    rig.tick(v_mps=0.5)
+    t0 = rig.now
+    out = rig.tick(v_mps=0.5)
+    while rig.now - t0 < 3.0 and out.state is STOP:
+        out = rig.tick(v_mps=max(0.25, 0.5 - (rig.now - t0)))  # decelerates, then holds 0.25 m/s
+    assert out.state is ESTOP and rig.sup.counters["stop_monitor"] == 1
 
 
 # --------------------------------------------------------------------------- FAULT
