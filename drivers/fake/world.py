@@ -268,7 +268,7 @@ class DriveBrake:
     ``decel_radps2``, tracked by a proportional speed loop with the drive's torque limit; at the end
     of the ramp and standstill the power stage is switched off (option code 2)."""
 
-    __slots__ = ("target", "decel", "limit", "done")
+    __slots__ = ("decel", "done", "limit", "target")
 
     def __init__(self, rate_radps: float, decel_radps2: float, torque_limit_nm: float) -> None:
         self.target = rate_radps

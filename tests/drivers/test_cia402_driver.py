@@ -17,8 +17,8 @@ import pytest
 
 from drivers.cia402 import protocol as p
 from drivers.cia402.driver import Cia402Drives
-from drivers.cia402.settings import Cia402Settings
 from drivers.cia402.protocol import PowerState as PS
+from drivers.cia402.settings import Cia402Settings
 from drivers.emulators.cia402_drive import Cia402DriveEmulator
 from drivers.errors import DriverFault, DriverTimeout
 from drivers.fake.world import SimWorld
