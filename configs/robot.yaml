@@ -75,7 +75,7 @@ telemetry:           # docs/security.md: making the CA and the certificates
   link_loss_stop: false          # the e-stop never depends on the network
   tls:
     enabled: true
-    ca_file: tls/ca.crt          # relative to this file: /etc/wmr/tls/
+    ca_file: tls/ca.crt          # relative to this file: /etc/wmr/tls/ (`wmr certs DIR` makes them)
     cert_file: tls/robot.crt
     key_file: tls/robot.key
     require_client_auth: true

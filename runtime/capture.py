@@ -52,12 +52,21 @@ from typing import Any
 
 import can
 
-from drivers.candump import LoggedFrame, ParseError, parse_log
+from drivers.candump import LoggedFrame, ParseError, parse_line
 from drivers.errors import DriverError
 from drivers.transport import SerialLike, TransportFactory, transport_factory
+from runtime.boundedio import InputFileError, MiB, read_bytes, read_text, short, text_lines
 from runtime.config import RuntimeConfig
 
 FORMAT = "wmr-capture/1"
+# Bounds on what a capture's files may be (docs/replay.md): memory and time stay bounded whatever they hold.
+MANIFEST_MAX_BYTES = 64 * 1024
+CAN_LOG_MAX_BYTES = 64 * MiB  # ~1.5 million frames: about 8 minutes of the robot's bus
+CAN_LINE_MAX_BYTES = 256  # a CAN FD line of 64 data bytes is about 170
+SERIAL_BIN_MAX_BYTES = 16 * MiB  # 24 minutes of the StarGazer at 11520 bytes/s
+SERIAL_LOG_MAX_BYTES = 64 * MiB
+SERIAL_LINE_MAX_BYTES = 64 * 1024
+MAX_UNIX_S = 1e11  # a timestamp past the year 5000 is not one
 
 
 class CaptureError(Exception):
@@ -113,27 +122,38 @@ def _read_yaml(path: Path) -> dict[str, Any]:
     import yaml
 
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise CaptureError(f"{path}: {exc.strerror or exc}") from None
-    except yaml.YAMLError as exc:
-        raise CaptureError(f"{path}: not valid YAML: {exc}") from None
+        data = yaml.safe_load(read_text(path, MANIFEST_MAX_BYTES, "capture manifest"))
+    except InputFileError as exc:
+        raise CaptureError(str(exc)) from None
+    except yaml.MarkedYAMLError as exc:
+        m = exc.problem_mark
+        where = f"{path}:{m.line + 1}:{m.column + 1}" if m is not None else str(path)
+        raise CaptureError(f"{where}: not valid YAML: {short(exc.problem)}") from None
+    except (yaml.YAMLError, RecursionError) as exc:
+        raise CaptureError(f"{path}: not valid YAML: {type(exc).__name__}") from None
     if not isinstance(data, dict):
         raise CaptureError(f"{path}: expected a mapping of keys")
     return data
 
 
 def _seconds(value: Any, where: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise CaptureError(f"{where}: expected a time in seconds, got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, int | float) or not -MAX_UNIX_S < value < MAX_UNIX_S:
+        raise CaptureError(f"{where}: expected a time in seconds, got {short(value)}")
     return round(float(value) * 1e9)
 
 
-def _serial_log(path: Path, text: str) -> tuple[bytes, list[tuple[int, int]]]:
+def _file_in(directory: Path, name: str, where: str) -> Path:
+    if not name or "\0" in name or len(name) > 1024:
+        raise CaptureError(f"{where}: expected a file name, got {short(name)}")
+    return directory / name
+
+
+def _serial_log(path: Path) -> tuple[bytes, list[tuple[int, int]]]:
     out = bytearray()
     chunks: list[tuple[int, int]] = []
     last = -1
-    for i, line in enumerate(text.splitlines(), start=1):
+    what = "timestamped capture ('(seconds) HEX' lines; raw bytes: .bin)"
+    for i, line in text_lines(path, SERIAL_LOG_MAX_BYTES, SERIAL_LINE_MAX_BYTES, what):
         s = line.strip()
         if not s or s.startswith("#"):
             continue
@@ -141,9 +161,9 @@ def _serial_log(path: Path, text: str) -> tuple[bytes, list[tuple[int, int]]]:
         if not (stamp.startswith("(") and stamp.endswith(")")):
             raise CaptureError(f"{path}:{i}: expected '(seconds) HEX', got {s[:60]!r}")
         try:
-            t = round(float(stamp[1:-1]) * 1e9)
+            t = _seconds(float(stamp[1:-1]), "")
             data = bytes.fromhex(payload.strip())
-        except ValueError:
+        except (ValueError, CaptureError):
             raise CaptureError(f"{path}:{i}: bad time or hex in {s[:60]!r}") from None
         if t < last:
             raise CaptureError(f"{path}:{i}: time goes backwards")
@@ -159,34 +179,36 @@ def load_capture(directory: Path) -> Capture:
         raise CaptureError(f"{directory}: no manifest.yaml (a capture directory needs one: docs/replay.md)")
     m = _read_yaml(manifest_path)
     if m.get("format") != FORMAT:
-        raise CaptureError(f"{manifest_path}: format must be {FORMAT!r}, got {m.get('format')!r}")
-    unknown = set(m) - {"format", "config", "start_unix_s", "end_unix_s", "can", "serial"}
+        raise CaptureError(f"{manifest_path}: format must be {FORMAT!r}, got {short(m.get('format'))}")
+    unknown = {str(k) for k in m} - {"format", "config", "start_unix_s", "end_unix_s", "can", "serial"}
     if unknown:
-        raise CaptureError(f"{manifest_path}: unknown key(s) {', '.join(sorted(unknown))}")
+        raise CaptureError(f"{manifest_path}: unknown key(s) {short(', '.join(sorted(unknown)))}")
     cfg_name = m.get("config")
     if not isinstance(cfg_name, str):
         raise CaptureError(
             f"{manifest_path}: config: the runtime configuration file to replay with is required"
         )
-    config_path = directory / cfg_name
+    config_path = _file_in(directory, cfg_name, f"{manifest_path}: config")
     frames: list[LoggedFrame] = []
     frame_ns: list[int] = []
     can_sec = m.get("can")
     if can_sec is not None:
         if not isinstance(can_sec, dict) or not isinstance(can_sec.get("file"), str):
             raise CaptureError(f"{manifest_path}: can: expected {{file: can.log, channel: can0}}")
-        path = directory / can_sec["file"]
+        path = _file_in(directory, can_sec["file"], f"{manifest_path}: can.file")
         channel = can_sec.get("channel")
         try:
-            lines = path.read_text(encoding="utf-8").splitlines()
-        except OSError as exc:
-            raise CaptureError(f"{path}: {exc.strerror or exc}") from None
-        for item in parse_log(lines):
-            if isinstance(item, ParseError):
-                raise CaptureError(f"{path}:{item.line_no}: {item.reason}: {item.text!r}")
-            if channel is not None and item.channel != channel:
-                continue
-            frames.append(item)
+            for i, line in text_lines(path, CAN_LOG_MAX_BYTES, CAN_LINE_MAX_BYTES, "candump log"):
+                item = parse_line(line, i)
+                if isinstance(item, ParseError):
+                    raise CaptureError(f"{path}:{i}: {item.reason}: {item.text[:60]!r}")
+                if item is None or (channel is not None and item.channel != channel):
+                    continue
+                if not -MAX_UNIX_S < item.t_s < MAX_UNIX_S:
+                    raise CaptureError(f"{path}:{i}: timestamp {short(item.t_s)} is not a time")
+                frames.append(item)
+        except InputFileError as exc:
+            raise CaptureError(str(exc)) from None
         frames.sort(key=lambda f: f.t_s)
         frame_ns = [round(f.t_s * 1e9) for f in frames]
     serial: dict[str, SerialCapture] = {}
@@ -194,34 +216,33 @@ def load_capture(directory: Path) -> Capture:
     if not isinstance(ser_sec, dict):
         raise CaptureError(f"{manifest_path}: serial: expected a mapping of driver kinds (position, imu)")
     for kind, spec in ser_sec.items():
-        where = f"{manifest_path}: serial.{kind}"
         if kind not in ("position", "imu"):
-            raise CaptureError(f"{where}: the serial drivers are position and imu")
+            raise CaptureError(
+                f"{manifest_path}: serial.{short(kind)}: the serial drivers are position and imu"
+            )
+        where = f"{manifest_path}: serial.{kind}"
         if not isinstance(spec, dict) or not isinstance(spec.get("file"), str):
             raise CaptureError(f"{where}: expected {{file: ..., start_unix_s: ..., bytes_per_s: ...}}")
-        path = directory / spec["file"]
-        try:
-            raw = path.read_bytes()
-        except OSError as exc:
-            raise CaptureError(f"{path}: {exc.strerror or exc}") from None
+        path = _file_in(directory, spec["file"], f"{where}.file")
         if path.suffix == ".bin":
+            try:
+                raw = read_bytes(path, SERIAL_BIN_MAX_BYTES, "raw serial capture")
+            except InputFileError as exc:
+                raise CaptureError(str(exc)) from None
             start = spec.get("start_unix_s", m.get("start_unix_s"))
             if start is None:
                 raise CaptureError(f"{where}: a raw capture (.bin) needs start_unix_s (it has no timestamps)")
             rate = spec.get("bytes_per_s")
             serial[kind] = SerialCapture(raw, _seconds(start, f"{where}.start_unix_s"), 0.0)
             if rate is not None:
-                if isinstance(rate, bool) or not isinstance(rate, int | float) or not rate > 0:
-                    raise CaptureError(f"{where}.bytes_per_s: expected a rate > 0, got {rate!r}")
+                if isinstance(rate, bool) or not isinstance(rate, int | float) or not 1 <= rate <= 1e9:
+                    raise CaptureError(f"{where}.bytes_per_s: expected a rate of 1 to 1e9, got {short(rate)}")
                 serial[kind].ns_per_byte = 1e9 / float(rate)
         else:
             try:
-                text = raw.decode("utf-8")
-            except UnicodeDecodeError:
-                raise CaptureError(
-                    f"{path}: a timestamped capture is text ('(seconds) HEX' lines); raw bytes: .bin"
-                ) from None
-            data, chunks = _serial_log(path, text)
+                data, chunks = _serial_log(path)
+            except InputFileError as exc:
+                raise CaptureError(str(exc)) from None
             serial[kind] = SerialCapture(data, chunks=chunks)
     starts = [t for t in (frame_ns[:1] + [s.first_ns() for s in serial.values()])]
     ends = [t for t in (frame_ns[-1:] + [s.last_ns() for s in serial.values()])]

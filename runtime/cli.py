@@ -6,7 +6,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from runtime import decode_cli, replay_cli, run_cli, sim_cli, telemetry_cli
+from runtime import certs_cli, decode_cli, replay_cli, run_cli, sim_cli, telemetry_cli
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -22,6 +22,7 @@ def build_parser() -> argparse.ArgumentParser:
     decode_cli.add_parser(sub)
     telemetry_cli.add_parsers(sub)
     replay_cli.add_parsers(sub)  # replay, export-can
+    certs_cli.add_parser(sub)
     return parser
 
 

@@ -26,6 +26,8 @@ from typing import Any
 
 FORMAT = "wmr-recording"
 FORMAT_VERSION = 1
+# wmr replay reads a recording whole: a larger file is refused (about 5 hours of the robot at ~115 KB/s).
+RECORDING_MAX_BYTES = 2 * 1024 * 1024 * 1024
 
 TOPIC_CONFIG = "/config"
 TOPIC_TICKS = "/ticks"

@@ -36,7 +36,6 @@ import io
 import json
 import math
 import struct
-import sys
 import time
 import zlib
 from collections.abc import Callable, Iterator
@@ -49,6 +48,7 @@ import can
 from drivers.errors import DriverError
 from drivers.transport import SerialLike, TransportFactory, transport_factory
 from runtime import recformat as rf
+from runtime.boundedio import InputFileError, read_bytes
 from runtime.clock import sleep_until_ns
 from runtime.commands import Command, CommandBox
 from runtime.config import DriverConfig, RuntimeConfig
@@ -393,9 +393,9 @@ def read_recording(path: str | Path, *, partial: bool = False) -> Recording:
     complete record instead of being refused (``Recording.partial`` says where it ends)."""
     p = str(path)
     try:
-        data = Path(p).read_bytes()
-    except OSError as exc:
-        raise RecordingError(f"{p}: cannot read: {exc.strerror or exc}") from None
+        data = read_bytes(Path(p), rf.RECORDING_MAX_BYTES, "recording", magic=_MAGIC)
+    except InputFileError as exc:
+        raise RecordingError(str(exc)) from None
     loader = _Loader(p, data)
     cut_text = ""
     try:
@@ -1306,7 +1306,7 @@ class Replayer:
             len(rec.ticks),
             self._replayed,
             compared,
-            not self.mism,
+            not self.mism and compared > 0,  # comparing nothing is not a pass
             first,
             counts,
             wall,
@@ -1430,36 +1430,3 @@ def replay_file(
     rec = read_recording(path, partial=partial)
     cfg = replay_config(rec, other)
     return Replayer(rec, cfg, other_config=other is not None).run(realtime=realtime)
-
-
-def print_result(r: ReplayResult, out: Any = None) -> None:
-    out = out if out is not None else sys.stdout
-    w = out.write
-    speed = f"{r.speed:.1f}x real time" if math.isfinite(r.speed) else "instant"
-    w(
-        f"replay {r.path}: {r.ticks_replayed} of {r.ticks_recorded} ticks, {r.recorded_s:.3f} s recorded, "
-        f"loop {r.loop_wall_s:.3f} s ({speed}), total {r.wall_s:.3f} s\n"
-    )
-    for n in r.notes:
-        w(f"  note: {n}\n")
-    if r.identical:
-        w(
-            f"  IDENTICAL: every output of {r.compared_ticks} ticks bit for bit (torques, safety state, frames sent)\n"
-        )
-        return
-    f = r.first
-    assert f is not None
-    w(
-        f"  DIVERGED at {rf.seg_text(f.seg)} on {f.channel}\n    expected {f.expected}\n    actual   {f.actual}\n"
-    )
-    w("  mismatches: " + ", ".join(f"{k} {v}" for k, v in sorted(r.mismatches.items())) + "\n")
-    if r.other_config or r.max_dtau_nm > 0:
-        w(f"  torque difference: max {r.max_dtau_nm:.6g} N m, RMS {r.rms_dtau_nm:.6g} N m\n")
-        if r.state_changes:
-            t0 = r.state_changes[0]
-            w(
-                f"  safety state changed on {len(r.state_changes)} ticks; first at tick {t0[0]}: recorded "
-                f"{t0[1]}, now {t0[2]}\n"
-            )
-        else:
-            w("  safety decisions: unchanged\n")

@@ -17,9 +17,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from runtime.replay import ReplayResult
 
 DEFAULT_TEST_DATA = Path(__file__).resolve().parents[1] / "tests" / "data" / "emulated-2s.mcap"
 
@@ -85,7 +90,6 @@ def main_replay(args: argparse.Namespace) -> int:
         RecordingError,
         ReplayConfigError,
         Replayer,
-        print_result,
         read_recording,
         replay_config,
     )
@@ -118,6 +122,47 @@ def main_replay(args: argparse.Namespace) -> int:
         for line in result.logs:
             print(f"  log: {line}", file=sys.stderr)
     return 0 if result.identical else 1
+
+
+def print_result(r: ReplayResult, out: Any = None) -> None:
+    """The replay's result for a person: IDENTICAL, NOTHING COMPARED or DIVERGED (where, what)."""
+    from runtime import recformat as rf
+
+    out = out if out is not None else sys.stdout
+    w = out.write
+    speed = f"{r.speed:.1f}x real time" if math.isfinite(r.speed) else "instant"
+    w(
+        f"replay {r.path}: {r.ticks_replayed} of {r.ticks_recorded} ticks, {r.recorded_s:.3f} s recorded, "
+        f"loop {r.loop_wall_s:.3f} s ({speed}), total {r.wall_s:.3f} s\n"
+    )
+    for n in r.notes:
+        w(f"  note: {n}\n")
+    if r.identical:
+        w(
+            f"  IDENTICAL: every output of {r.compared_ticks} ticks bit for bit (torques, safety state, frames sent)\n"
+        )
+        return
+    f = r.first
+    if f is None:  # nothing diverged because nothing was compared
+        w(
+            f"  NOTHING COMPARED: the recording holds no complete tick to compare ({r.ticks_recorded} "
+            "recorded, none with all of its inputs): not a pass\n"
+        )
+        return
+    w(
+        f"  DIVERGED at {rf.seg_text(f.seg)} on {f.channel}\n    expected {f.expected}\n    actual   {f.actual}\n"
+    )
+    w("  mismatches: " + ", ".join(f"{k} {v}" for k, v in sorted(r.mismatches.items())) + "\n")
+    if r.other_config or r.max_dtau_nm > 0:
+        w(f"  torque difference: max {r.max_dtau_nm:.6g} N m, RMS {r.rms_dtau_nm:.6g} N m\n")
+        if r.state_changes:
+            t0 = r.state_changes[0]
+            w(
+                f"  safety state changed on {len(r.state_changes)} ticks; first at tick {t0[0]}: recorded "
+                f"{t0[1]}, now {t0[2]}\n"
+            )
+        else:
+            w("  safety decisions: unchanged\n")
 
 
 def main_export_can(args: argparse.Namespace) -> int:

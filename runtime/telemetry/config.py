@@ -129,7 +129,8 @@ def _file(sec: Section, key: str, base_dir: Path | None) -> str:
     if not p.is_absolute() and base_dir is not None:
         p = base_dir / p
     if not p.is_file():
-        raise ConfigError(sec.key_path(key), f"file not found: {p}")
+        hint = f"`wmr certs {p.parent}` makes the CA, the robot's and the operators' certificates"
+        raise ConfigError(sec.key_path(key), f"file not found: {p} ({hint}; docs/security.md)")
     return str(p)
 
 

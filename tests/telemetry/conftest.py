@@ -174,7 +174,7 @@ class Pki:
     ca: Path
 
     def cert(self, name: str) -> tuple[str, str]:
-        return str(self.dir / f"{name}.pem"), str(self.dir / f"{name}.key")
+        return str(self.dir / f"{name}.crt"), str(self.dir / f"{name}.key")
 
 
 def _run(cmd: list[str], cwd: Path) -> None:
@@ -187,7 +187,7 @@ def make_pki(d: Path, certs: dict[str, tuple[str, str]]) -> Pki:
     """A CA and one certificate per entry {file name: (common name, subjectAltName)}, as in docs/security.md."""
     ec = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes"]
     _run(
-        ["openssl", "req", "-x509", *ec, "-keyout", "ca.key", "-out", "ca.pem", "-days", "2", "-subj", "/CN=wmr-test-ca",
+        ["openssl", "req", "-x509", *ec, "-keyout", "ca.key", "-out", "ca.crt", "-days", "2", "-subj", "/CN=wmr-test-ca",
          "-addext", "basicConstraints=critical,CA:TRUE", "-addext", "keyUsage=critical,keyCertSign,cRLSign"],
         d,
     )  # fmt: skip
@@ -197,11 +197,11 @@ def make_pki(d: Path, certs: dict[str, tuple[str, str]]) -> Pki:
         )
         (d / f"{name}.ext").write_text(_EXT.format(san=san))
         _run(
-            ["openssl", "x509", "-req", "-in", f"{name}.csr", "-CA", "ca.pem", "-CAkey", "ca.key",
-             "-CAcreateserial", "-out", f"{name}.pem", "-days", "2", "-extfile", f"{name}.ext"],
+            ["openssl", "x509", "-req", "-in", f"{name}.csr", "-CA", "ca.crt", "-CAkey", "ca.key",
+             "-CAcreateserial", "-out", f"{name}.crt", "-days", "2", "-extfile", f"{name}.ext"],
             d,
         )  # fmt: skip
-    return Pki(d, d / "ca.pem")
+    return Pki(d, d / "ca.crt")
 
 
 @pytest.fixture(scope="session")

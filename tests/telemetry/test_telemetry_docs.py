@@ -49,12 +49,10 @@ def test_robot_config_in_security_md_is_what_the_code_builds() -> None:
     cfg = TelemetryConfig(
         enabled=True,
         listen=("tls/10.0.0.11:7447",),
-        tls=TlsConfig(
-            True, "/etc/wmr/pki/ca.pem", "/etc/wmr/pki/robot-r1.pem", "/etc/wmr/pki/robot-r1.key", True
-        ),
-        access_control=AccessControlConfig(True, ("op-alice",), ("viewer-bob",)),
-    )
-    expected = json.dumps(zenoh_config_dict(cfg, "r1"))
+        tls=TlsConfig(True, "/etc/wmr/tls/ca.crt", "/etc/wmr/tls/robot.crt", "/etc/wmr/tls/robot.key", True),
+        access_control=AccessControlConfig(True, ("operator-alice",), ("dashboard",)),
+    )  # configs/robot.yaml's names (installed as /etc/wmr/robot.yaml)
+    expected = json.dumps(zenoh_config_dict(cfg, "wmr-1"))
     robot = next(b for b in blocks(SECURITY, "json5") if 'mode: "peer"' in b)
     for key in (*KEYS, "transport/link/tx/queue/congestion_control/drop"):
         assert zenoh_json(robot, key) == zenoh_json(expected, key), key  # both as zenoh reads them
@@ -63,12 +61,12 @@ def test_robot_config_in_security_md_is_what_the_code_builds() -> None:
 def test_router_config_in_security_md_is_what_the_code_builds() -> None:
     expected = router_config_dict(
         ("tls/10.0.0.2:7447",),
-        tls_ca="/etc/zenoh/pki/ca.pem",
-        tls_cert="/etc/zenoh/pki/router.pem",
-        tls_key="/etc/zenoh/pki/router.key",
+        tls_ca="/etc/zenoh/tls/ca.crt",
+        tls_cert="/etc/zenoh/tls/router.crt",
+        tls_key="/etc/zenoh/tls/router.key",
         robots={"r1": "r1", "r2": "r2"},
-        operators=("op-alice",),
-        viewers=("viewer-bob",),
+        operators=("operator-alice",),
+        viewers=("dashboard",),
     )
     router = next(b for b in blocks(SECURITY, "json5") if 'mode: "router"' in b)
     for key in KEYS:
