@@ -38,6 +38,7 @@ bench: $(STAMP)
 	-$(BIN)/python -m bench.telemetry
 	-$(BIN)/python -m bench.recording
 	-$(BIN)/python -m bench.replay
+	-$(BIN)/python -m bench.stopping
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache
