@@ -73,6 +73,7 @@ telemetry:           # docs/security.md: making the CA and the certificates
   multicast_scouting: false
   rate_hz: 50
   link_loss_stop: false          # the e-stop never depends on the network
+  required: true                 # no zenoh node (port taken, bad certificate): no start (exit 1)
   tls:
     enabled: true
     ca_file: tls/ca.crt          # relative to this file: /etc/wmr/tls/ (`wmr certs DIR` makes them)

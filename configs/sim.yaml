@@ -58,6 +58,7 @@ telemetry:           # zenoh: `wmr telemetry` on this machine finds it with no f
   listen: ["tcp/127.0.0.1:7447"]
   multicast_scouting: false
   rate_hz: 50
+  required: false    # port taken (a robot on this machine): a warning, the simulation runs on without it
 
 systemd:
   watchdog: true

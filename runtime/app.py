@@ -3,9 +3,11 @@
 The tick pipeline (DESIGN.md), single-threaded, nothing blocking:
 read -> estimate -> reference -> control -> safety gate -> write -> publish.
 dt is measured from the monotonic clock, checked, clamped to [period / f, period * f] and passed in.
-Start-up: open every driver, wait (ticking, zero torque) until the drives report and a first position
-fix has arrived, initialise the estimator at it, activate the drives, then READY=1.
-Shutdown (SIGTERM/SIGINT, --duration, a fault): zero torque, drives disabled, drivers closed.
+Start-up: open the zenoh node (when configured; one that cannot open stops start-up when required),
+open every driver, wait (ticking, zero torque) until the drives report and a first position fix has
+arrived, initialise the estimator at it, activate the drives, then READY=1.
+Shutdown (SIGTERM/SIGINT, --duration, a fault, an exception from any stage): zero torque, drives
+disabled, drivers closed, every step attempted whatever another raised (runtime/shutdown.py).
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ from runtime.realtime import apply_realtime, freeze_heap, restore_gc
 from runtime.safety_stage import SafetyStage
 from runtime.scheduler import FixedRateScheduler
 from runtime.sdnotify import SdNotifier
+from runtime.shutdown import Steps, stop_drivers
 from runtime.timing import STAGES, LoopStats
 
 
@@ -143,6 +146,22 @@ class Runtime:
             touch=made.get("touch"),  # type: ignore[arg-type]
         )
 
+    def _open_telemetry(self) -> None:
+        """The zenoh node, before any device is touched: a required node that cannot open stops start-up."""
+        from runtime.telemetry.publisher import TelemetryError
+        from runtime.telemetry_stage import TelemetryStage
+
+        self.telemetry = TelemetryStage(self.cfg, self.commands, self.stats)
+        try:
+            self.telemetry.open()
+        except TelemetryError as exc:
+            self.telemetry = None
+            raise StartupError(
+                f"{exc} (telemetry.required: this robot does not start without its operators' commands)"
+            ) from None
+        if self.telemetry.node is None:  # not required, and it could not open: the robot runs on without
+            self.telemetry = None
+
     def _open(self) -> None:
         try:
             self.drivers = self._build_drivers()
@@ -151,30 +170,37 @@ class Runtime:
         except DriverError as exc:
             raise StartupError(f"driver start-up failed: {exc}") from exc
 
-    def _shutdown(self, now_s: float) -> None:
-        """Commanded stop: zero torque, drives disabled, everything closed. Never raises."""
-        ds = self.drivers
-        if ds is None:
-            if self.emulated is not None:
-                self.emulated.stop()
-            return
-        try:
-            ds.drives.command(0.0, 0.0)
-            ds.drives.write(now_s)
-        except DriverError as exc:
-            log("error", "shutdown_write_failed", error=str(exc))
-        for d in ds.all():
-            try:
-                d.deactivate()
-            except DriverError as exc:
-                log("error", "deactivate_failed", driver=d.name, error=str(exc))
-        for d in ds.all():
-            try:
-                d.close()
-            except DriverError as exc:
-                log("error", "close_failed", driver=d.name, error=str(exc))
+    def _refuse_startup_commands(self) -> None:
+        """Commands that arrived while start-up waited are not applied late (a stale start); an e-stop is."""
+        items, estop = self.commands.take()
+        for c in items:
+            if c.name == "estop":
+                self.commands.answer(c.token, True, "e-stop (latched on the first tick)")
+            else:
+                self.commands.answer(c.token, False, "arrived during start-up: send it again")
+        if estop:
+            self.commands.put("estop", source="start-up")
+
+    def _shutdown(self, now_s: float, steps: Steps | None = None) -> None:
+        """Commanded stop: zero torque, drives disabled, everything closed; no step skipped (shutdown.py)."""
+        own = steps if steps is not None else Steps()
+        if self.drivers is not None:
+            stop_drivers(own, self.drivers, now_s)
         if self.emulated is not None:
-            self.emulated.stop()
+            own.attempt("emulators_stop_failed", "emulators", self.emulated.stop)
+        if steps is None:
+            own.done()
+
+    def _finish(self, now_s: float) -> None:
+        """Whatever ended the run (a fault, a bug, a signal): torque off, drives disabled, devices closed."""
+        steps = Steps()
+        steps.attempt("notify_failed", "sd_notify", self.notifier.stopping)
+        self._shutdown(now_s, steps)
+        if self.telemetry is not None:
+            steps.attempt("telemetry_close_failed", "telemetry", self.telemetry.close)
+        if self.cfg.loop.realtime.gc_freeze:
+            steps.attempt("gc_restore_failed", "gc", restore_gc)
+        steps.done()
 
     def _await_startup(self, sched: FixedRateScheduler, t0_ns: int) -> float:
         """Tick with zero torque until the drives report and (if configured) a position fix arrived."""
@@ -203,6 +229,37 @@ class Runtime:
                 raise StartupError(f"no {what} within loop.startup_timeout_s = {timeout_s:g} s")
         return (self.clock() - t0_ns) / 1e9
 
+    def _enable(self, ds: DriverSet, start_s: float) -> list[tuple[str, str, str]]:
+        """Drives enabled, the supervisor and telemetry wired, real-time settings applied: ready to loop."""
+        cfg = self.cfg
+        for d in ds.all():
+            d.activate()
+        self.controller.reset(0.0, 0.0)
+        self.safety = SafetyStage(
+            cfg.safety,
+            ds,
+            self.controller,
+            self.commands,
+            cfg.model.wheel_radius_m,
+            cfg.model.half_track_m,
+        )
+        self.safety.trajectory = self.trajectory
+        self.safety.on_change = self._apply_change
+        if self.telemetry is not None:
+            self.telemetry.attach(ds, self.safety.status)
+            self.safety.transition_listeners.append(self.telemetry.on_transition)
+        self._refuse_startup_commands()
+        self.motion_start_s = start_s
+        # Last, just before the loop: threads started so far (drivers, emulators, zenoh) keep the default
+        # policy; only the loop thread runs SCHED_FIFO on its CPU.
+        rt_results = apply_realtime(cfg.loop.realtime)
+        for setting, outcome, detail in rt_results:
+            level = "info" if outcome == "applied" else "warn"
+            log(level, "realtime", setting=setting, outcome=outcome, detail=detail)
+        if cfg.loop.realtime.gc_freeze:
+            freeze_heap()
+        return rt_results
+
     # ------------------------------------------------------------------ the loop
 
     def run(self, duration_s: float | None = None) -> RunSummary:
@@ -212,55 +269,31 @@ class Runtime:
         sched = FixedRateScheduler(period_ns, clock=self.clock, sleep_until=self.sleep_until)
         rt_results: list[tuple[str, str, str]] = []
         now_s = 0.0
+        t0_ns: int | None = None
         try:
+            if cfg.telemetry.enabled:  # first: a port taken by another runtime must cost no device a reset
+                self._open_telemetry()
             self._open()
             ds = self.drivers
             assert ds is not None
             t0_ns = sched.start()
             self.notifier.status("starting: waiting for drives and a position fix")
             start_s = self._await_startup(sched, t0_ns)
-            for d in ds.all():
-                d.activate()
-            self.controller.reset(0.0, 0.0)
-            self.safety = SafetyStage(
-                cfg.safety,
-                ds,
-                self.controller,
-                self.commands,
-                cfg.model.wheel_radius_m,
-                cfg.model.half_track_m,
-            )
-            self.safety.trajectory = self.trajectory
-            self.safety.on_change = self._apply_change
-            if cfg.telemetry.enabled:
-                from runtime.telemetry_stage import TelemetryStage
-
-                safety_status = self.safety.status
-                self.telemetry = TelemetryStage(cfg, self.commands, self.stats, ds, safety_status)
-                self.telemetry.open()
-                self.safety.transition_listeners.append(self.telemetry.on_transition)
-            self.motion_start_s = start_s
-            # Last, just before the loop: threads started so far (drivers, emulators, zenoh) keep the default
-            # policy; only the loop thread runs SCHED_FIFO on its CPU.
-            rt_results = apply_realtime(cfg.loop.realtime)
-            for setting, outcome, detail in rt_results:
-                level = "info" if outcome == "applied" else "warn"
-                log(level, "realtime", setting=setting, outcome=outcome, detail=detail)
-            if cfg.loop.realtime.gc_freeze:
-                freeze_heap()
-            now_s = self._loop(sched, t0_ns, start_s, period_s, duration_s)
+            if not self._stop:  # a signal during start-up: the drives are never enabled
+                rt_results = self._enable(ds, start_s)
+                now_s = self._loop(sched, t0_ns, start_s, period_s, duration_s)
         except DriverError as exc:
             self.stop_reason = f"driver fault: {exc}"
             log("error", "driver_fault", error=str(exc))
             raise
+        except Exception as exc:  # a bug in a stage (controller, hook, telemetry, ...): shut down, then raise
+            self.stop_reason = self.stop_reason or f"internal error: {exc!r}"
+            raise
         finally:
             # Whatever happened (a fault, a bug, a signal): torque off, drives disabled, devices closed.
-            self.notifier.stopping()
-            self._shutdown(now_s)
-            if self.telemetry is not None:
-                self.telemetry.close()
-            if cfg.loop.realtime.gc_freeze:
-                restore_gc()
+            if t0_ns is not None:  # now, not the last completed tick's time (a tick may have raised)
+                now_s = max(now_s, (self.clock() - t0_ns) / 1e9)
+            self._finish(now_s)
         return self._summary(rt_results)
 
     def _loop(

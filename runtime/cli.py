@@ -39,6 +39,7 @@ def run_parser(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> i
     if not hasattr(args, "func"):
         parser.print_help(sys.stderr)
         return 2
+    args.owns_process = argv is None  # the command line of this process (`wmr`, python -m), not a caller
     try:
         code: int = args.func(args)
     except KeyboardInterrupt:

@@ -56,6 +56,7 @@ class LoopConfig:
         False  # send the supervisor a start once ready (simulation); the robot waits for an operator
     )
     realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
+    lock_dir: str = ""  # where `wmr run` takes its robot and device locks; "" = auto (runtime/locks.py)
 
     @property
     def period_s(self) -> float:
@@ -156,7 +157,12 @@ def _parse_loop(sec: Section) -> LoopConfig:
         startup_timeout_s=sec.get_float("startup_timeout_s", 3.0, gt=0.0, max=120.0, unit="s"),
         autostart=sec.get_bool("autostart", False),
         realtime=realtime,
+        lock_dir=sec.get_str("lock_dir", ""),
     )
+    if cfg.lock_dir and not cfg.lock_dir.startswith("/"):
+        raise ConfigError(
+            sec.key_path("lock_dir"), f"expected an absolute directory, got {cfg.lock_dir[:80]!r}"
+        )
     sec.finish()
     return cfg
 

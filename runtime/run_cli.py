@@ -5,17 +5,17 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import signal
 import sys
 import traceback
 from pathlib import Path
-from types import FrameType
 
 from drivers.errors import DriverError
 from runtime.app import RunSummary, Runtime, StartupError, status_stream_for_terminal
 from runtime.config import RuntimeConfig, default_config_path, load_config
 from runtime.configtools import ConfigError
+from runtime.locks import LockError, lock_runtime
 from runtime.log import log
+from runtime.stop_signals import StopSignals
 
 
 def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -122,9 +122,30 @@ def main_run(args: argparse.Namespace) -> int:
     if args.duration is not None and not (args.duration > 0):
         print("wmr run: --duration must be > 0", file=sys.stderr)
         return 2
+    # From here until the process exits a signal is a commanded stop, never a KeyboardInterrupt.
+    signals = StopSignals(owns_process=getattr(args, "owns_process", False)).install()
+    try:
+        return _run(args, signals)
+    finally:
+        signals.uninstall()
+
+
+def _run(args: argparse.Namespace, signals: StopSignals) -> int:
     cfg = _load(args.config)
     if cfg is None:
         return 2
+    try:  # one robot, one runtime: before any device is touched (runtime/locks.py)
+        locks = lock_runtime(cfg)
+    except LockError as exc:
+        print(f"wmr run: not starting: {exc}", file=sys.stderr)
+        return 1
+    try:
+        return _run_locked(args, cfg, signals)
+    finally:
+        locks.release()
+
+
+def _run_locked(args: argparse.Namespace, cfg: RuntimeConfig, signals: StopSignals) -> int:
     status = None if (args.no_status or args.json) else status_stream_for_terminal()
     runtime = Runtime(cfg, status_stream=status)
     recorder = None
@@ -136,11 +157,13 @@ def main_run(args: argparse.Namespace) -> int:
         except (OSError, ValueError) as exc:
             print(f"wmr run: --record {args.record}: {exc}", file=sys.stderr)
             return 2
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        runtime.request_stop(f"{signal.Signals(signum).name} received")
-
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    signals.attach(runtime.request_stop)
+    if signals.first:
+        print(f"wmr run: {signals.first} before start-up: nothing was started", file=sys.stderr)
+        runtime.notifier.close()
+        if recorder is not None:
+            recorder.close(signals.first, "")
+        return 0
     failure = ""
     try:
         with recorder.transports() if recorder is not None else contextlib.nullcontext():
@@ -148,16 +171,19 @@ def main_run(args: argparse.Namespace) -> int:
     except (StartupError, DriverError) as exc:
         failure = str(exc)
         log("error", "run_failed", error=str(exc))
-        print(f"wmr run: {exc}", file=sys.stderr)
+        print(f"wmr run: {_line(str(exc))}", file=sys.stderr)
         return 1
-    except Exception as exc:  # a bug: the robot was already brought to a safe state by Runtime.run
+    except BaseException as exc:  # a bug in a stage: Runtime.run already brought the robot to a safe state
+        if isinstance(exc, (KeyboardInterrupt, SystemExit)):
+            raise
         failure = f"internal error: {exc!r}"
         log("error", "run_crashed", error=repr(exc), traceback=traceback.format_exc().replace("\n", " | "))
-        print(f"wmr run: internal error: {exc!r} (drives were stopped)", file=sys.stderr)
+        print(
+            f"wmr run: internal error: {_line(repr(exc))} (zero torque sent, drives disabled)",
+            file=sys.stderr,
+        )
         return 1
     finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
         runtime.notifier.close()
         rec_summary = recorder.close(runtime.stop_reason, failure) if recorder is not None else None
         if rec_summary is not None and failure:
@@ -172,3 +198,9 @@ def main_run(args: argparse.Namespace) -> int:
         if rec_summary is not None:
             print(f"  {rec_summary.text()}")
     return 0
+
+
+def _line(text: str, limit: int = 300) -> str:
+    """One line of at most ``limit`` characters (an error message never floods the terminal)."""
+    flat = " ".join(text.split())
+    return flat if len(flat) <= limit else flat[: limit - 3] + "..."

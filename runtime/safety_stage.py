@@ -30,6 +30,9 @@ from runtime.safety import (
 )
 
 _INF = math.inf
+#: In a STOP, a robot this far ahead of its reference along the path (m) re-anchors the path at the
+#: robot: beyond the along-track error of tracking; it ran on (a stall) and must not drive back.
+REANCHOR_ON_STOP_M = 0.05
 
 
 class SafetyStage:
@@ -175,6 +178,12 @@ class SafetyStage:
         sup = self.supervisor
         out = sup.update(inp)
         self.output = out
+        if out.state is SafetyState.STOP and out.torque_enabled:
+            ahead = (est.x - raw.x_m) * math.cos(raw.phi_rad) + (est.y - raw.y_m) * math.sin(raw.phi_rad)
+            if ahead > REANCHOR_ON_STOP_M:
+                # The robot is past its stopping reference (it ran on through a stall, or a fix moved
+                # the estimate): stop where it is, rather than drive back to a point it has passed.
+                self.reanchor(est.x, est.y, back_s=0.0, ahead_s=10.0, scale=self.scaler.scale)
         self._tick += 1
         if out.torque_enabled:
             self.scaler.step(out.speed_scale, dt, raw.v_mps, raw.w_radps)
@@ -223,7 +232,9 @@ class SafetyStage:
             self.controller.reset(v, w)
         self._torque_was_enabled = out.torque_enabled
 
-    def reanchor(self, x: float, y: float, back_s: float = 5.0, ahead_s: float = 20.0) -> float:
+    def reanchor(
+        self, x: float, y: float, back_s: float = 5.0, ahead_s: float = 20.0, scale: float = 0.0
+    ) -> float:
         """Move the path time tau to the point of the trajectory closest to (x, y) near the current tau
         (a coarse search, then a finer one around the best): done at re-engagement only, not every tick."""
         if self.trajectory is None:
@@ -241,7 +252,7 @@ class SafetyStage:
                     best_t, best_d = t, d
                 t += step
             lo, hi, step = max(0.0, best_t - step), best_t + step, step / 20.0
-        self.scaler.reset(best_t, 0.0)
+        self.scaler.reset(best_t, scale)
         return best_t
 
     @property

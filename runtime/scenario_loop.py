@@ -1,6 +1,10 @@
 """Scenarios with scripted events run through the real loop (drivers, estimator, supervisor) in
 simulated time, as fast as the machine goes: the same pipeline as `wmr run` on the simulated robot,
-with a virtual clock instead of the wall clock."""
+with a virtual clock instead of the wall clock.
+
+A simulation opens no network port: the embedded configuration's telemetry (a zenoh listener on
+tcp/127.0.0.1:7447, where a robot on the same machine listens) is off unless asked for with an
+endpoint (``wmr sim --telemetry [ENDPOINT]``); asked for, a node that cannot open is an error."""
 
 from __future__ import annotations
 
@@ -16,13 +20,20 @@ from runtime.scenario import Scenario
 from runtime.sdnotify import SdNotifier
 
 
-def loop_config(scenario: Scenario, kind: str) -> RuntimeConfig:
-    """The embedded sim configuration with the scenario's robot, trajectory, controller, plant and safety."""
+def loop_config(scenario: Scenario, kind: str, telemetry: str = "") -> RuntimeConfig:
+    """The embedded sim configuration with the scenario's robot, trajectory, controller, plant and safety.
+
+    Telemetry off, unless ``telemetry`` names the endpoint to listen on (then it must open)."""
     base = load_config()
     assert base.sim is not None
     s = scenario.setup
+    if telemetry:
+        tel = dataclasses.replace(base.telemetry, enabled=True, listen=(telemetry,), required=True)
+    else:
+        tel = dataclasses.replace(base.telemetry, enabled=False)
     return dataclasses.replace(
         base,
+        telemetry=tel,
         model=scenario.model,
         trajectory=s.trajectory,
         trajectory_kind=getattr(s.trajectory, "name", "?"),
@@ -46,8 +57,10 @@ def loop_config(scenario: Scenario, kind: str) -> RuntimeConfig:
     )
 
 
-def run_in_loop(scenario: Scenario, kind: str) -> tuple[RunSummary, list[EventOutcome], float]:
-    cfg = loop_config(scenario, kind)
+def run_in_loop(
+    scenario: Scenario, kind: str, telemetry: str = ""
+) -> tuple[RunSummary, list[EventOutcome], float]:
+    cfg = loop_config(scenario, kind, telemetry)
     clock = VirtualClock()
     rt = Runtime(cfg, notifier=SdNotifier(None), clock=clock, sleep_until=clock.sleep_until)
     runner = EventRunner(scenario.events, stall=clock.stall)

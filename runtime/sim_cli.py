@@ -6,15 +6,19 @@ import argparse
 import json
 import sys
 import time
+import traceback
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from control.metrics import TrackingMetrics
 from control.simulation import SimResult, simulate
+from runtime.app import StartupError
 from runtime.configtools import ConfigError
 from runtime.controller_config import CONTROLLER_KINDS, build_controller
+from runtime.log import log
 from runtime.scenario import Scenario, list_scenarios, load_scenario, with_controller
+from runtime.telemetry.config import DEFAULT_LISTEN
 
 #: Table 3 of the paper (simulation): RMSE, max and min of e = sqrt(ex^2 + ey^2), metres.
 PAPER_TABLE_3: dict[tuple[str, str], tuple[float, float, float]] = {
@@ -61,12 +65,13 @@ class Run:
         return out
 
 
-def run_one(scenario: Scenario, kind: str) -> Run:
+def run_one(scenario: Scenario, kind: str, telemetry: str = "") -> Run:
+    """One run; an event scenario's loop publishes over zenoh on ``telemetry`` when given (else no port)."""
     s = with_controller(scenario, kind)
     if s.events:
         from runtime.scenario_loop import run_in_loop
 
-        summary, outcomes, wall = run_in_loop(s, kind)
+        summary, outcomes, wall = run_in_loop(s, kind, telemetry)
         if summary.metrics is None:
             raise ConfigError(s.source, "the run ended before it could be measured")
         state = str(summary.safety["state"]) if summary.safety is not None else None
@@ -221,7 +226,25 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     )
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.add_argument("--plot", metavar="DIR", type=Path, help="write Figure 3/4-style PNGs into DIR")
+    p.add_argument(
+        "--telemetry",
+        nargs="?",
+        const=DEFAULT_LISTEN[0],
+        default="",
+        metavar="ENDPOINT",
+        help=f"publish an event scenario's loop over zenoh, listening on ENDPOINT (default {DEFAULT_LISTEN[0]}); "
+        "without it a simulation opens no network port",
+    )
     p.set_defaults(func=main_sim)
+
+
+def _telemetry_endpoint(text: str) -> str:
+    """The --telemetry endpoint, checked as telemetry.listen is in a configuration file."""
+    from runtime.configtools import Section
+    from runtime.telemetry.config import parse_telemetry
+
+    parse_telemetry(Section({"enabled": True, "listen": [text]}, "--telemetry"))
+    return text
 
 
 def main_sim(args: argparse.Namespace) -> int:
@@ -240,15 +263,28 @@ def main_sim(args: argparse.Namespace) -> int:
         return 2
     runs: list[Run] = []
     try:
+        telemetry = _telemetry_endpoint(args.telemetry) if args.telemetry else ""
         for name in names:
             scenario = load_scenario(name)
+            if telemetry and not scenario.events:
+                print(
+                    f"wmr sim: {scenario.name} has no events: simulated without the loop, no telemetry",
+                    file=sys.stderr,
+                )
             for kind in kinds:
                 kind = kind or scenario.controller.kind
                 _progress(f"simulating {scenario.name} with {kind} ...")
-                runs.append(run_one(scenario, kind))
+                runs.append(run_one(scenario, kind, telemetry))
     except ConfigError as exc:
         print(f"wmr sim: configuration error: {exc}", file=sys.stderr)
         return 2
+    except StartupError as exc:
+        print(f"wmr sim: {exc}", file=sys.stderr)
+        return 1
+    except Exception as exc:  # a bug in a stage: the loop was shut down (zero torque) before this
+        log("error", "sim_crashed", error=repr(exc), traceback=traceback.format_exc().replace("\n", " | "))
+        print(f"wmr sim: internal error: {' '.join(repr(exc).split())[:300]}", file=sys.stderr)
+        return 1
     if args.json:
         objs = [r.as_json() for r in runs]
         print(json.dumps(objs[0] if len(objs) == 1 else {"runs": objs}, indent=None))

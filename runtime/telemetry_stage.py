@@ -1,6 +1,10 @@
 """The loop's telemetry stage: a state sample every N ticks, safety events as they happen, a cached
-status for the zenoh queryable, and the operator-link check. Nothing here blocks the loop; a node
-that cannot open (port taken, bad certificate) is logged and the robot runs on: telemetry is not safety.
+status for the zenoh queryable, and the operator-link check. Nothing here blocks the loop.
+
+It opens before any device is touched. A node that cannot open (port taken, bad certificate) is a
+start-up error when ``telemetry.required`` is true (the robot expects its operators' commands: it must
+not run on deaf, nor a second runtime on the first one's port); when false it is a warning and the
+robot runs on without telemetry or commands.
 """
 
 from __future__ import annotations
@@ -28,8 +32,8 @@ class TelemetryStage:
         cfg: RuntimeConfig,
         box: CommandBox,
         stats: LoopStats,
-        drivers: DriverSet,
-        safety_status: Callable[[], dict[str, object]],
+        drivers: DriverSet | None = None,
+        safety_status: Callable[[], dict[str, object]] | None = None,
     ) -> None:
         self.cfg = cfg
         self.stats = stats
@@ -46,15 +50,28 @@ class TelemetryStage:
         self._countdown = 0
         self._stop_sent = False
 
+    def attach(self, drivers: DriverSet, safety_status: Callable[[], dict[str, object]]) -> None:
+        """The opened drivers and the supervisor's status, once they exist (the status reply shows them)."""
+        self.drivers = drivers
+        self._safety_status = safety_status
+
     def open(self) -> None:
+        """Open the node; TelemetryError when it cannot and ``telemetry.required``, else a warning."""
         assert self.node is not None
         try:
             self.node.open()
             log("info", "telemetry_open", robot=self.cfg.robot_id, listen=",".join(self.cfg.telemetry.listen))
             self.node.offer_event("started", robot=self.cfg.robot_id, version=__version__)
         except TelemetryError as exc:
-            log("warn", "telemetry_unavailable", error=str(exc))
             self.node = None
+            if self.cfg.telemetry.required:
+                raise
+            log(
+                "warn",
+                "telemetry_unavailable",
+                error=str(exc),
+                consequence="running without telemetry or operator commands (telemetry.required is false)",
+            )
 
     def close(self) -> None:
         if self.node is not None:
@@ -162,6 +179,8 @@ class TelemetryStage:
                 "wake_p99_us": self._wake_p99,
                 "compute_p99_us": self._compute_p99,
             },
-            "safety": self._safety_status(),
-            "drivers": {d.name: d.health.as_dict() for d in self.drivers.all()},
+            "safety": self._safety_status() if self._safety_status is not None else None,
+            "drivers": {d.name: d.health.as_dict() for d in self.drivers.all()}
+            if self.drivers is not None
+            else {},
         }

@@ -67,6 +67,8 @@ class TelemetryConfig:
     command_timeout_s: float = 0.5  # how long a command query waits for the loop's answer
     # Losing the operators is not a fault; with this set it is a controlled stop (TelemetryNode.link_lost).
     link_loss_stop: bool = False
+    # A node that cannot open (port taken, ...) is a start-up error (exit 1); false: a warning, runs on.
+    required: bool = True
 
     def every(self, loop_rate_hz: float) -> int:
         """Publish a state sample every N ticks of a loop at ``loop_rate_hz`` (N >= 1)."""
@@ -83,6 +85,7 @@ class TelemetryConfig:
             "mutual_tls": self.tls.enabled and self.tls.require_client_auth,
             "access_control": self.access_control.enabled,
             "link_loss_stop": self.link_loss_stop,
+            "required": self.required,
         }
 
 
@@ -191,6 +194,7 @@ def parse_telemetry(
         access_control=acl,
         command_timeout_s=sec.get_float("command_timeout_s", 0.5, gt=0.0, max=10.0, unit="s"),
         link_loss_stop=sec.get_bool("link_loss_stop", False),
+        required=sec.get_bool("required", True),
     )
     sec.finish()
     return cfg

@@ -83,6 +83,14 @@ class TelemetryError(RuntimeError):
     """The node could not be opened (zenoh refused the configuration, an endpoint is taken, ...)."""
 
 
+_RUST_SOURCE = re.compile(r"\s+at\s+\S+\.rs:\d+\.?")
+
+
+def _zenoh_reason(exc: BaseException) -> str:
+    """zenoh's error text without the Rust source locations it appends (one readable line)."""
+    return " ".join(_RUST_SOURCE.sub("", str(exc)).split())
+
+
 def parse_command(key: str, payload: str) -> tuple[str, tuple[tuple[str, str], ...]] | str:
     """``(name, args)`` of a command query, or the reason it is refused.
 
@@ -179,7 +187,7 @@ class TelemetryNode:
         try:
             session = zenoh.open(zenoh_config(self.cfg, self.robot_id))
         except zenoh.ZError as exc:
-            raise TelemetryError(f"telemetry: cannot open the zenoh session: {exc}") from None
+            raise TelemetryError(f"telemetry: cannot open the zenoh session: {_zenoh_reason(exc)}") from None
         self._session = session
         self._pid = os.getpid()
         self._opened_at = time.monotonic()
@@ -209,7 +217,9 @@ class TelemetryNode:
             ]
         except zenoh.ZError as exc:
             self.close()
-            raise TelemetryError(f"telemetry: declaring {self.robot_id}'s keys failed: {exc}") from None
+            raise TelemetryError(
+                f"telemetry: declaring {self.robot_id}'s keys failed: {_zenoh_reason(exc)}"
+            ) from None
         self._events = queue.Queue(EVENT_QUEUE_CAPACITY)  # fresh: a reopen must not inherit a stop mark
         self._event_thread = threading.Thread(
             target=self._event_worker, name="wmr-telemetry-events", daemon=True

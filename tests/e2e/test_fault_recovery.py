@@ -68,6 +68,15 @@ def test_a_stall_stops_without_escalating_to_estop(capsys: pytest.CaptureFixture
     assert run["final_state"] == "STOP"
 
 
+def test_a_long_stall_stops_where_the_robot_is(capsys: pytest.CaptureFixture[str]) -> None:
+    """A 2 s hang (as SIGSTOP): the robot is past its frozen reference when the loop resumes; the STOP
+    re-anchors there and holds, instead of driving back until the stop monitor latches an ESTOP."""
+    run = _sim(capsys, "event-stall-long")
+    assert run["events"][0]["state_entered"] == "STOP"
+    assert run["final_state"] == "STOP"
+    assert run["final_error_m"] < 0.05
+
+
 def test_touch_is_an_active_stop_on_a_dry_floor(capsys: pytest.CaptureFixture[str]) -> None:
     """10.3: at 0.5 m/s with the robot's torque limit: standstill within 0.10 m and 0.5 s, heading kept."""
     touch = _sim(capsys, "event-touch")["events"][0]
