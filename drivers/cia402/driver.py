@@ -134,8 +134,8 @@ class Cia402Drives:
             return ""
         if self._bus is None:
             return "the CAN bus is closed"
-        for n in self._nodes:
-            if n.hb_lost or now_s - n.last_hb_s > self.settings.heartbeat_timeout_s:
+        for n in self._nodes:  # (the poll clock restarts after a blocking phase: _rebase)
+            if n.hb_lost or (not self._rebase and now_s - n.last_hb_s > self.settings.heartbeat_timeout_s):
                 return f"no heartbeat from node {n.node_id} ({n.side})"
         self._starting = True
         try:
@@ -146,12 +146,12 @@ class Cia402Drives:
             return f"fault reset failed: {exc}"
         finally:
             self._starting = False
+            self._rebase = True  # the poll clock did not run while this blocked
         if not reset:
             states = ", ".join(f"node {n.node_id} ({n.side}) {n.state}" for n in self._nodes)
             return f"still faulted after a fault reset: {states}"
         self._fault = ""
         self._target = PS.SWITCHED_ON
-        self._rebase = True
         return ""
 
     def open(self) -> None:

@@ -267,6 +267,57 @@ def test_a_lasting_fault_makes_activate_fail(make_rig: Callable[..., Rig]) -> No
     assert rig.drives.enabled
 
 
+def test_reset_fault_clears_a_resettable_drive_fault_and_refuses_a_lasting_one(
+    make_rig: Callable[..., Rig],
+) -> None:
+    """The operator's reset (issue 10.1): a fault-reset edge, then *switched on*; the latched fault
+    clears only when the drives get there, else the reason says why."""
+    rig = make_rig(active=True, startup_timeout_s=0.3)
+    rig.emu.inject_emcy(0x2310, node=1)
+    rig.tick_until(lambda: rig.drives.fault != "", 0.1)
+    rig.tick_until(lambda: rig.emu.power_state(1) == PS.FAULT, 1.0)  # after its fault reaction
+    assert rig.drives.reset_fault(rig.now()) == ""
+    assert rig.drives.fault == "" and rig.emu.power_state(1) == PS.SWITCHED_ON
+    rig.drives.activate()
+    rig.tick(0.03, (1.0, 1.0))
+    assert rig.drives.enabled and rig.world.torque == (1.0, 1.0)
+    rig.emu.set_fault(0x4310, node=2)
+    rig.tick_until(lambda: rig.drives.fault != "", 0.1)
+    why = rig.drives.reset_fault(rig.now())
+    assert "still faulted after a fault reset" in why and "node 2 (left)" in why
+    assert "0x4310" in rig.drives.fault
+    rig.emu.clear()
+    assert rig.drives.reset_fault(rig.now()) == "" and rig.drives.fault == ""
+
+
+def test_reset_fault_waits_for_the_heartbeat_to_come_back(make_rig: Callable[..., Rig]) -> None:
+    rig = make_rig(active=True, pdo_timeout_s=0.5)
+    rig.tick(0.05, (1.0, 1.0))
+    rig.emu.inject_silence(0.3)
+    rig.tick_until(lambda: "heartbeat lost" in rig.drives.fault, 0.5)
+    assert "no heartbeat from node" in rig.drives.reset_fault(rig.now())
+    time.sleep(0.3)
+    rig.emu.clear()
+    rig.tick(0.05)
+    assert rig.drives.reset_fault(rig.now()) == ""  # heartbeats back: the drive's 0x8130 is reset too
+    assert rig.emu.power_state(1) == PS.SWITCHED_ON and rig.drives.fault == ""
+
+
+def test_quick_stop_brakes_both_wheels_on_the_drives_ramp(make_rig: Callable[..., Rig]) -> None:
+    rig = make_rig(active=True)
+    rig.tick(0.3, (3.0, 3.0))
+    before = rig.world.state()
+    assert before.psi_r_dot > 1.0 and before.psi_l_dot > 1.0
+    rig.drives.quick_stop()
+    assert not rig.drives.enabled
+    rig.tick_until(
+        lambda: rig.emu.power_state(1) == PS.SWITCH_ON_DISABLED == rig.emu.power_state(2), 1.0, (3.0, 3.0)
+    )
+    after = rig.world.state()
+    assert abs(after.psi_r_dot) < 0.1 and abs(after.psi_l_dot) < 0.1 and rig.world.torque == (0.0, 0.0)
+    assert rig.drives.fault == ""
+
+
 def test_statusword_fault_without_emcy(make_rig: Callable[..., Rig]) -> None:
     rig = make_rig(active=True)
     other = rig.bus()
