@@ -17,6 +17,7 @@ from typing import Any
 from control.types import NO_SLIP, SlipProfile, SlipSample
 
 __all__ = [
+    "MAX_CSV_ROWS",
     "CsvSlip",
     "NoSlip",
     "PaperSlip",
@@ -287,10 +288,21 @@ class CsvSlip:
         return SlipSample(u + du * dt, tr + dtr * dt, tl + dtl * dt, du, dtr, dtl)
 
 
-def parse_slip_csv(text: str, name: str = "csv") -> CsvSlip:
+#: Rows a CSV profile may have (a 100 Hz recording of over 16 minutes); more is refused, not read.
+MAX_CSV_ROWS = 100_000
+_CLIP_CHARS = 60
+
+
+def _clip(line: str) -> str:
+    """A bad line as echoed in an error: cut, so that a binary or huge line stays one short line."""
+    return repr(line) if len(line) <= _CLIP_CHARS else repr(line[:_CLIP_CHARS]) + "..."
+
+
+def parse_slip_csv(text: str, name: str = "csv", max_rows: int = MAX_CSV_ROWS) -> CsvSlip:
     """Parse CSV text with columns t,u,theta_r,theta_l (header optional; blank and '#' lines skipped).
 
-    Raises ValueError naming the 1-based line of a bad row, a non-finite value or a non-increasing t.
+    Raises ValueError naming the 1-based line of a bad row, a non-finite value, a non-increasing t,
+    or the row past ``max_rows`` (the runtime also bounds the file's size; a bad line is echoed cut).
     """
     header = ["t", "u", "theta_r", "theta_l"]
     rows: list[list[float]] = []
@@ -306,18 +318,22 @@ def parse_slip_csv(text: str, name: str = "csv") -> CsvSlip:
         seen_row = True
         if len(cells) != 4:
             raise ValueError(
-                f"line {lineno}: expected 4 columns t,u,theta_r,theta_l, got {len(cells)}: {line!r}"
+                f"line {lineno}: expected 4 columns t,u,theta_r,theta_l, got {len(cells)}: {_clip(line)}"
             )
         try:
             row = [float(c) for c in cells]
         except ValueError:
-            raise ValueError(f"line {lineno}: expected numbers t,u,theta_r,theta_l, got {line!r}") from None
+            raise ValueError(
+                f"line {lineno}: expected numbers t,u,theta_r,theta_l, got {_clip(line)}"
+            ) from None
         if not all(math.isfinite(v) for v in row):
-            raise ValueError(f"line {lineno}: values must be finite, got {line!r}")
+            raise ValueError(f"line {lineno}: values must be finite, got {_clip(line)}")
         if rows and not row[0] > rows[-1][0]:
             raise ValueError(
                 f"line {lineno}: t must be strictly increasing, got {row[0]!r} after {rows[-1][0]!r}"
             )
+        if len(rows) >= max_rows:
+            raise ValueError(f"line {lineno}: more than the limit of {max_rows} rows")
         rows.append(row)
     if len(rows) < 2:
         raise ValueError(f"need at least 2 points, got {len(rows)}")

@@ -17,6 +17,7 @@ from typing import Any
 from control.types import Reference, Trajectory
 
 __all__ = [
+    "MAX_CSV_ROWS",
     "PAPER_CIRCLE",
     "PAPER_LINE",
     "Circle",
@@ -330,10 +331,21 @@ class CsvTrajectory:
         return _from_derivatives(x, y, phi, xd, yd, xdd, ydd, 6.0 * dx, 6.0 * dy)
 
 
-def parse_trajectory_csv(text: str, name: str = "csv") -> CsvTrajectory:
+#: Rows a CSV profile may have (a 100 Hz recording of over 16 minutes); more is refused, not read.
+MAX_CSV_ROWS = 100_000
+_CLIP_CHARS = 60
+
+
+def _clip(line: str) -> str:
+    """A bad line as echoed in an error: cut, so that a binary or huge line stays one short line."""
+    return repr(line) if len(line) <= _CLIP_CHARS else repr(line[:_CLIP_CHARS]) + "..."
+
+
+def parse_trajectory_csv(text: str, name: str = "csv", max_rows: int = MAX_CSV_ROWS) -> CsvTrajectory:
     """Parse CSV text with columns t,x,y (header optional; blank and '#' lines skipped).
 
-    Raises ValueError naming the 1-based line of a bad row, a non-finite value or a non-increasing t.
+    Raises ValueError naming the 1-based line of a bad row, a non-finite value, a non-increasing t,
+    or the row past ``max_rows`` (the runtime also bounds the file's size; a bad line is echoed cut).
     """
     ts: list[float] = []
     xs: list[float] = []
@@ -349,15 +361,17 @@ def parse_trajectory_csv(text: str, name: str = "csv") -> CsvTrajectory:
             continue
         seen_row = True
         if len(cells) != 3:
-            raise ValueError(f"line {lineno}: expected 3 columns t,x,y, got {len(cells)}: {line!r}")
+            raise ValueError(f"line {lineno}: expected 3 columns t,x,y, got {len(cells)}: {_clip(line)}")
         try:
             t, x, y = (float(c) for c in cells)
         except ValueError:
-            raise ValueError(f"line {lineno}: expected numbers t,x,y, got {line!r}") from None
+            raise ValueError(f"line {lineno}: expected numbers t,x,y, got {_clip(line)}") from None
         if not (math.isfinite(t) and math.isfinite(x) and math.isfinite(y)):
-            raise ValueError(f"line {lineno}: values must be finite, got {line!r}")
+            raise ValueError(f"line {lineno}: values must be finite, got {_clip(line)}")
         if ts and not t > ts[-1]:
             raise ValueError(f"line {lineno}: t must be strictly increasing, got {t!r} after {ts[-1]!r}")
+        if len(ts) >= max_rows:
+            raise ValueError(f"line {lineno}: more than the limit of {max_rows} rows")
         ts.append(t)
         xs.append(x)
         ys.append(y)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import reprlib
 import typing
 from collections.abc import Sequence
 from typing import Any, NamedTuple
@@ -39,10 +40,21 @@ class SettingError(DriverConfigError):
     ``expected`` what was expected, so the config layer can prefix its own key path."""
 
     def __init__(self, field: str, expected: str, got: object) -> None:
-        super().__init__(f"{field}: expected {expected}, got {got!r}")
+        super().__init__(f"{field}: expected {expected}, got {_short_repr(got)}")
         self.field = field
         self.expected = expected
         self.got = got
+
+
+def _short_repr(value: object) -> str:
+    """repr() cut to about 60 characters: an error about a hostile value stays one short line."""
+    if isinstance(value, int) and value.bit_length() > 128:  # repr() of a huge int may raise
+        return "<a huge integer>"
+    try:
+        text = reprlib.repr(value)
+    except Exception:  # an error message must not raise
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 class SettingInfo(NamedTuple):

@@ -3,7 +3,8 @@
 Top-level sections (docs/configuration.md documents every key):
 robot_id, robot, loop, trajectory, controller, estimator, drivers, sim, safety, systemd.
 Inconsistent settings are rejected here too: an observer unstable at the loop rate, a fake driver
-without a ``sim`` section to feed it, a CAN bus loaded over 80 % at this rate and bitrate.
+without a ``sim`` section to feed it, a CAN bus loaded over 80 % at this rate and bitrate, and a
+timeout shorter than two periods of what it watches (``check_stream_timeouts``).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from control.params import RobotParams
 from control.types import SlipProfile, Trajectory
 from drivers import registry
 from drivers.errors import DriverConfigError
-from runtime.configtools import ConfigError, Section, load_yaml_file
+from runtime.configtools import ConfigError, Section, load_yaml_file, show
 from runtime.controller_config import ControllerConfig, check_observer_rate, parse_controller, parse_robot
 from runtime.profiles_config import parse_slip, parse_trajectory
 from runtime.realtime import RealtimeConfig
@@ -127,7 +128,81 @@ def default_config_path() -> Path:
 
 def load_config(path: Path | None = None) -> RuntimeConfig:
     path = path if path is not None else default_config_path()
-    return parse_config(load_yaml_file(path), path)
+    try:
+        return parse_config(load_yaml_file(path), path)
+    except ConfigError:
+        raise
+    except Exception as exc:  # a check that missed a hostile value: still exit 2 and one line
+        raise ConfigError(
+            str(path), f"internal error reading it ({type(exc).__name__}: {show(str(exc))})"
+        ) from exc
+
+
+#: A timeout must span this many periods of what it watches: one late or lost sample (or one
+#: late tick) must not trip it. The drives' own heartbeat checks use the same rule.
+MIN_TIMEOUT_PERIODS = 2.0
+STREAM_KINDS = ("drives", "position", "imu", "ranges", "obstacle", "touch")
+
+
+def _sample_rate(kind: str, d: DriverConfig) -> tuple[str, float] | None:
+    """(key, Hz) of a driver's configured sample rate, when the configuration sets one."""
+    for name in ("rate_hz", "configure_rate_hz"):  # fakes; the WitMotion's rate register
+        value = getattr(d.settings, name, None)
+        if isinstance(value, int | float) and not isinstance(value, bool) and value > 0:
+            return f"drivers.{kind}.settings.{name}", float(value)
+    return None
+
+
+def _require_periods(timeout_key: str, timeout_s: float, periods: list[tuple[str, float, str]]) -> None:
+    """``periods``: (key, period in s, how the key's value reads); the longest one is named."""
+    key, period, shown = max(periods, key=lambda p: p[1])
+    if timeout_s < MIN_TIMEOUT_PERIODS * period * (1.0 - 1e-9):
+        raise ConfigError(
+            key,
+            f"{shown} (period {period:g} s) is too slow for {timeout_key} = {timeout_s:g} s "
+            f"(a timeout must span >= {MIN_TIMEOUT_PERIODS:g} periods)",
+        )
+
+
+def check_stream_timeouts(
+    period_s: float, period_key: str, drivers: dict[str, DriverConfig], safety: SafetyConfig
+) -> None:
+    """Every stream timeout spans MIN_TIMEOUT_PERIODS sample periods, a sample being seen no more
+    often than once a loop tick: the supervisor's ``safety.<kind>_timeout_s`` against the sensor's
+    rate and the loop period, and the real drivers' own timeouts likewise."""
+    loop = (
+        period_key,
+        period_s,
+        f"{1.0 / period_s:g} Hz" if period_key.endswith("_hz") else f"{period_s:g} s",
+    )
+    for kind in STREAM_KINDS:
+        d = drivers.get(kind)
+        if d is None:
+            continue
+        periods = [loop]
+        rate = _sample_rate(kind, d)
+        if rate is not None:
+            periods.append((rate[0], 1.0 / rate[1], f"{rate[1]:g} Hz"))
+        timeout = float(getattr(safety, f"{kind}_timeout_s"))
+        _require_periods(f"safety.{kind}_timeout_s", timeout, periods)
+        s = d.settings
+        own = f"drivers.{kind}.settings"
+        if d.backend == "witmotion":
+            _require_periods(f"{own}.stale_timeout_s", s.stale_timeout_s, periods)
+        elif d.backend == "sensorboard":
+            _require_periods(f"{own}.board_timeout_s", s.board_timeout_s, periods)
+        elif d.backend == "cia402":
+            # One TPDO per SYNC, one SYNC per tick; our heartbeat goes out from the tick as well.
+            _require_periods(f"{own}.pdo_timeout_s", s.pdo_timeout_s, periods)
+            hb = (
+                f"{own}.producer_heartbeat_ms",
+                s.producer_heartbeat_ms / 1000.0,
+                f"{s.producer_heartbeat_ms} ms",
+            )
+            _require_periods(f"{own}.heartbeat_timeout_s", s.heartbeat_timeout_s, [*periods, hb])
+            if s.consumer_heartbeat_ms:
+                consumer = s.consumer_heartbeat_ms / 1000.0
+                _require_periods(f"{own}.consumer_heartbeat_ms ({consumer:g} s)", consumer, [*periods, hb])
 
 
 def _parse_loop(sec: Section) -> LoopConfig:
@@ -274,6 +349,7 @@ def parse_config(data: Any, path: Path) -> RuntimeConfig:
     sd.finish()
     telemetry = parse_telemetry(top.section("telemetry"), loop_rate_hz=loop.rate_hz, base_dir=path.parent)
     top.finish()
+    check_stream_timeouts(loop.period_s, "loop.rate_hz", drivers, safety)
     if not math.isfinite(loop.period_s):
         raise ConfigError("loop.rate_hz", "expected a finite rate")
     return RuntimeConfig(

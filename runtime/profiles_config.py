@@ -1,5 +1,6 @@
 """The ``trajectory`` and ``slip`` sections (scenarios and the runtime config): kind + parameters,
-or ``kind: csv`` with a file relative to the configuration file."""
+or ``kind: csv`` with a file relative to the configuration file (at most ``MAX_CSV_BYTES`` and
+``control.trajectories.MAX_CSV_ROWS`` rows: a device or a huge file is refused, not read to the end)."""
 
 from __future__ import annotations
 
@@ -10,9 +11,11 @@ from typing import TypeVar
 from control.slip import make_slip, parse_slip_csv
 from control.trajectories import make_trajectory, parse_trajectory_csv
 from control.types import SlipProfile, Trajectory
-from runtime.configtools import ConfigError, Section
+from runtime.configtools import ConfigError, Section, decode_utf8, read_bounded
 
 P = TypeVar("P")
+
+MAX_CSV_BYTES = 8 << 20  # 8 MiB: 100 000 rows of four numbers fit; /dev/urandom does not
 
 
 def _parse_profile(
@@ -25,11 +28,10 @@ def _parse_profile(
     if kind == "csv":
         file = base_dir / sec.get_str("file")
         sec.finish()
+        text = decode_utf8(read_bounded(file, MAX_CSV_BYTES, "CSV file", sec.key_path("file")), str(file))
         try:
-            profile: P = parse_csv(file.read_text(encoding="utf-8"), name=file.stem)
+            profile: P = parse_csv(text, name=file.stem)
             return profile
-        except OSError as exc:
-            raise ConfigError(sec.key_path("file"), f"cannot read {file}: {exc.strerror or exc}") from None
         except ValueError as exc:
             raise ConfigError(f"{file}", str(exc)) from None
     params = {key: sec.get_float(key) for key in sec.keys() if key != "kind"}  # noqa: SIM118 (not a dict)

@@ -15,7 +15,7 @@ from typing import Any
 
 from control.params import PAPER_ROBOT, RobotParams
 from control.simulation import SimSetup
-from runtime.configtools import ConfigError, Section, load_yaml_file
+from runtime.configtools import ConfigError, Section, load_yaml_file, show
 from runtime.controller_config import ControllerConfig, check_observer_rate, parse_controller, parse_robot
 from runtime.events import Event, parse_events
 from runtime.profiles_config import parse_slip, parse_trajectory
@@ -52,14 +52,35 @@ def resolve_scenario(name_or_path: str) -> Path:
     shipped = scenario_dir() / f"{name_or_path}.yaml"
     if shipped.exists():
         return shipped
+    names = list_scenarios()
+    shown = ", ".join(names)
+    if len(shown) > 120:  # the error stays one short line; the list is one command away
+        shown = shown[: shown.rfind(", ", 0, 120)] + ", ..."
     raise ConfigError(
-        name_or_path, f"no such scenario file or name; shipped scenarios: {', '.join(list_scenarios())}"
+        name_or_path,
+        f"no such scenario file or name; shipped scenarios ({len(names)}, `wmr sim --list`): {shown}",
     )
 
 
 def load_scenario(name_or_path: str) -> Scenario:
     path = resolve_scenario(name_or_path)
-    return parse_scenario(load_yaml_file(path), path)
+    try:
+        return parse_scenario(load_yaml_file(path), path)
+    except ConfigError:
+        raise
+    except Exception as exc:  # a check that missed a hostile value: still exit 2 and one line
+        raise ConfigError(
+            str(path), f"internal error reading it ({type(exc).__name__}: {show(str(exc))})"
+        ) from exc
+
+
+def _check_loop_timeouts(dt_s: float, safety: SafetyConfig | None) -> None:
+    """An event scenario runs the embedded configuration's drivers at 1 / dt_s: its timeouts must
+    span two periods of the streams they watch, as in a runtime configuration."""
+    from runtime.config import check_stream_timeouts, load_config
+
+    base = load_config()
+    check_stream_timeouts(dt_s, "dt_s", base.drivers, safety if safety is not None else base.safety)
 
 
 def parse_scenario(data: Any, path: Path) -> Scenario:
@@ -126,6 +147,8 @@ def parse_scenario(data: Any, path: Path) -> Scenario:
     if not top.has("safety"):
         top.raw("safety", None)
     top.finish()
+    if events:
+        _check_loop_timeouts(dt, safety)
     setup = SimSetup(
         trajectory=trajectory,
         slip=slip,

@@ -14,7 +14,7 @@ from typing import Any, TypeVar
 
 from drivers.errors import DriverError
 from drivers.settings import SettingError
-from runtime.configtools import ConfigError, Section
+from runtime.configtools import MAX_INT_BITS, ConfigError, Section, show
 
 T = TypeVar("T")
 
@@ -63,16 +63,21 @@ def _tuple_value(path: str, raw: Any, args: tuple[Any, ...]) -> tuple[Any, ...]:
         if typing.get_origin(inner) is tuple:
             out.append(_tuple_value(f"{path}[{i}]", item, typing.get_args(inner)))
         elif inner is float:
-            if isinstance(item, bool) or not isinstance(item, int | float):
-                raise ConfigError(f"{path}[{i}]", f"expected a number, got {item!r}")
+            # A huge int would overflow float(): the range check is the settings class's, later.
+            if isinstance(item, bool) or not isinstance(item, int | float) or _too_big(item):
+                raise ConfigError(f"{path}[{i}]", f"expected a number, got {show(item)}")
             out.append(float(item))
         elif inner is int:
-            if isinstance(item, bool) or not isinstance(item, int):
-                raise ConfigError(f"{path}[{i}]", f"expected a whole number, got {item!r}")
+            if isinstance(item, bool) or not isinstance(item, int) or _too_big(item):
+                raise ConfigError(f"{path}[{i}]", f"expected a whole number, got {show(item)}")
             out.append(item)
         else:
             out.append(item)
     return tuple(out)
+
+
+def _too_big(item: int | float) -> bool:
+    return isinstance(item, int) and item.bit_length() > MAX_INT_BITS
 
 
 def build_settings(cls: type[T], sec: Section) -> T:
@@ -94,6 +99,6 @@ def build_settings(cls: type[T], sec: Section) -> T:
     try:
         return cls(**values)
     except SettingError as exc:
-        raise ConfigError(sec.key_path(exc.field), f"expected {exc.expected}, got {exc.got!r}") from None
+        raise ConfigError(sec.key_path(exc.field), f"expected {exc.expected}, got {show(exc.got)}") from None
     except (ValueError, TypeError, DriverError) as exc:
         raise ConfigError(sec.path, str(exc)) from None

@@ -86,7 +86,7 @@ def test_csv_trajectory_relative_to_file(tmp_path: Path) -> None:
 
 
 def test_unknown_scenario_name_lists_shipped() -> None:
-    with pytest.raises(ConfigError, match="shipped scenarios: .*paper-line"):
+    with pytest.raises(ConfigError, match=r"shipped scenarios \(\d+, `wmr sim --list`\): event-"):
         load_scenario("no-such-scenario")
 
 
