@@ -35,7 +35,7 @@ if TYPE_CHECKING:
     from runtime.emulation import EmulatedDevices
     from runtime.telemetry_stage import TelemetryStage
 from runtime.commands import CommandBox
-from runtime.controller_config import build_controller
+from runtime.controller_config import build_controller, check_observer_rate
 from runtime.log import Throttle, log
 from runtime.realtime import apply_realtime, freeze_heap, restore_gc
 from runtime.safety_stage import SafetyStage
@@ -127,6 +127,7 @@ class Runtime:
                 load_ripple_nm=s.load_ripple_nm,
                 load_ripple_hz=s.load_ripple_hz,
                 rolling_resistance=s.rolling_resistance,
+                friction_mu=s.friction_mu,
             )
             self.world.reset(*s.initial_pose, *s.initial_velocity)
             if s.devices == "emulated":
@@ -514,6 +515,11 @@ class Runtime:
                 safety.reanchor(self.estimator.x, self.estimator.y, back_s=0.0, ahead_s=60.0)
                 return True, [f"trajectory {kind}"]
             new_cfg = apply_gains(self.controller_config, args)
+            # Validated exactly as the config file is: at the largest dt the loop may clamp to.
+            loop = self.cfg.loop
+            check_observer_rate(
+                new_cfg, loop.period_s * loop.dt_clamp_factor, "controller.observer.bandwidth_radps"
+            )
         except ConfigError as exc:
             return False, [str(exc)]
         v, w = self._last_zeta
@@ -523,9 +529,9 @@ class Runtime:
         safety.controller = self.controller
         return True, ["gains " + " ".join(f"{k}={val}" for k, val in args)]
 
-    def first_transition_since(self, t_s: float) -> tuple[float, str, tuple[str, ...], int] | None:
-        """The first safety transition at or after runtime time t_s: (t, state, reasons, tick)."""
-        return self.safety.first_transition_since(t_s) if self.safety is not None else None
+    def transitions_since(self, t_s: float) -> list[tuple[float, str, tuple[str, ...], int]]:
+        """The safety transitions at or after runtime time t_s: (t, state, reasons, tick)."""
+        return self.safety.transitions_since(t_s) if self.safety is not None else []
 
     # ------------------------------------------------------------------ reporting
 

@@ -85,6 +85,7 @@ class SimConfig:
     initial_velocity: tuple[float, float] = (0.0, 0.0)
     devices: str = "fake"  # "fake": drivers read the plant; "emulated": real drivers talk to emulators
     rolling_resistance: float = 0.0  # rolling-resistance coefficient Crr of the simulated floor
+    friction_mu: float = 0.0  # floor friction bounding the drives' quick stop (0: not limited)
 
 
 @dataclass(frozen=True, slots=True)
@@ -283,6 +284,7 @@ def _parse_sim(sec: Section, model: RobotParams, base_dir: Path) -> SimConfig:
     ripple = plant.get_floats("load_ripple_nm", (0.0, 0.0), length=2, unit="N m")
     ripple_hz = plant.get_float("load_ripple_hz", 0.0, min=0.0, max=100.0, unit="Hz")
     crr = plant.get_float("rolling_resistance", 0.0, min=0.0, lt=1.0)
+    mu = plant.get_float("friction_mu", 0.0, min=0.0, max=2.0)
     plant.finish()
     init = sec.section("initial")
     pose = (init.get_float("x_m", 0.0), init.get_float("y_m", 0.0), init.get_float("phi_rad", 0.0))
@@ -290,7 +292,7 @@ def _parse_sim(sec: Section, model: RobotParams, base_dir: Path) -> SimConfig:
     init.finish()
     sec.finish()
     return SimConfig(
-        slip, params, (load[0], load[1]), (ripple[0], ripple[1]), ripple_hz, pose, vel, devices, crr
+        slip, params, (load[0], load[1]), (ripple[0], ripple[1]), ripple_hz, pose, vel, devices, crr, mu
     )
 
 
@@ -321,7 +323,10 @@ def parse_config(data: Any, path: Path) -> RuntimeConfig:
     trajectory_kind = traj_sec.get_str("kind") if traj_sec.has("kind") else "?"
     trajectory = parse_trajectory(Section(top.raw("trajectory", {}), "trajectory"), path.parent)
     controller = parse_controller(top.section("controller"))
-    check_observer_rate(controller, loop.period_s, "controller.observer.bandwidth_radps")
+    # At the largest dt the loop may clamp to, not only the nominal period (a stall, an overrun).
+    check_observer_rate(
+        controller, loop.period_s * loop.dt_clamp_factor, "controller.observer.bandwidth_radps"
+    )
     estimator = build_settings(EstimatorSettings, top.section("estimator"))
     drivers = _parse_drivers(top.section("drivers"))
     sim = _parse_sim(top.section("sim"), model, path.parent) if top.has("sim") else None

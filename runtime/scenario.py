@@ -117,6 +117,9 @@ def parse_scenario(data: Any, path: Path) -> Scenario:
     ripple = plant_sec.get_floats("load_ripple_nm", (0.0, 0.0), length=2, unit="N m")
     ripple_hz = plant_sec.get_float("load_ripple_hz", 0.0, min=0.0, max=100.0, unit="Hz")
     crr = plant_sec.get_float("rolling_resistance", 0.0, min=0.0, lt=1.0)
+    # Floor friction: bounds what the drives' quick stop can brake (an ideal anti-lock stop; the
+    # plant itself does not model traction, its skid and slip are the scenario's slip profile).
+    mu = plant_sec.get_float("friction_mu", 0.0, min=0.0, max=2.0)
     torque_limit = (
         plant_sec.get_float("torque_limit_nm", gt=0.0, unit="N m")
         if plant_sec.has("torque_limit_nm")
@@ -161,6 +164,7 @@ def parse_scenario(data: Any, path: Path) -> Scenario:
         load_ripple_nm=(ripple[0], ripple[1]),
         load_ripple_hz=ripple_hz,
         rolling_resistance=crr,
+        friction_mu=mu,
         torque_limit_nm=torque_limit,
         max_substep_s=substep,
     )

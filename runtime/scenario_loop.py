@@ -52,6 +52,7 @@ def loop_config(scenario: Scenario, kind: str, telemetry: str = "") -> RuntimeCo
             initial_velocity=s.initial_velocity,
             devices="fake",
             rolling_resistance=s.rolling_resistance,
+            friction_mu=s.friction_mu,
         ),
         safety=scenario.safety if scenario.safety is not None else base.safety,
     )

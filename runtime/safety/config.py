@@ -66,9 +66,14 @@ class SafetyConfig:
 
     - ``holding_speed_mps``, ``holding_yaw_rate_radps``: below both, a STOP has reached standstill
       ("holding"); a reset is refused while the robot moves faster.
-    - ``stop_monitor_margin_s``: a STOP must reach standstill within the ramp time
-      max(|v| / decel, max|psi_dot| / wheel accel) plus this margin, else ESTOP (a monitored stop,
-      like SS1 of IEC 61800-5-2). 0: off.
+    - ``stop_monitor_margin_s``: a STOP is monitored against the deceleration it was given (like
+      SS1 of IEC 61800-5-2): after this grace (the controller's lag), |v| and |w| must stay below
+      the linear ramp from their values at the start of the stop down to zero over the ramp time
+      max(|v| / decel, max|psi_dot| / wheel accel), plus the tolerances below, else ESTOP. 0: off.
+    - ``stop_monitor_speed_mps``, ``stop_monitor_yaw_rate_radps``: the tolerances of that ramp, and
+      the standstill band at its end: above the encoders' resolution and noise (at 500 Hz one count
+      of a 16384-count encoder is 0.012 m/s on a 0.06 m wheel) and the controller's slow creep
+      back to a frozen reference.
     - ``require_start_after_reset``: after power-on and after a reset the robot waits for a start.
     """
 
@@ -97,6 +102,8 @@ class SafetyConfig:
     holding_speed_mps: float = 0.02
     holding_yaw_rate_radps: float = 0.05
     stop_monitor_margin_s: float = 1.0
+    stop_monitor_speed_mps: float = 0.05
+    stop_monitor_yaw_rate_radps: float = 0.15
     require_start_after_reset: bool = True
 
     def __post_init__(self) -> None:

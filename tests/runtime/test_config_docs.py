@@ -331,10 +331,19 @@ def test_check_config_rejects_with_key_path(
     assert f"configuration error: {key_path}: " in err
 
 
-def test_fal_observer_600_at_1khz_is_stable(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """600 rad/s * 1 ms = 0.6 < 1: accepted (the documented rule, not a rejection)."""
-    code, _, err = _check(_broken_copy(tmp_path, _fal(600.0, 1000)), capsys)
+def test_fal_observer_300_at_1khz_is_stable(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """300 rad/s * 3 ms (the largest clamped dt) = 0.9 < 1: accepted (the documented rule)."""
+    code, _, err = _check(_broken_copy(tmp_path, _fal(300.0, 1000)), capsys)
     assert code == 0, err
+
+
+def test_fal_observer_600_at_1khz_is_refused_at_the_clamped_dt(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Issue 10.4: 600 rad/s is stable at the nominal 1 ms but not at the 3 ms the loop may clamp to."""
+    code, _, err = _check(_broken_copy(tmp_path, _fal(600.0, 1000)), capsys)
+    assert code == 2
+    assert "controller.observer.bandwidth_radps" in err
 
 
 def test_robot_id_with_trailing_newline_is_rejected(
