@@ -59,13 +59,22 @@ class SlipProfile(Protocol):
 
 
 class Measurement(NamedTuple):
-    """What the controller sees each tick: pose of the tracked point P and zeta = (v, w) from the encoders."""
+    """What the controller sees each tick: pose of the tracked point P and zeta = (v, w) from the encoders.
+
+    The body's motion, for controllers that use it (the paper's controllers ignore it): ``v_slip_mps``
+    the estimated delta_v (encoder v minus the true forward velocity of P), ``u_skid_mps`` the
+    estimated lateral skid velocity of P, ``yaw_rate_radps`` the measured true yaw rate (the gyro,
+    bias removed; nan when no fresh sample).
+    """
 
     x_m: float
     y_m: float
     phi_rad: float
     v_mps: float
     w_radps: float
+    v_slip_mps: float = 0.0
+    u_skid_mps: float = 0.0
+    yaw_rate_radps: float = math.nan
 
 
 class WheelTorques(NamedTuple):
