@@ -19,6 +19,13 @@ says the robot moved, up to one rigid offset) mean the filter, not the sensor, i
 such fix in a row the slip covariance is raised and the fix gated again (a skid faster than the random
 walk); at the fifth the filter re-localises onto it (a kidnap).
 
+Output smoothing: the filter state takes every correction at once, where it belongs in time; the pose
+given out (``x``, ``y``, ``yaw``, ``pose()``, ``measurement()``: what the controller sees) is the state
+minus a correction offset that takes each correction and decays as exp(-t / output_smoothing_s), so
+a fix does not step the controller's pose. A reset, a re-localisation and a correction larger than
+``output_smoothing_max_m`` are passed at once. ``state()``, ``filter_pose()`` and ``last_correction_m``
+(the safety's pose-jump input) are the filter's own.
+
 robot_localization's ekf_node is the anchor (an EKF with a Mahalanobis gate per sensor and the same
 revert-and-replay idea as its ``smooth_lagged_data`` / ``history_length``); the differences and the
 reasons are in docs/estimation.md.
@@ -31,283 +38,31 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, fields
-from typing import NamedTuple
 
+from control.estimator_math import (
+    DIAG,
+    FIX,
+    INFLATE,
+    N_STATES,
+    N_UPPER,
+    RELOC,
+    STATE_NAMES,
+    YAW,
+    Cov,
+    Entry,
+    Meas,
+    State,
+    correct,
+    innovation,
+    pack,
+    propagate,
+    unpack,
+    wrap_angle,
+)
+from control.estimator_settings import EstimatorHealth, EstimatorSettings
 from control.types import Measurement
 
 __all__ = ["N_STATES", "STATE_NAMES", "EstimatorHealth", "EstimatorSettings", "PoseEstimator", "wrap_angle"]
-
-STATE_NAMES = ("x", "y", "yaw", "gyro_bias", "v_slip", "u_skid")
-N_STATES = 6
-
-_TWO_PI = 2.0 * math.pi
-
-# Upper-triangle storage of the symmetric 6x6 covariance: _IDX[i][j] is the flat index of P[i][j].
-_IDX: tuple[tuple[int, ...], ...] = tuple(
-    tuple(
-        (min(i, j) * (2 * N_STATES - min(i, j) + 1)) // 2 + (max(i, j) - min(i, j)) for j in range(N_STATES)
-    )
-    for i in range(N_STATES)
-)
-_DIAG = tuple(_IDX[i][i] for i in range(N_STATES))
-_N_UPPER = N_STATES * (N_STATES + 1) // 2
-
-_FIX = 0  # measurement kinds stored in the history
-_YAW = 1
-_RELOC = 2
-_INFLATE = 3
-
-State = tuple[float, float, float, float, float, float]
-Cov = tuple[float, ...]  # 21 upper-triangle entries, row-major
-Meas = tuple[int, float, float, float]  # kind, then (x, y, yaw) or (yaw, 0, 0)
-# t, state, covariance, dt of the step that ended at t, v, w, gyro used (None: encoder w), measurements
-Entry = tuple[float, State, Cov, float, float, float, float | None, tuple[Meas, ...]]
-
-
-def wrap_angle(a: float) -> float:
-    """Wrap to [-pi, pi)."""
-    return (a + math.pi) % _TWO_PI - math.pi
-
-
-@dataclass(frozen=True, slots=True)
-class EstimatorSettings:
-    """Noise model, gates and buffers of :class:`PoseEstimator`. SI units throughout.
-
-    Process noise is given as densities (the standard deviation gained after 1 s of a white-noise
-    driven random walk), so it does not depend on the loop rate: variance added per step = density^2 dt.
-
-    - ``position_noise``: m/sqrt(s), white velocity error of P not explained by the slip states
-      (encoder quantisation, wheel radius error, floor bumps).
-    - ``gyro_noise``: rad/sqrt(s), the angle random walk of the gyro (yaw noise while a gyro sample is fresh).
-    - ``encoder_yaw_noise``: rad/sqrt(s), yaw noise when the yaw rate comes from the encoder w (no
-      fresh gyro sample): much larger, as w includes the unmodelled yaw slip delta_w.
-    - ``gyro_bias_walk``: rad/s/sqrt(s), how fast the gyro bias may wander.
-    - ``v_slip_walk``, ``u_skid_walk``: m/s/sqrt(s), how fast the slip and skid velocities may change
-      (they are what lets the filter follow the slip that the encoders cannot see).
-    - ``fix_std_xy_m``, ``fix_std_yaw_rad``: StarGazer fix noise (1 sigma).
-    - ``gate_chi2``: squared-Mahalanobis gate on the 3-dof fix innovation (16.27 = chi-square 99.9 %).
-    - ``inflate_after``: when this many fixes in a row fail the gate and agree with each other (see
-      below), the filter is taken to have diverged (locked onto a wrong slip, e.g. a skid changing
-      faster than the random walk allows) rather than to see outliers: the slip covariance is raised
-      by its initial value at the first of them and the newest is gated again (0 disables).
-    - ``relocalise_after``: N. When N fixes in a row fail the gate and each agrees with the one before
-      (same rigid offset from the estimate, within ``relocalise_tol_m``/``_rad``), the N-th is not
-      rejected but taken as a re-localisation: the pose is reset onto it (N - 1 fixes were rejected).
-      0 disables it.
-    - ``buffer_s``: history kept for delayed fixes (older fixes are dropped as stale).
-    - ``fix_time_tolerance_s``: how far outside the history a fix time may lie and still be applied at
-      the nearest entry.
-    - ``gyro_hold_s``: a gyro sample is used for this long after it arrived (the gyro is slower than
-      the loop); after that the encoder w takes over until the next sample.
-    - ``dt_max_s``: longest prediction step (a longer gap between ticks is clamped and counted).
-    - ``initial_*``: 1-sigma initial uncertainty set by ``reset`` (the slip ones are large so that the
-      filter picks up a robot that is already skidding; they also apply after a re-localisation).
-    - ``use_imu_yaw``: fuse the IMU's own absolute yaw (off: it drifts and is magnetically disturbed);
-      ``imu_yaw_std_rad`` is its weight, ``imu_yaw_offset_rad`` turns the IMU's yaw into the map frame,
-      ``imu_yaw_gate_chi2`` gates it (1 dof; 10.83 = 99.9 %).
-    - ``max_position_std_m``: ``health()`` reports not ok when the position 1-sigma exceeds this.
-    """
-
-    position_noise: float = 0.005
-    gyro_noise: float = 0.002
-    encoder_yaw_noise: float = 0.05
-    gyro_bias_walk: float = 0.0005
-    v_slip_walk: float = 0.02
-    u_skid_walk: float = 0.04
-    fix_std_xy_m: float = 0.01
-    fix_std_yaw_rad: float = 0.01
-    gate_chi2: float = 16.27
-    inflate_after: int = 2
-    relocalise_after: int = 5
-    relocalise_tol_m: float = 0.15
-    relocalise_tol_rad: float = 0.15
-    buffer_s: float = 0.5
-    fix_time_tolerance_s: float = 0.02
-    gyro_hold_s: float = 0.02
-    dt_max_s: float = 0.1
-    initial_position_std_m: float = 0.01
-    initial_yaw_std_rad: float = 0.01
-    initial_gyro_bias_std: float = 0.02
-    initial_v_slip_std: float = 0.1
-    initial_u_skid_std: float = 0.3
-    use_imu_yaw: bool = False
-    imu_yaw_std_rad: float = 0.05
-    imu_yaw_offset_rad: float = 0.0
-    imu_yaw_gate_chi2: float = 10.83
-    max_position_std_m: float = 0.1
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.name == "use_imu_yaw":
-                if not isinstance(value, bool):
-                    raise ValueError(f"use_imu_yaw must be a bool, got {value!r}")
-                continue
-            if f.name in ("relocalise_after", "inflate_after"):
-                if not (isinstance(value, int) and not isinstance(value, bool) and value >= 0):
-                    raise ValueError(f"{f.name} must be an integer >= 0, got {value!r}")
-                continue
-            if isinstance(value, bool) or not isinstance(value, float | int) or not math.isfinite(value):
-                raise ValueError(f"{f.name} must be a finite number, got {value!r}")
-            if f.name == "imu_yaw_offset_rad":
-                continue
-            if f.name in ("gyro_hold_s", "fix_time_tolerance_s"):
-                if value < 0.0:
-                    raise ValueError(f"{f.name} must be >= 0, got {value!r}")
-            elif not value > 0.0:
-                raise ValueError(f"{f.name} must be > 0, got {value!r}")
-        if self.dt_max_s > 1.0:
-            raise ValueError(f"dt_max_s must be <= 1 s, got {self.dt_max_s!r}")
-
-
-class EstimatorHealth(NamedTuple):
-    """What the runtime's safety layer needs to decide whether the pose may be used."""
-
-    ok: bool  # initialised, finite, a fresh fix and a small enough position uncertainty
-    initialised: bool
-    fix_age_s: float  # since the measurement time of the newest accepted fix (inf: none yet)
-    fix_fresh: bool
-    position_std_m: float  # sqrt of the larger of var(x), var(y)
-    yaw_std_rad: float
-    reject_streak: int  # consecutive rejected fixes
-
-
-def _propagate(
-    s: State, p: Cov, dt: float, v: float, w: float, g: float | None, q: tuple[float, ...]
-) -> tuple[State, Cov]:
-    """One prediction step: state by the midpoint rule, covariance F P F^T + Q written out.
-
-    F = I + dt A with A nonzero only in rows x, y (d/d yaw, d/d v_slip, d/d u_skid) and, with a gyro,
-    A[yaw][bias] = -1. (The O(dt^2) dependence of x, y on the bias through the midpoint yaw is dropped.)
-    q = (position, yaw with gyro, bias, v_slip, u_skid, yaw with encoder) variance densities.
-    """
-    x, y, yaw, b, vs, us = s
-    if g is None:
-        rate = w
-        a23 = 0.0
-        q_yaw = q[5]
-    else:
-        rate = g - b
-        a23 = -dt
-        q_yaw = q[1]
-    ym = yaw + 0.5 * dt * rate
-    c = math.cos(ym)
-    sn = math.sin(ym)
-    vf = v - vs
-    xd = vf * c - us * sn
-    yd = vf * sn + us * c
-    a02 = -dt * yd
-    a04 = -dt * c
-    a05 = -dt * sn
-    a12 = dt * xd
-    (p00, p01, p02, p03, p04, p05, p11, p12, p13, p14, p15,
-     p22, p23, p24, p25, p33, p34, p35, p44, p45, p55) = p  # fmt: skip
-    # N = F P: rows x, y, yaw change (only the entries the result needs).
-    n00 = p00 + a02 * p02 + a04 * p04 + a05 * p05
-    n01 = p01 + a02 * p12 + a04 * p14 + a05 * p15
-    n02 = p02 + a02 * p22 + a04 * p24 + a05 * p25
-    n03 = p03 + a02 * p23 + a04 * p34 + a05 * p35
-    n04 = p04 + a02 * p24 + a04 * p44 + a05 * p45
-    n05 = p05 + a02 * p25 + a04 * p45 + a05 * p55
-    n11 = p11 + a12 * p12 + a05 * p14 - a04 * p15
-    n12 = p12 + a12 * p22 + a05 * p24 - a04 * p25
-    n13 = p13 + a12 * p23 + a05 * p34 - a04 * p35
-    n14 = p14 + a12 * p24 + a05 * p44 - a04 * p45
-    n15 = p15 + a12 * p25 + a05 * p45 - a04 * p55
-    n22 = p22 + a23 * p23
-    n23 = p23 + a23 * p33
-    n24 = p24 + a23 * p34
-    n25 = p25 + a23 * p35
-    # P' = N F^T + Q dt (columns x, y, yaw change).
-    return (x + dt * xd, y + dt * yd, yaw + dt * rate, b, vs, us), (
-        n00 + a02 * n02 + a04 * n04 + a05 * n05 + q[0] * dt,
-        n01 + a12 * n02 + a05 * n04 - a04 * n05,
-        n02 + a23 * n03,
-        n03,
-        n04,
-        n05,
-        n11 + a12 * n12 + a05 * n14 - a04 * n15 + q[0] * dt,
-        n12 + a23 * n13,
-        n13,
-        n14,
-        n15,
-        n22 + a23 * n23 + q_yaw * dt,
-        n23,
-        n24,
-        n25,
-        p33 + q[2] * dt,
-        p34,
-        p35,
-        p44 + q[3] * dt,
-        p45,
-        p55 + q[4] * dt,
-    )
-
-
-def _full(p: Cov) -> list[list[float]]:
-    return [[p[k] for k in row] for row in _IDX]
-
-
-def _pack(m: list[list[float]]) -> Cov:
-    return tuple(m[i][j] for i in range(N_STATES) for j in range(i, N_STATES))
-
-
-def _inverse(a: list[list[float]]) -> list[list[float]] | None:
-    """Inverse of a small symmetric positive definite matrix by Gauss-Jordan; None if singular."""
-    n = len(a)
-    m = [[*row, *(1.0 if i == j else 0.0 for j in range(n))] for i, row in enumerate(a)]
-    for col in range(n):
-        piv = m[col][col]
-        if not (piv > 0.0 and math.isfinite(piv)):
-            return None
-        inv = 1.0 / piv
-        m[col] = [e * inv for e in m[col]]
-        for r in range(n):
-            if r != col:
-                f = m[r][col]
-                if f != 0.0:
-                    m[r] = [e - f * pe for e, pe in zip(m[r], m[col], strict=True)]
-    return [row[n:] for row in m]
-
-
-def _innovation(s: State, meas: Meas) -> tuple[tuple[int, ...], list[float]]:
-    kind, a, b, c = meas
-    if kind == _YAW:
-        return (2,), [wrap_angle(a - s[2])]
-    return (0, 1, 2), [a - s[0], b - s[1], wrap_angle(c - s[2])]
-
-
-def _correct(
-    s: State, p: Cov, idx: tuple[int, ...], innov: list[float], r: tuple[float, ...], gate: float
-) -> tuple[float, State, Cov] | None:
-    """EKF update for a measurement of the states ``idx`` (H selects them).
-
-    Returns (squared Mahalanobis distance, state, covariance); the state is unchanged when the
-    distance exceeds ``gate``. None when the innovation covariance is not positive definite.
-    """
-    full = _full(p)
-    m = len(idx)
-    sm = [[full[i][j] + (r[a] if a == b else 0.0) for b, j in enumerate(idx)] for a, i in enumerate(idx)]
-    si = _inverse(sm)
-    if si is None:
-        return None
-    d2 = sum(innov[a] * si[a][b] * innov[b] for a in range(m) for b in range(m))
-    if not (d2 <= gate):
-        return d2, s, p
-    # K = P H^T S^-1 (6 x m); x += K innov; P -= K H P.
-    ph = [[row[j] for j in idx] for row in full]
-    k = [[sum(ph_i[c] * si[c][b] for c in range(m)) for b in range(m)] for ph_i in ph]
-    hp = [full[j] for j in idx]
-    new_s = tuple(s[i] + sum(k[i][a] * innov[a] for a in range(m)) for i in range(N_STATES))
-    new_p = tuple(
-        full[i][j] - sum(k[i][a] * hp[a][j] for a in range(m))
-        for i in range(N_STATES)
-        for j in range(i, N_STATES)
-    )
-    if not all(math.isfinite(e) for e in new_s) or not all(new_p[d] > 0.0 for d in _DIAG):
-        return None
-    return d2, (new_s[0], new_s[1], new_s[2], new_s[3], new_s[4], new_s[5]), new_p
 
 
 class PoseEstimator:
@@ -332,7 +87,7 @@ class PoseEstimator:
         self._hold = st.gyro_hold_s
         self._buf: deque[Entry] = deque()
         self._s: State = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-        self._p: Cov = (0.0,) * _N_UPPER
+        self._p: Cov = (0.0,) * N_UPPER
         self._t = -math.inf
         self._initialised = False
         self._v_enc = 0.0
@@ -357,6 +112,13 @@ class PoseEstimator:
         self.last_correction_m = 0.0  # how far the current position moved on the last accepted fix
         self.reject_streak = 0
         self._last_fix_t = -math.inf
+        # output smoothing: the pose given out is the state minus this offset (map frame, continuous yaw)
+        self._tau = st.output_smoothing_s
+        self._jump_m = st.output_smoothing_max_m
+        self._ox = 0.0
+        self._oy = 0.0
+        self._oyaw = 0.0
+        self.output_jumps = 0  # corrections passed to the output at once (re-localisation, too large)
         self._last_rejected: tuple[float, float, float, float, float, float, float] | None = None
 
     # ------------------------------------------------------------------ set-up
@@ -379,8 +141,8 @@ class PoseEstimator:
             st.initial_v_slip_std,
             st.initial_u_skid_std,
         )
-        p = [0.0] * _N_UPPER
-        for i, d in enumerate(_DIAG):
+        p = [0.0] * N_UPPER
+        for i, d in enumerate(DIAG):
             p[d] = sd[i] * sd[i]
         self._s = (x, y, wrap_angle(yaw), gyro_bias, 0.0, 0.0)
         self._p = tuple(p)
@@ -388,6 +150,7 @@ class PoseEstimator:
         self._initialised = True
         self._g_used = None
         self._buf.clear()
+        self._ox = self._oy = self._oyaw = 0.0
         self._buf.append((t_s, self._s, self._p, 0.0, self._v_enc, self._w_enc, None, ()))
         self.reject_streak = 0
         self._last_rejected = None
@@ -426,11 +189,13 @@ class PoseEstimator:
         g: float | None = self._gyro if t_s - self._gyro_t <= self._hold else None
         if g is None:
             self.encoder_yaw_ticks += 1
-        s, p = _propagate(self._s, self._p, dt, v_enc, w_enc, g, self._q)
+        s, p = propagate(self._s, self._p, dt, v_enc, w_enc, g, self._q)
         self._s = s
         self._p = p
         self._t = t_s
         self._g_used = g
+        if self._ox != 0.0 or self._oy != 0.0 or self._oyaw != 0.0:
+            self._decay(dt)
         buf = self._buf
         buf.append((t_s, s, p, dt, v_enc, w_enc, g, ()))
         horizon = t_s - self._buffer_s
@@ -463,10 +228,10 @@ class PoseEstimator:
             return False
         entry = self._buf[k]
         s_k, p_k = entry[1], entry[2]
-        meas: Meas = (_FIX, x, y, yaw)
-        idx, innov = _innovation(s_k, meas)
+        meas: Meas = (FIX, x, y, yaw)
+        idx, innov = innovation(s_k, meas)
         self.last_innovation_m = math.hypot(innov[0], innov[1])
-        res = _correct(s_k, p_k, idx, innov, self._r_fix, self.settings.gate_chi2)
+        res = correct(s_k, p_k, idx, innov, self._r_fix, self.settings.gate_chi2)
         if res is None:
             self.fixes_rejected += 1
             return False
@@ -483,11 +248,11 @@ class PoseEstimator:
         if last is not None and consistent and self.reject_streak == self.settings.inflate_after:
             k_first = self._locate(last[0])
             if k_first >= 0 and k_first <= k:
-                self._commit(k_first, (_INFLATE, 0.0, 0.0, 0.0))
+                self._commit(k_first, (INFLATE, 0.0, 0.0, 0.0))
                 self.slip_inflations += 1
                 s_k, p_k = self._buf[k][1], self._buf[k][2]
-                idx, innov = _innovation(s_k, meas)
-                res = _correct(s_k, p_k, idx, innov, self._r_fix, self.settings.gate_chi2)
+                idx, innov = innovation(s_k, meas)
+                res = correct(s_k, p_k, idx, innov, self._r_fix, self.settings.gate_chi2)
                 if res is not None:
                     self.last_mahalanobis2 = res[0]
                     if res[0] <= self.settings.gate_chi2:
@@ -497,7 +262,7 @@ class PoseEstimator:
         n = self.settings.relocalise_after
         if n > 0 and self.reject_streak >= n:
             # The n-th consistent fix in a row is not rejected: it re-localises the filter.
-            self._commit(k, (_RELOC, x, y, yaw))
+            self._commit(k, (RELOC, x, y, yaw))
             self.relocalisations += 1
             self._fix_taken(t_meas_s)
             return True
@@ -523,10 +288,10 @@ class PoseEstimator:
         k = self._locate(t_s)
         if k < 0:
             return False
-        meas: Meas = (_YAW, yaw + self.settings.imu_yaw_offset_rad, 0.0, 0.0)
+        meas: Meas = (YAW, yaw + self.settings.imu_yaw_offset_rad, 0.0, 0.0)
         s_k, p_k = self._buf[k][1], self._buf[k][2]
-        idx, innov = _innovation(s_k, meas)
-        res = _correct(s_k, p_k, idx, innov, self._r_yaw, self.settings.imu_yaw_gate_chi2)
+        idx, innov = innovation(s_k, meas)
+        res = correct(s_k, p_k, idx, innov, self._r_yaw, self.settings.imu_yaw_gate_chi2)
         if res is None or not res[0] <= self.settings.imu_yaw_gate_chi2:
             self.imu_yaw_rejected += 1
             return False
@@ -547,20 +312,23 @@ class PoseEstimator:
 
     @property
     def x(self) -> float:
-        return self._s[0]
+        """Output x: the filter's x minus the decaying correction offset (output_smoothing_s)."""
+        return self._s[0] - self._ox
 
     @property
     def y(self) -> float:
-        return self._s[1]
+        """Output y (smoothed like x)."""
+        return self._s[1] - self._oy
 
     @property
     def yaw(self) -> float:
-        """Heading wrapped to [-pi, pi)."""
-        return wrap_angle(self._s[2])
+        """Output heading (smoothed like x), wrapped to [-pi, pi)."""
+        return wrap_angle(self._s[2] - self._oyaw)
 
     @property
     def yaw_continuous(self) -> float:
-        """Heading as integrated (no 2 pi jumps; fix innovations are wrapped before they enter)."""
+        """The filter's heading as integrated (no 2 pi jumps; fix innovations are wrapped before they
+        enter); not smoothed."""
         return self._s[2]
 
     @property
@@ -578,13 +346,24 @@ class PoseEstimator:
         return self._s[5]
 
     def state(self) -> State:
-        """[x, y, yaw (continuous), gyro_bias, v_slip, u_skid]."""
+        """The filter's own state [x, y, yaw (continuous), gyro_bias, v_slip, u_skid] (not smoothed)."""
         return self._s
 
     def pose(self) -> tuple[float, float, float]:
-        """(x, y, yaw) of P in the map frame, yaw wrapped to [-pi, pi)."""
+        """Output (x, y, yaw) of P in the map frame, yaw wrapped to [-pi, pi): the filter's pose minus
+        the decaying correction offset, so that a fix does not step it (output_smoothing_s)."""
+        s = self._s
+        return s[0] - self._ox, s[1] - self._oy, wrap_angle(s[2] - self._oyaw)
+
+    def filter_pose(self) -> tuple[float, float, float]:
+        """The filter's own (x, y, yaw), yaw wrapped: every correction taken at once."""
         s = self._s
         return s[0], s[1], wrap_angle(s[2])
+
+    @property
+    def output_offset(self) -> tuple[float, float, float]:
+        """(dx, dy, dyaw) = filter pose - output pose: the part of the corrections not yet passed on."""
+        return self._ox, self._oy, self._oyaw
 
     @property
     def zeta(self) -> tuple[float, float]:
@@ -598,9 +377,11 @@ class PoseEstimator:
         return self._v_enc - s[4], (g - s[3]) if g is not None else self._w_enc
 
     def measurement(self) -> Measurement:
-        """The controller's input: estimated pose of P and the encoders' zeta."""
+        """The controller's input: the output pose of P (smoothed, as ``pose()``) and the encoders' zeta."""
         s = self._s
-        return Measurement(s[0], s[1], wrap_angle(s[2]), self._v_enc, self._w_enc)
+        return Measurement(
+            s[0] - self._ox, s[1] - self._oy, wrap_angle(s[2] - self._oyaw), self._v_enc, self._w_enc
+        )
 
     def covariance_diag(self) -> tuple[float, float, float, float, float, float]:
         p = self._p
@@ -608,7 +389,7 @@ class PoseEstimator:
 
     def covariance(self) -> tuple[tuple[float, ...], ...]:
         """The full 6x6 covariance (rows), state order STATE_NAMES."""
-        return tuple(tuple(row) for row in _full(self._p))
+        return tuple(tuple(row) for row in unpack(self._p))
 
     def last_fix_age(self, t_s: float) -> float:
         """Seconds since the measurement time of the newest accepted fix (inf if none)."""
@@ -649,16 +430,16 @@ class PoseEstimator:
     def _apply(self, s: State, p: Cov, meas: Meas) -> tuple[State, Cov]:
         """Apply an already accepted measurement (no gate: the decision was taken when it arrived)."""
         kind = meas[0]
-        if kind == _RELOC:
+        if kind == RELOC:
             return self._relocalised(s, p, meas)
-        if kind == _INFLATE:
+        if kind == INFLATE:
             st = self.settings
             q = list(p)
-            q[_DIAG[4]] += st.initial_v_slip_std**2
-            q[_DIAG[5]] += st.initial_u_skid_std**2
+            q[DIAG[4]] += st.initial_v_slip_std**2
+            q[DIAG[5]] += st.initial_u_skid_std**2
             return s, tuple(q)
-        idx, innov = _innovation(s, meas)
-        res = _correct(s, p, idx, innov, self._r_yaw if kind == _YAW else self._r_fix, math.inf)
+        idx, innov = innovation(s, meas)
+        res = correct(s, p, idx, innov, self._r_yaw if kind == YAW else self._r_fix, math.inf)
         if res is None:
             return s, p
         return res[1], res[2]
@@ -671,7 +452,7 @@ class PoseEstimator:
         """
         _, zx, zy, zyaw = meas
         st = self.settings
-        full = _full(p)
+        full = unpack(p)
         for i in range(3):
             for j in range(N_STATES):
                 full[i][j] = 0.0
@@ -684,7 +465,7 @@ class PoseEstimator:
         full[4][4] = st.initial_v_slip_std**2
         full[5][5] = st.initial_u_skid_std**2
         yaw = s[2] + wrap_angle(zyaw - s[2])
-        return (zx, zy, yaw, s[3], s[4], s[5]), _pack(full)
+        return (zx, zy, yaw, s[3], s[4], s[5]), pack(full)
 
     def _commit(self, k: int, meas: Meas, posterior: tuple[State, Cov] | None = None) -> None:
         """Apply ``meas`` at history entry k (``posterior``: already computed), then re-propagate and
@@ -697,14 +478,38 @@ class PoseEstimator:
         q = self._q
         for j in range(k + 1, len(buf)):
             t, _, _, dt, v, w, g, ms = buf[j]
-            s, p = _propagate(s, p, dt, v, w, g, q)
+            s, p = propagate(s, p, dt, v, w, g, q)
             for m in ms:
                 s, p = self._apply(s, p, m)
             buf[j] = (t, s, p, dt, v, w, g, ms)
         self._s = s
         self._p = p
-        if meas[0] != _INFLATE:
-            self.last_correction_m = math.hypot(s[0] - before[0], s[1] - before[1])
+        dx = s[0] - before[0]
+        dy = s[1] - before[1]
+        moved = math.hypot(dx, dy)
+        if meas[0] != INFLATE:
+            self.last_correction_m = moved
+        if self._tau > 0.0:
+            if meas[0] == RELOC or not moved <= self._jump_m:
+                self._ox = self._oy = self._oyaw = 0.0
+                self.output_jumps += 1
+            else:
+                self._ox += dx
+                self._oy += dy
+                self._oyaw += s[2] - before[2]
+
+    def _decay(self, dt: float) -> None:
+        """The output offset decays by exp(-dt / tau) over a step of dt (exact for any dt: rate-independent);
+        below 1 nm / 1 nrad it is dropped."""
+        f = math.exp(-dt / self._tau)
+        ox = self._ox * f
+        oy = self._oy * f
+        oyaw = self._oyaw * f
+        if abs(ox) + abs(oy) + abs(oyaw) < 1e-9:
+            ox = oy = oyaw = 0.0
+        self._ox = ox
+        self._oy = oy
+        self._oyaw = oyaw
 
     def _consistent(
         self,

@@ -105,6 +105,7 @@ class Result:
     state: np.ndarray  # n x 6
     cov: np.ndarray  # n x 6 (diagonal)
     accepted: dict[float, bool]  # t_meas -> update_fix result
+    out: np.ndarray  # n x 3: pose() (the smoothed output the controller sees)
 
     def pos_error(self, run: Run) -> np.ndarray:
         err: np.ndarray = np.hypot(self.state[:, 0] - run.x, self.state[:, 1] - run.y)
@@ -126,6 +127,7 @@ def replay(
     state = np.zeros((n, 6))
     cov = np.zeros((n, 6))
     accepted: dict[float, bool] = {}
+    out = np.zeros((n, 3))
     for k in range(n):
         est.predict(t[k], run.v_enc[k], run.w_enc[k], run.gyro[k])
         j = k - delay
@@ -135,7 +137,8 @@ def replay(
                 accepted[t[j]] = est.update_fix(t[j], *z)
         state[k] = est.state()
         cov[k] = est.covariance_diag()
-    return Result(est, state, cov, accepted)
+        out[k] = est.pose()
+    return Result(est, state, cov, accepted, out)
 
 
 def rms(a: np.ndarray) -> float:
@@ -326,8 +329,10 @@ def test_relocalisation_after_kidnap(circle: Run, circle_result: Result) -> None
     pre = slice(k0, k_r)
     assert np.hypot(np.diff(res.state[pre, 0]), np.diff(res.state[pre, 1])).max() < 0.005
     assert np.hypot(res.state[pre, 0] - circle.x[pre], res.state[pre, 1] - circle.y[pre]).max() < 0.03
-    # ... then it lands on the kidnapped pose and tracks it.
+    # ... then it lands on the kidnapped pose and tracks it: the output too, at once (not smoothed).
     assert err[k_r] < 0.05
+    assert np.array_equal(res.out[k_r, :2], res.state[k_r, :2])
+    assert est.output_jumps == 1
     late = t >= t_reloc + 1.0
     assert err[late].max() < 0.03
     yaw_err = np.array([wrap_angle(a) for a in res.state[late, 2] - (circle.phi[late] + dyaw)])
@@ -486,12 +491,18 @@ def test_yaw_wraps_across_pi() -> None:
     est.reset(0.0, 0.0, math.pi - 0.01, 0.0)
     for k in range(1, 51):
         est.predict(k * DT, 0.0, 0.0, GYRO_BIAS)
+    yaw_before = est.yaw
     assert est.update_fix(0.1, 0.0, 0.0, -math.pi + 0.01)
     assert est.last_mahalanobis2 < 16.27
-    assert abs(wrap_angle(est.yaw - (-math.pi + 0.005))) < 0.006
+    assert abs(wrap_angle(est.filter_pose()[2] - (-math.pi + 0.005))) < 0.006
     assert -math.pi <= est.yaw < math.pi
+    assert abs(wrap_angle(est.yaw - yaw_before)) < 1e-12  # the output takes the correction smoothly
     # The continuous heading did not jump by 2 pi.
     assert abs(est.yaw_continuous - math.pi) < 0.01
+    for k in range(51, 551):
+        est.predict(k * DT, 0.0, 0.0, GYRO_BIAS)
+        assert -math.pi <= est.yaw < math.pi
+    assert abs(wrap_angle(est.yaw - est.filter_pose()[2])) < 1e-6  # across the wrap, not 2 pi away
 
 
 def test_gyro_held_then_encoder_fallback() -> None:
@@ -530,7 +541,9 @@ def test_imu_yaw_update_is_optional_and_gated() -> None:
 def test_covariance_step_matches_dense_jacobian(gyro: float | None) -> None:
     """The hand-written F P F^T + Q dt equals numpy's with a finite-difference Jacobian of the state step
     (the O(dt^2) bias term through the midpoint heading is dropped on purpose)."""
-    from control.estimator import _full, _pack, _propagate
+    from control.estimator_math import pack as _pack
+    from control.estimator_math import propagate as _propagate
+    from control.estimator_math import unpack as _full
 
     a = np.random.default_rng(0).normal(size=(6, 6))
     p = a @ a.T
@@ -571,6 +584,9 @@ def test_covariance_step_matches_dense_jacobian(gyro: float | None) -> None:
         ("initial_u_skid_std", 0.0),
         ("use_imu_yaw", 1),
         ("imu_yaw_offset_rad", math.nan),
+        ("output_smoothing_s", -0.1),
+        ("output_smoothing_s", math.inf),
+        ("output_smoothing_max_m", 0.0),
     ],
 )
 def test_settings_are_validated(name: str, value: object) -> None:
@@ -581,3 +597,125 @@ def test_settings_are_validated(name: str, value: object) -> None:
 def test_reset_refuses_nonfinite() -> None:
     with pytest.raises(ValueError, match="finite"):
         PoseEstimator().reset(0.0, math.nan, 0.0, 0.0)
+
+
+# --------------------------------------------------------------------------- output smoothing
+
+
+def test_output_smoothing_removes_fix_steps(circle: Run, circle_result: Result) -> None:
+    """The filter state takes each fix at once (a step of up to centimetres on the tick it arrives);
+    the output pose moves per tick no further than the robot did plus the offset times dt / tau
+    (a fraction of a millimetre). After 2 s it is no less accurate than the state."""
+    res = circle_result
+    tau = res.est.settings.output_smoothing_s
+    assert tau == 0.1
+    moved = np.hypot(np.diff(circle.x), np.diff(circle.y))
+    excess_filter = np.hypot(*np.diff(res.state[:, :2], axis=0).T) - moved
+    excess_out = np.hypot(*np.diff(res.out[:, :2], axis=0).T) - moved
+    late = circle.t[1:] >= 2.0
+    assert excess_filter[late].max() > 0.005  # the raw corrections: about 1 cm at 10 Hz
+    assert excess_out[late].max() < 5e-4
+    offset = np.hypot(res.state[:, 0] - res.out[:, 0], res.state[:, 1] - res.out[:, 1])
+    assert excess_out.max() <= offset.max() * DT / tau + 2e-4  # the start-up skid included
+    err_out = np.hypot(res.out[:, 0] - circle.x, res.out[:, 1] - circle.y)
+    assert rms(err_out[circle.t >= 2.0]) <= 1.05 * rms(res.pos_error(circle)[circle.t >= 2.0])
+    assert rms(err_out) <= 0.02
+
+
+def test_output_offset_decays_to_the_filter_state() -> None:
+    """A standing robot, one fix 3 cm and 0.02 rad off: the state jumps, the output does not; then the
+    offset decays as exp(-t / tau) to zero, the output converges to the state, and the state is the
+    one a filter without smoothing computes, bit for bit."""
+    est = PoseEstimator()
+    twin = PoseEstimator(EstimatorSettings(output_smoothing_s=0.0))
+    for e in (est, twin):
+        e.reset(0.0, 0.0, 0.0, 0.0)
+        for k in range(1, 51):
+            e.predict(k * DT, 0.0, 0.0, None)
+    before = est.pose()
+    assert est.update_fix(0.1, 0.03, -0.02, 0.02) and twin.update_fix(0.1, 0.03, -0.02, 0.02)
+    assert est.pose() == before  # no step at the fix
+    s_fix = est.state()
+    ox, oy, oyaw = est.output_offset
+    assert (ox, oy, oyaw) == pytest.approx((s_fix[0], s_fix[1], s_fix[2]), abs=1e-15)
+    assert math.hypot(ox, oy) == pytest.approx(est.last_correction_m)  # the safety sees the raw jump
+    assert est.last_correction_m == twin.last_correction_m
+    tau = est.settings.output_smoothing_s
+    n5 = round(5 * tau / DT)
+    k = 50
+    for k in range(51, 51 + n5):
+        p0, f0 = est.pose(), est.filter_pose()
+        est.predict(k * DT, 0.0, 0.0, None)
+        twin.predict(k * DT, 0.0, 0.0, None)
+        assert est.state() == twin.state()
+        p1, f1 = est.pose(), est.filter_pose()
+        # the output moves as the state does (the fix changed the slip states) plus a part of the offset
+        rel = math.hypot(p1[0] - p0[0] - (f1[0] - f0[0]), p1[1] - p0[1] - (f1[1] - f0[1]))
+        assert rel <= math.hypot(ox, oy) * DT / tau * 1.0001
+    e5 = math.exp(-5.0)
+    assert est.output_offset == pytest.approx((ox * e5, oy * e5, oyaw * e5), rel=1e-9)
+    k_end = k
+    for j in range(k_end + 1, k_end + 1 + round(15 * tau / DT)):
+        est.predict(j * DT, 0.0, 0.0, None)
+    assert est.output_offset == (0.0, 0.0, 0.0)  # dropped below 1 nm
+    assert est.pose() == est.filter_pose()
+
+
+def test_output_smoothing_zero_is_the_filter_state(circle: Run, circle_result: Result) -> None:
+    """output_smoothing_s = 0: pose(), x, y, yaw and measurement() are the filter's pose, bit for bit
+    (the behaviour before the smoothing); the filter state itself never depends on the smoothing."""
+    n = round(6.0 / DT)
+    off = replay(circle, EstimatorSettings(output_smoothing_s=0.0), n=n)
+    assert np.array_equal(off.state, circle_result.state[:n])
+    assert np.array_equal(off.cov, circle_result.cov[:n])
+    yaw = np.array([wrap_angle(a) for a in off.state[:, 2]])
+    assert np.array_equal(off.out, np.column_stack([off.state[:, 0], off.state[:, 1], yaw]))
+    est = off.est
+    m = est.measurement()
+    assert (m.x_m, m.y_m, m.phi_rad) == est.filter_pose() == est.pose() == (est.x, est.y, est.yaw)
+    assert est.output_offset == (0.0, 0.0, 0.0) and est.output_jumps == 0
+
+
+def test_reset_and_large_corrections_are_not_smoothed() -> None:
+    est = PoseEstimator(EstimatorSettings(output_smoothing_max_m=0.01))
+    est.reset(0.0, 0.0, 0.0, 0.0)
+    for k in range(1, 51):
+        est.predict(k * DT, 0.0, 0.0, None)
+    assert est.update_fix(0.1, 0.008, 0.0, 0.0)  # moves the state ~5 mm: smoothed
+    assert est.output_offset[0] > 0.003 and est.output_jumps == 0
+    assert est.update_fix(0.1, 0.04, 0.0, 0.0)  # moves it > 1 cm: passed at once, offset dropped
+    assert est.last_correction_m > 0.01 and est.output_jumps == 1
+    assert est.pose() == est.filter_pose() and est.output_offset == (0.0, 0.0, 0.0)
+    assert est.update_fix(0.1, 0.03, 0.0, 0.0)
+    assert est.output_offset != (0.0, 0.0, 0.0)
+    est.reset(1.0, 2.0, 3.0, 0.1)  # a reset: at once
+    assert est.pose() == (1.0, 2.0, wrap_angle(3.0)) and est.output_offset == (0.0, 0.0, 0.0)
+
+
+def _offset_track(rate_hz: float) -> dict[int, tuple[float, float, float]]:
+    """A straight 0.5 m/s drive, fixes 1 cm off every 0.1 s (50 ms late); offset at every 10 ms."""
+    est = PoseEstimator()
+    est.reset(0.0, 0.0, 0.0, 0.0)
+    out: dict[int, tuple[float, float, float]] = {}
+    n = round(2.0 * rate_hz)
+    for k in range(1, n + 1):
+        t = k / rate_hz
+        est.predict(t, 0.5, 0.0, None)
+        ms = round(t * 1000.0)
+        if ms % 100 == 50 and ms >= 150:  # delivered now, measured 50 ms ago
+            tm = (ms - 50) / 1000.0
+            sign = 1.0 if (ms // 100) % 2 else -1.0
+            assert est.update_fix(tm, 0.5 * tm, 0.01 * sign, 0.005 * sign)
+        if ms % 10 == 0:
+            out[ms] = est.output_offset
+    return out
+
+
+def test_output_smoothing_is_rate_independent() -> None:
+    """The decay uses the measured dt (exp(-dt / tau) per step): the same offset track at 500 Hz and 1 kHz."""
+    a, b = _offset_track(500.0), _offset_track(1000.0)
+    assert a.keys() == b.keys()
+    peak = max(math.hypot(o[0], o[1]) for o in a.values())
+    assert peak > 0.004
+    for ms in a:
+        assert a[ms] == pytest.approx(b[ms], abs=5e-6), ms  # 0.02 % of the peak
