@@ -4,12 +4,21 @@ Pure: no clock, no I/O. The controller sees the true pose of P and zeta from the
 sensing, as in the paper's study); the runtime (runtime/) closes the same loop through drivers and the
 estimator instead. An optional actuator torque limit clips the command; the controller is told the
 torque really applied.
+
+The body's motion (Measurement.v_slip_mps, u_skid_mps, yaw_rate_radps, for controllers that use it)
+is given as an idealised estimator would: the yaw rate is the true one (an ideal gyro); the wheel slip
+delta_v (encoder v minus the true forward velocity of P) and the lateral skid of P are the true ones
+through a first-order low-pass of time constant BODY_MOTION_LAG_S, started at zero (the estimator
+starts knowing no slip). The paper's controllers ignore them.
+
+A state that goes non-finite ends the run early (``SimResult.cut_short`` says why); ``twin_setup``
+gives the same run without slip, load and plant mismatch, for the disturbance metrics.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from operator import attrgetter
 from typing import Protocol
 
@@ -18,7 +27,12 @@ import numpy as np
 from control.metrics import Array, TrackingMetrics, compute_metrics
 from control.params import PAPER_ROBOT, RobotParams
 from control.plant import Plant
+from control.slip import NoSlip
 from control.types import Measurement, Reference, SlipProfile, Trajectory, WheelTorques
+
+#: Time constant of the estimated slip and skid in the pure simulation: the EKF's tracking lag on its
+#: slip states (docs/estimation.md), so a controller fed with them is not judged on an oracle.
+BODY_MOTION_LAG_S = 0.2
 
 
 class TrackingController(Protocol):
@@ -72,6 +86,8 @@ class SimResult:
     signals: dict[str, Array] = field(default_factory=dict)
     metrics: TrackingMetrics | None = None
     invalid_steps: int = 0
+    nonfinite_torque_steps: int = 0  # steps whose commanded torque was NaN or infinite
+    cut_short: str = ""  # why the run ended before duration_s ("" when it did not)
 
     @property
     def steps(self) -> int:
@@ -129,13 +145,22 @@ def simulate(setup: SimSetup, controller: TrackingController) -> SimResult:
     invalid = 0
     # Diagnostics every controller exposes (PI reports zeros for the ESO and adaptive-gain signals).
     diagnostics = attrgetter("v_c", "w_c", "d_hat_v", "d_hat_w", "mu_hat_v", "mu_hat_w")
+    lag = -math.expm1(-dt / BODY_MOTION_LAG_S)  # exact first-order step: 1 - e^(-dt / T)
+    slip_v = skid_u = 0.0
+    nonfinite_torque = 0
+    cut_short = ""
+    isfinite = math.isfinite
     for k in range(n + 1):
         st = plant.state()
         ref = sample(st.t_s)
-        meas = Measurement(st.x_p_m, st.y_p_m, st.phi_rad, st.v_mps, st.w_radps)
+        meas = Measurement(
+            st.x_p_m, st.y_p_m, st.phi_rad, st.v_mps, st.w_radps, slip_v, skid_u, st.yaw_rate_radps
+        )
         cmd = controller.update(meas, ref, dt)
         if not cmd.valid:
             invalid += 1
+        if not isfinite(cmd.right_nm + cmd.left_nm):
+            nonfinite_torque += 1
         tr = min(lim, max(-lim, cmd.right_nm))
         tl = min(lim, max(-lim, cmd.left_nm))
         controller.applied(tr, tl)
@@ -145,22 +170,46 @@ def simulate(setup: SimSetup, controller: TrackingController) -> SimResult:
             ref.v_mps, ref.w_radps, v_c, w_c, st.forward_mps, st.yaw_rate_radps, tr, tl, st.psi_r_dot,
             st.psi_l_dot, d_v, d_w, mu_v, mu_w,
         ))  # fmt: skip
+        if not isfinite(st.x_p_m + st.y_p_m + st.phi_rad + st.v_mps + st.w_radps):
+            cut_short = f"state not finite at t = {st.t_s:.3f} s"
+            break
         if k < n:
-            plant.step(tr, tl, dt)
+            slip_v += lag * (st.v_mps - st.forward_mps - slip_v)
+            skid_u += lag * (st.lateral_mps - skid_u)
+            try:
+                plant.step(tr, tl, dt)
+            except (ArithmeticError, ValueError) as exc:  # math domain errors of a blown-up state
+                cut_short = f"plant failed at t = {st.t_s:.3f} s ({exc})"
+                break
     data = np.array(rows, dtype=np.float64)
     signals = {name: data[:, i].copy() for i, name in enumerate(SIGNALS)}
     s = signals
-    metrics = compute_metrics(
-        s["t"],
-        s["x"],
-        s["y"],
-        s["x_d"],
-        s["y_d"],
-        s["v_c"] - s["v"],
-        s["w_c"] - s["w"],
-        s["tau_r"],
-        s["tau_l"],
-        s["psi_r_dot"],
-        s["psi_l_dot"],
+    with np.errstate(over="ignore", invalid="ignore"):  # a diverged run's metrics are inf/nan, not warnings
+        metrics = compute_metrics(
+            s["t"],
+            s["x"],
+            s["y"],
+            s["x_d"],
+            s["y_d"],
+            s["v_c"] - s["v"],
+            s["w_c"] - s["w"],
+            s["tau_r"],
+            s["tau_l"],
+            s["psi_r_dot"],
+            s["psi_l_dot"],
+        )
+    return SimResult(controller.name, dt, signals, metrics, invalid, nonfinite_torque, cut_short)
+
+
+def twin_setup(setup: SimSetup, model: RobotParams) -> SimSetup:
+    """The run's twin: the same start, reference, period and torque limit, with no slip, no load (torque,
+    ripple, rolling resistance) and the plant equal to the controller's ``model``."""
+    return replace(
+        setup,
+        slip=NoSlip(),
+        plant_params=model,
+        load_torque_nm=(0.0, 0.0),
+        load_ripple_nm=(0.0, 0.0),
+        load_ripple_hz=0.0,
+        rolling_resistance=0.0,
     )
-    return SimResult(controller.name, dt, signals, metrics, invalid)

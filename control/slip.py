@@ -3,6 +3,11 @@
 The observer and the closed-loop tests need disturbances that are bounded with a bounded derivative
 (the paper's assumption on p0), so every profile here is smooth or piecewise linear and its
 derivative is given analytically. sample() is plain float math, cheap enough for a 1 kHz loop.
+
+Every profile also says when its slip ends, ``active_until_s`` (the settling time of ``wmr sim`` is
+measured from there): 0 when it never slips, inf when it never ends (periodic, random), the time
+after which the profile is exactly zero (step, csv), and for the paper's decaying exponentials the
+time its slowest channel (e^-t) has fallen to 1 % of its start, ln 100 = 4.61 s.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ from control.types import NO_SLIP, SlipProfile, SlipSample
 
 __all__ = [
     "MAX_CSV_ROWS",
+    "PAPER_SLIP_END_S",
     "CsvSlip",
     "NoSlip",
     "PaperSlip",
@@ -27,9 +33,18 @@ __all__ = [
     "StepSlip",
     "make_slip",
     "parse_slip_csv",
+    "slip_active_until_s",
 ]
 
 _TWO_PI = 2.0 * math.pi
+#: When the paper's slip counts as ended: its slowest channel, e^-t, is down to 1 % (t = ln 100).
+PAPER_SLIP_END_S = math.log(100.0)
+
+
+def slip_active_until_s(profile: SlipProfile) -> float:
+    """When ``profile``'s slip ends (its ``active_until_s``); a profile that does not say: never (inf)."""
+    value = getattr(profile, "active_until_s", math.inf)
+    return float(value) if isinstance(value, int | float) else math.inf
 
 
 def _check_finite(obj: Any) -> None:
@@ -48,6 +63,10 @@ class NoSlip:
     def name(self) -> str:
         return "none"
 
+    @property
+    def active_until_s(self) -> float:
+        return 0.0
+
     def sample(self, t_s: float) -> SlipSample:
         return NO_SLIP
 
@@ -59,6 +78,11 @@ class PaperSlip:
     @property
     def name(self) -> str:
         return "paper"
+
+    @property
+    def active_until_s(self) -> float:
+        """Never exactly zero: taken to end when e^-t (the slowest channel) reaches 1 % of its start."""
+        return PAPER_SLIP_END_S
 
     def sample(self, t_s: float) -> SlipSample:
         if t_s < 0.0:
@@ -100,6 +124,13 @@ class StepSlip:
     @property
     def name(self) -> str:
         return "step"
+
+    @property
+    def active_until_s(self) -> float:
+        """The end of the falling edge, t2 + ramp (0 when every value is zero)."""
+        if self.u_mps == 0.0 and self.theta_r_radps == 0.0 and self.theta_l_radps == 0.0:
+            return 0.0
+        return self.t2_s + self.ramp_s
 
     def _envelope(self, t_s: float) -> tuple[float, float]:
         """(e, de/dt) of the 0..1 window."""
@@ -145,6 +176,14 @@ class SinusoidSlip:
     @property
     def name(self) -> str:
         return "sinusoid"
+
+    @property
+    def active_until_s(self) -> float:
+        """Periodic: never ends (0 when every amplitude and offset is zero)."""
+        values = (self.u_amp, self.theta_r_amp, self.theta_l_amp, self.u_offset)
+        if all(v == 0.0 for v in (*values, self.theta_r_offset, self.theta_l_offset)):
+            return 0.0
+        return math.inf
 
     def sample(self, t_s: float) -> SlipSample:
         w = self._w
@@ -216,6 +255,11 @@ class RandomSlip:
     def name(self) -> str:
         return "random"
 
+    @property
+    def active_until_s(self) -> float:
+        """Never ends (0 when both bounds are zero)."""
+        return 0.0 if self.u_max == 0.0 and self.theta_max == 0.0 else math.inf
+
     def sample(self, t_s: float) -> SlipSample:
         cu, cr, cl = self._channels
         u, du = _eval_channel(cu, self.u_max, t_s)
@@ -277,6 +321,11 @@ class CsvSlip:
     @property
     def name(self) -> str:
         return self._name
+
+    @property
+    def active_until_s(self) -> float:
+        """The last time of the file: zero after it."""
+        return self._t[-1]
 
     def sample(self, t_s: float) -> SlipSample:
         ts = self._t
@@ -355,6 +404,10 @@ class ScaledSlip:
     @property
     def name(self) -> str:
         return f"{self.base.name}*{self.factor:g}"
+
+    @property
+    def active_until_s(self) -> float:
+        return 0.0 if self.factor == 0.0 else slip_active_until_s(self.base)
 
     def sample(self, t_s: float) -> SlipSample:
         k = self.factor

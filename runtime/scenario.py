@@ -32,7 +32,8 @@ class Scenario:
     controller: ControllerConfig
     source: str
     events: tuple[Event, ...] = ()
-    safety: SafetyConfig | None = None  # for event scenarios (run through the loop); None: the defaults
+    safety: SafetyConfig | None = None  # for loop runs; None: the embedded configuration's
+    loop: bool = False  # run through the runtime's loop (always with events; `wmr sim --loop` asks too)
 
 
 def scenario_dir() -> Path:
@@ -83,6 +84,27 @@ def _check_loop_timeouts(dt_s: float, safety: SafetyConfig | None) -> None:
     check_stream_timeouts(dt_s, "dt_s", base.drivers, safety if safety is not None else base.safety)
 
 
+#: The actuator torque limit of the simulated robot unless a scenario says otherwise: the safety
+#: supervisor's default limit on the real robot (docs/safety.md), for every controller.
+DEFAULT_TORQUE_LIMIT_NM = SafetyConfig().torque_limit_nm
+
+
+def _torque_limit(sec: Section) -> float:
+    """``plant.torque_limit_nm``: a number > 0, or ``none`` / ``null`` / ``.inf`` for no limit."""
+    if not sec.has("torque_limit_nm"):
+        return DEFAULT_TORQUE_LIMIT_NM
+    raw = sec.raw("torque_limit_nm")
+    if raw is None or (isinstance(raw, str) and raw.strip().lower() == "none"):
+        return math.inf
+    if isinstance(raw, float) and raw == math.inf:
+        return math.inf
+    if isinstance(raw, str):
+        raise ConfigError(
+            sec.key_path("torque_limit_nm"), f"expected a number in N m or none, got {show(raw)}"
+        )
+    return sec.get_float("torque_limit_nm", gt=0.0, unit="N m")
+
+
 def parse_scenario(data: Any, path: Path) -> Scenario:
     top = Section(data, "")
     top.expect(
@@ -99,6 +121,7 @@ def parse_scenario(data: Any, path: Path) -> Scenario:
             "controller",
             "events",
             "safety",
+            "loop",
         )
     )
     name = top.get_str("name", path.stem)
@@ -120,11 +143,7 @@ def parse_scenario(data: Any, path: Path) -> Scenario:
     # Floor friction: bounds what the drives' quick stop can brake (an ideal anti-lock stop; the
     # plant itself does not model traction, its skid and slip are the scenario's slip profile).
     mu = plant_sec.get_float("friction_mu", 0.0, min=0.0, max=2.0)
-    torque_limit = (
-        plant_sec.get_float("torque_limit_nm", gt=0.0, unit="N m")
-        if plant_sec.has("torque_limit_nm")
-        else math.inf
-    )
+    torque_limit = _torque_limit(plant_sec)
     substep = plant_sec.get_float("max_substep_s", 0.001, gt=0.0, max=0.01, unit="s")
     plant_sec.finish()
 
@@ -146,6 +165,9 @@ def parse_scenario(data: Any, path: Path) -> Scenario:
     controller = parse_controller(top.section("controller"))
     check_observer_rate(controller, dt, "controller.observer.bandwidth_radps")
     events = parse_events(top.get_list("events"), "events")
+    loop = top.get_bool("loop", bool(events))
+    if events and not loop:
+        raise ConfigError(top.key_path("loop"), "false, but events run only in the loop")
     safety = build_settings(SafetyConfig, top.section("safety")) if top.has("safety") else None
     if not top.has("safety"):
         top.raw("safety", None)
@@ -168,7 +190,7 @@ def parse_scenario(data: Any, path: Path) -> Scenario:
         torque_limit_nm=torque_limit,
         max_substep_s=substep,
     )
-    return Scenario(name, description, setup, model, controller, str(path), events, safety)
+    return Scenario(name, description, setup, model, controller, str(path), events, safety, loop)
 
 
 def with_controller(s: Scenario, kind: str) -> Scenario:

@@ -1,188 +1,36 @@
-"""``wmr sim``: closed-loop simulation of scenarios, and the paper's study beside its Table 3."""
+"""``wmr sim``: closed-loop simulation of scenarios, and the paper's study beside its Table 3.
+
+Every run has a twin (the same controller, start, reference, torque limit and sensor seeds, without
+slip, load and plant mismatch), run in the same mode, for the disturbance metrics; a run that
+diverges is reported and makes the command exit 1 (docs/scenarios.md, "Output").
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
-import time
 import traceback
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
-from control.metrics import TrackingMetrics
-from control.simulation import SimResult, simulate
 from runtime.app import StartupError
 from runtime.configtools import ConfigError
-from runtime.controller_config import CONTROLLER_KINDS, build_controller
+from runtime.controller_config import CONTROLLER_KINDS
 from runtime.log import log
-from runtime.scenario import Scenario, list_scenarios, load_scenario, with_controller
+from runtime.scenario import list_scenarios, load_scenario
+from runtime.sim_report import PAPER_TABLE_3, TABLE_LEGEND, Run, comparison_table
+from runtime.sim_runs import run_one
 from runtime.telemetry.config import DEFAULT_LISTEN
 
-#: Table 3 of the paper (simulation): RMSE, max and min of e = sqrt(ex^2 + ey^2), metres.
-PAPER_TABLE_3: dict[tuple[str, str], tuple[float, float, float]] = {
-    ("paper-line", "asmc"): (0.1400, 0.4431, 0.0),
-    ("paper-line", "eso-asmc"): (0.1267, 0.4197, 0.0),
-    ("paper-circle", "asmc"): (0.2957, 1.0, 0.0),
-    ("paper-circle", "eso-asmc"): (0.2819, 1.0, 0.0),
-}
+__all__ = ["PAPER_KINDS", "PAPER_TABLE_3", "Run", "comparison_table", "main_sim", "run_one"]
 
-
-@dataclass(frozen=True, slots=True)
-class Run:
-    """One controller on one scenario: the pure simulation, or (with events) the loop in simulated time."""
-
-    scenario: Scenario
-    controller: str
-    metrics: TrackingMetrics
-    steps: int
-    dt_s: float
-    wall_s: float
-    invalid_steps: int = 0
-    result: SimResult | None = None  # the pure simulation's signals (for plots)
-    events: list[dict[str, object]] | None = None
-    final_state: str | None = None
-
-    def as_json(self) -> dict[str, Any]:
-        out: dict[str, Any] = {
-            "scenario": self.scenario.name,
-            "controller": self.controller,
-            "duration_s": self.scenario.setup.duration_s,
-            "dt_s": self.dt_s,
-            **self.metrics.as_dict(),
-            "steps": self.steps,
-            "invalid_steps": self.invalid_steps,
-            "wall_s": round(self.wall_s, 4),
-            "realtime_factor": round(self.scenario.setup.duration_s / self.wall_s, 1)
-            if self.wall_s > 0
-            else None,
-        }
-        if self.events is not None:
-            out["mode"] = "loop"
-            out["final_state"] = self.final_state
-            out["events"] = self.events
-        return out
-
-
-def run_one(scenario: Scenario, kind: str, telemetry: str = "") -> Run:
-    """One run; an event scenario's loop publishes over zenoh on ``telemetry`` when given (else no port)."""
-    s = with_controller(scenario, kind)
-    if s.events:
-        from runtime.scenario_loop import run_in_loop
-
-        summary, outcomes, wall = run_in_loop(s, kind, telemetry)
-        if summary.metrics is None:
-            raise ConfigError(s.source, "the run ended before it could be measured")
-        state = str(summary.safety["state"]) if summary.safety is not None else None
-        return Run(
-            s,
-            kind,
-            summary.metrics,
-            summary.ticks,
-            s.setup.dt_s,
-            wall,
-            summary.invalid_commands,
-            events=[o.as_json() for o in outcomes],
-            final_state=state,
-        )
-    controller = build_controller(s.controller, s.model)
-    t0 = time.perf_counter()
-    result = simulate(s.setup, controller)
-    assert result.metrics is not None
-    return Run(
-        s,
-        result.controller,
-        result.metrics,
-        result.steps,
-        result.dt_s,
-        time.perf_counter() - t0,
-        result.invalid_steps,
-        result,
-    )
+#: The paper study's controllers (``--paper`` without ``--controller``): the paper's two and the PI.
+PAPER_KINDS = ("asmc", "eso-asmc", "pi")
 
 
 def _progress(msg: str) -> None:
     if sys.stderr.isatty():
         print(msg, file=sys.stderr, flush=True)
-
-
-def _fmt(v: float | None, digits: int = 4) -> str:
-    return "-" if v is None else f"{v:.{digits}f}"
-
-
-def comparison_table(runs: list[Run], with_paper: bool) -> str:
-    headers = [
-        "scenario",
-        "controller",
-        "RMSE m",
-        "max m",
-        "min m",
-        "final m",
-        "vel RMSE",
-        "tau RMS",
-        "tau TV/s",
-        "energy J",
-    ]
-    if with_paper:
-        headers[2:2] = []
-        headers = [
-            "scenario",
-            "controller",
-            "RMSE",
-            "paper",
-            "max",
-            "paper",
-            "min",
-            "paper",
-            "final m",
-            "vel RMSE",
-            "tau RMS",
-            "tau TV/s",
-            "energy J",
-        ]
-    rows: list[list[str]] = []
-    for r in runs:
-        m = r.metrics
-        tail = [
-            _fmt(m.final_error_m),
-            _fmt(m.velocity_rmse, 3),
-            _fmt(m.torque_rms_nm, 2),
-            _fmt(m.torque_tv, 0),
-            _fmt(m.energy_j, 0),
-        ]
-        if with_paper:
-            paper = PAPER_TABLE_3.get((r.scenario.name, r.controller))
-            pv = paper if paper is not None else (None, None, None)
-            rows.append(
-                [
-                    r.scenario.name,
-                    r.controller,
-                    _fmt(m.rmse_m),
-                    _fmt(pv[0]),
-                    _fmt(m.max_error_m),
-                    _fmt(pv[1]),
-                    _fmt(m.min_error_m),
-                    _fmt(pv[2]),
-                    *tail,
-                ]
-            )
-        else:
-            rows.append(
-                [
-                    r.scenario.name,
-                    r.controller,
-                    _fmt(m.rmse_m),
-                    _fmt(m.max_error_m),
-                    _fmt(m.min_error_m),
-                    *tail,
-                ]
-            )
-    widths = [max(len(h), *(len(row[i]) for row in rows)) for i, h in enumerate(headers)]
-    lines = ["  ".join(h.ljust(w) for h, w in zip(headers, widths, strict=True))]
-    lines.append("  ".join("-" * w for w in widths))
-    lines += ["  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)) for row in rows]
-    return "\n".join(lines)
 
 
 def _plot(runs: list[Run], out_dir: Path) -> list[Path]:
@@ -222,7 +70,14 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         "--controller",
         default=None,
         choices=[*CONTROLLER_KINDS, "all"],
-        help="controller to run (default: the scenario's; 'all' compares the three)",
+        help="controller to run (default: the scenario's; with --paper the paper's three; "
+        "'all' compares every kind)",
+    )
+    p.add_argument(
+        "--loop",
+        action="store_true",
+        help="run through the runtime's tick pipeline in simulated time (fake sensors, estimator, "
+        "supervisor), as scenarios with events or `loop: true` always do",
     )
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.add_argument("--plot", metavar="DIR", type=Path, help="write Figure 3/4-style PNGs into DIR")
@@ -232,9 +87,13 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         const=DEFAULT_LISTEN[0],
         default="",
         metavar="ENDPOINT",
-        help=f"publish an event scenario's loop over zenoh, listening on ENDPOINT (default {DEFAULT_LISTEN[0]}); "
+        help=f"publish a loop run over zenoh, listening on ENDPOINT (default {DEFAULT_LISTEN[0]}); "
         "without it a simulation opens no network port",
     )
+    p.add_argument("--monte-carlo", type=int, metavar="N", help="N drawn runs per controller (docs/model.md)")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="--monte-carlo: seed of the draws (0)")
+    p.add_argument("--duration", type=float, metavar="S", help="--monte-carlo: seconds per run (20)")
+    p.add_argument("--jobs", type=int, metavar="J", help="--monte-carlo: processes (2 from 100 runs)")
     p.set_defaults(func=main_sim)
 
 
@@ -248,16 +107,20 @@ def _telemetry_endpoint(text: str) -> str:
 
 
 def main_sim(args: argparse.Namespace) -> int:
+    if args.monte_carlo is not None:
+        from runtime.montecarlo_cli import main_monte_carlo
+
+        return main_monte_carlo(args)
     if args.list:
         for name in list_scenarios():
             print(name)
         return 0
     if args.paper:
         names = ["paper-line", "paper-circle"]
-        kinds = list(CONTROLLER_KINDS) if args.controller in (None, "all") else [args.controller]
+        kinds = list(PAPER_KINDS) if args.controller is None else _kinds(args.controller)
     elif args.scenario:
         names = [args.scenario]
-        kinds = list(CONTROLLER_KINDS) if args.controller == "all" else [args.controller]
+        kinds = _kinds(args.controller)
     else:
         print("wmr sim: give --paper, --scenario FILE|NAME or --list", file=sys.stderr)
         return 2
@@ -266,15 +129,16 @@ def main_sim(args: argparse.Namespace) -> int:
         telemetry = _telemetry_endpoint(args.telemetry) if args.telemetry else ""
         for name in names:
             scenario = load_scenario(name)
-            if telemetry and not scenario.events:
+            in_loop = args.loop or scenario.loop
+            if telemetry and not in_loop:
                 print(
-                    f"wmr sim: {scenario.name} has no events: simulated without the loop, no telemetry",
+                    f"wmr sim: {scenario.name} runs without the loop (no events, no --loop): no telemetry",
                     file=sys.stderr,
                 )
             for kind in kinds:
                 kind = kind or scenario.controller.kind
-                _progress(f"simulating {scenario.name} with {kind} ...")
-                runs.append(run_one(scenario, kind, telemetry))
+                _progress(f"simulating {scenario.name} with {kind}{' in the loop' if in_loop else ''} ...")
+                runs.append(run_one(scenario, kind, telemetry, loop=args.loop))
     except ConfigError as exc:
         print(f"wmr sim: configuration error: {exc}", file=sys.stderr)
         return 2
@@ -302,6 +166,12 @@ def main_sim(args: argparse.Namespace) -> int:
             print(
                 "\npaper = Table 3 of Gao et al. 2019 (simulation); docs/model.md explains the differences."
             )
+        else:
+            wall = sum(r.wall_s for r in runs)
+            twins = sum(r.twin_wall_s for r in runs)
+            print(
+                f"\n{TABLE_LEGEND}\nwall time {wall + twins:.2f} s ({wall:.2f} s runs, {twins:.2f} s twins)"
+            )
     if args.plot:
         try:
             for path in _plot(runs, args.plot):
@@ -311,4 +181,21 @@ def main_sim(args: argparse.Namespace) -> int:
             return 1
         if not args.json:
             print(f"figures written to {args.plot}/")
-    return 0
+    return _report_divergence(runs)
+
+
+def _kinds(choice: str | None) -> list[str | None]:
+    return list(CONTROLLER_KINDS) if choice == "all" else [choice]
+
+
+def _report_divergence(runs: list[Run]) -> int:
+    """One line on stderr per diverged run; exit 1 if any diverged."""
+    code = 0
+    for r in runs:
+        if r.rejection is not None and r.rejection.diverged:
+            print(
+                f"wmr sim: {r.scenario.name} with {r.controller} ({r.mode}) diverged: {r.rejection.diverged_reason}",
+                file=sys.stderr,
+            )
+            code = 1
+    return code
