@@ -149,9 +149,10 @@ class RunningMetrics:
 SETTLING_BAND_M = 0.02
 #: The steady-state error is the RMS tracking error over this last fraction of the run.
 STEADY_STATE_FRACTION = 0.2
-#: A run diverged when its tracking error exceeds max(DIVERGENCE_MIN_M, the reference's extent (the
-#: diagonal of its bounding box over the run), 2 x the initial error): the robot is farther from where
-#: it should be than the whole path is large; a run that starts far away is not diverged for that.
+#: A run diverged when its tracking error exceeds max(DIVERGENCE_MIN_M, 2 x its initial error): for
+#: this robot (reference speeds ~1 m/s, 20 N m accelerating it at ~9 m/s^2) 5 m off the path is lost,
+#: not lagging; a run that starts far away is not diverged for starting there. The Monte Carlo uses
+#: the same 5 m.
 DIVERGENCE_MIN_M = 5.0
 
 
@@ -190,15 +191,10 @@ def _rounded(v: float | None) -> float | None:
     return None if v is None else round(v, 6)
 
 
-def divergence_bound_m(x_d: Array, y_d: Array, initial_error_m: float = 0.0) -> float:
-    """max(DIVERGENCE_MIN_M, the bounding-box diagonal of the reference (x_d, y_d), 2 x the initial error)."""
-    ok = np.isfinite(x_d) & np.isfinite(y_d)
-    extent = 0.0
-    if np.any(ok):
-        xs, ys = x_d[ok], y_d[ok]
-        extent = math.hypot(float(np.max(xs) - np.min(xs)), float(np.max(ys) - np.min(ys)))
+def divergence_bound_m(initial_error_m: float = 0.0) -> float:
+    """max(DIVERGENCE_MIN_M, 2 x the initial tracking error)."""
     start = 2.0 * initial_error_m if math.isfinite(initial_error_m) else 0.0
-    return max(DIVERGENCE_MIN_M, extent, start)
+    return max(DIVERGENCE_MIN_M, start)
 
 
 def disturbance_distance(
@@ -260,19 +256,16 @@ def rejection_metrics(
     slip_end_s: float,
     state: tuple[Array, ...] = (),
     failure: str = "",
-    reference: tuple[Array, Array] | None = None,
 ) -> RejectionMetrics:
     """The rejection metrics of a run sampled at t (true P: x, y; reference: x_d, y_d; applied torque).
 
     ``twin``: (x, y) of the twin's P on the same time grid; ``slip_end_s``: when the last slip ends,
     on t's clock; ``state``: more signals that must stay finite (heading, velocities); ``failure``:
-    why the run failed ("" when it did not: cut short, a non-finite command); ``reference``: the
-    nominal reference (x, y) over the whole run, for the divergence bound (default x_d, y_d; the
-    loop's reference is held while the supervisor stops the robot). Diverged: a ``failure``, any
-    non-finite state or torque, or a tracking error beyond divergence_bound_m.
+    why the run failed ("" when it did not: cut short, a non-finite command). Diverged: a
+    ``failure``, any non-finite state or torque, or a tracking error beyond divergence_bound_m.
     """
     with np.errstate(over="ignore", invalid="ignore"):  # a diverged run: inf/nan, reported, not warned
-        return _rejection(t, x, y, x_d, y_d, tau_r, tau_l, twin, slip_end_s, state, failure, reference)
+        return _rejection(t, x, y, x_d, y_d, tau_r, tau_l, twin, slip_end_s, state, failure)
 
 
 def _rejection(
@@ -287,7 +280,6 @@ def _rejection(
     slip_end_s: float,
     state: tuple[Array, ...],
     failure: str,
-    reference: tuple[Array, Array] | None,
 ) -> RejectionMetrics:
     e = position_error(x, y, x_d, y_d)
     reason = failure
@@ -298,7 +290,7 @@ def _rejection(
         elif not (np.all(np.isfinite(tau_r)) and np.all(np.isfinite(tau_l))):
             reason = "torque not finite"
         else:
-            bound = divergence_bound_m(*(reference or (x_d, y_d)), float(e[0]) if e.size else 0.0)
+            bound = divergence_bound_m(float(e[0]) if e.size else 0.0)
             worst = float(np.max(e)) if e.size else 0.0
             if not worst <= bound:
                 reason = f"tracking error {worst:.3g} m beyond the {bound:.3g} m bound"

@@ -75,9 +75,9 @@ def load_scenario(name_or_path: str) -> Scenario:
         ) from exc
 
 
-def _check_loop_timeouts(dt_s: float, safety: SafetyConfig | None) -> None:
-    """An event scenario runs the embedded configuration's drivers at 1 / dt_s: its timeouts must
-    span two periods of the streams they watch, as in a runtime configuration."""
+def check_loop_timeouts(dt_s: float, safety: SafetyConfig | None) -> None:
+    """A loop run (events, ``loop: true``, ``wmr sim --loop``) runs the embedded configuration's drivers
+    at 1 / dt_s: its timeouts must span two periods of the streams they watch, as in a configuration."""
     from runtime.config import check_stream_timeouts, load_config
 
     base = load_config()
@@ -172,8 +172,8 @@ def parse_scenario(data: Any, path: Path) -> Scenario:
     if not top.has("safety"):
         top.raw("safety", None)
     top.finish()
-    if events:
-        _check_loop_timeouts(dt, safety)
+    if loop:
+        check_loop_timeouts(dt, safety)
     setup = SimSetup(
         trajectory=trajectory,
         slip=slip,

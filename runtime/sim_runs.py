@@ -16,7 +16,7 @@ from control.simulation import SimResult, simulate, twin_setup
 from control.slip import slip_active_until_s
 from runtime.configtools import ConfigError
 from runtime.controller_config import build_controller
-from runtime.scenario import Scenario, with_controller
+from runtime.scenario import Scenario, check_loop_timeouts, with_controller
 from runtime.sim_report import Run
 
 if TYPE_CHECKING:
@@ -86,14 +86,6 @@ def _run_pure(s: Scenario, kind: str, with_twin: bool) -> Run:
     )
 
 
-def _nominal_reference(s: Scenario) -> tuple[np.ndarray, np.ndarray]:
-    """The trajectory over [0, duration_s] on the scenario's period, as the pure simulation samples it."""
-    sample = s.setup.trajectory.sample
-    n = round(s.setup.duration_s / s.setup.dt_s)
-    pts = [sample(k * s.setup.dt_s) for k in range(n + 1)]
-    return np.array([p.x_m for p in pts]), np.array([p.y_m for p in pts])
-
-
 def _loop_run(
     s: Scenario, kind: str, telemetry: str
 ) -> tuple[RunSummary | None, list[EventOutcome], float, dict[str, np.ndarray], str]:
@@ -137,7 +129,6 @@ def _rejection(
         slip_end_s=slip_active_until_s(s.setup.slip) - offset,
         state=(tr["phi"], tr["v"], tr["w"]),
         failure=failure,
-        reference=_nominal_reference(s),
     )
 
 
@@ -151,6 +142,8 @@ def _trace_metrics(tr: dict[str, np.ndarray]) -> TrackingMetrics:
 
 
 def _run_loop(s: Scenario, kind: str, telemetry: str, with_twin: bool) -> Run:
+    if not s.loop:  # `wmr sim --loop`: the checks a loop scenario passed when it was read
+        check_loop_timeouts(s.setup.dt_s, s.safety)
     summary, outcomes, wall, tr, failure = _loop_run(s, kind, telemetry)
     if tr["t"].size < 2 or (summary is not None and summary.metrics is None):
         raise ConfigError(s.source, "the run ended before it could be measured")

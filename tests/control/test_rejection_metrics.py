@@ -83,10 +83,10 @@ def test_steady_state_error_is_the_rms_over_the_last_fifth() -> None:
 
 
 def test_divergence_bound() -> None:
-    assert divergence_bound_m(np.zeros(3), np.zeros(3)) == DIVERGENCE_MIN_M
-    x = np.linspace(0.0, 30.0, 10)
-    assert divergence_bound_m(x, x) == pytest.approx(30.0 * math.sqrt(2.0))
-    assert divergence_bound_m(np.zeros(3), np.zeros(3), initial_error_m=4.0) == 8.0
+    assert divergence_bound_m() == DIVERGENCE_MIN_M == 5.0
+    assert divergence_bound_m(1.0) == DIVERGENCE_MIN_M
+    assert divergence_bound_m(4.0) == 8.0  # a run that starts 4 m off is not diverged for that
+    assert divergence_bound_m(math.nan) == DIVERGENCE_MIN_M
 
 
 def _metrics(x: np.ndarray, **kw: object) -> object:

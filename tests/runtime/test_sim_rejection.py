@@ -228,3 +228,15 @@ def test_table_shows_the_new_columns(tmp_path: Path, capsys: pytest.CaptureFixtu
     for column in ("dist RMS", "dist max", "steady m", "settle s", "diverged", "tau peak"):
         assert column in header
     assert "wall time" in out
+
+
+def test_loop_flag_checks_timeouts_against_the_period(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "slow.yaml"
+    path.write_text(Path(_scenario(tmp_path, "slow")).read_text().replace("dt_s: 0.002", "dt_s: 0.05"))
+    assert main(["sim", "--scenario", str(path)]) == 0  # the pure simulation has no streams
+    capsys.readouterr()
+    assert main(["sim", "--scenario", str(path), "--loop"]) == 2
+    err = capsys.readouterr().err
+    assert "dt_s: 0.05 s" in err and "a timeout must span >= 2 periods" in err
