@@ -53,6 +53,7 @@ from control.params import PAPER_ROBOT, KinematicGains, RobotParams
 from control.pi import PiController
 from control.simulation import SimSetup, TrackingController, simulate
 from control.slip import PaperSlip
+from control.slip_asmc import SlipAsmcController
 from control.trajectories import PAPER_CIRCLE, PAPER_LINE
 from control.types import ZERO_TORQUE_INVALID, Measurement, Reference, WheelTorques
 
@@ -288,6 +289,14 @@ def run(steps: int, warmup: int, seed: int) -> dict[str, Any]:
         durations, tq = time_controller(ctl, inputs, warmup)
         results[key] = timing_stats(durations)
         torques[key] = tq
+    # slip-asmc on the same inputs with the body's motion filled in (its full path: skid, slip, gyro).
+    body: Inputs = [
+        (m._replace(v_slip_mps=0.05, u_skid_mps=0.05, yaw_rate_radps=m.w_radps - 0.02), ref, tr, tl)
+        for m, ref, tr, tl in inputs
+    ]
+    slip = SlipAsmcController(observers=(LinearEso(100.0), LinearEso(100.0)))
+    durations, _ = time_controller(slip, body, warmup)
+    results["slip_asmc_float"] = timing_stats(durations)
     ref_tq, np_tq = torques["eso_asmc_float"], torques["eso_asmc_numpy"]
     a, b = _array(ref_tq), _array(np_tq)
     invalid = sum(not t.valid for t in ref_tq) + sum(not t.valid for t in np_tq)
@@ -299,6 +308,7 @@ def run(steps: int, warmup: int, seed: int) -> dict[str, Any]:
         "eso_asmc_numpy": results["eso_asmc_numpy"],
         "asmc_float": results["asmc_float"],
         "pi_float": results["pi_float"],
+        "slip_asmc_float": results["slip_asmc_float"],
         "speedup_vs_numpy": results["eso_asmc_numpy"]["median_us"] / float_median,
         "max_abs_torque_diff": float(np.max(np.abs(a - b))),
         "torques_match": match,
@@ -337,6 +347,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 ("eso-asmc (numpy)", res["eso_asmc_numpy"]),
                 ("asmc (float)", res["asmc_float"]),
                 ("pi (float)", res["pi_float"]),
+                ("slip-asmc (float)", res["slip_asmc_float"]),
             )
         ]
         print_table(["controller", "median_us", "p90_us", "p99_us", "mean_us", "steps"], rows)

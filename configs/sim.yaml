@@ -34,7 +34,8 @@ estimator: {}        # defaults: docs/estimation.md
 drivers:
   drives:   {backend: fake, settings: {counts_per_rev: 16384, rate_noise_radps: 0.0}}
   position: {backend: fake, seed: 1, settings: {rate_hz: 10.0, latency_s: 0.05, noise_xy_m: 0.01, noise_yaw_rad: 0.01}}
-  imu:      {backend: fake, seed: 2, settings: {rate_hz: 200.0, gyro_noise_radps: 0.002, gyro_bias_radps: 0.01}}
+  imu:      {backend: fake, seed: 2, settings: {rate_hz: 200.0, gyro_noise_radps: 0.002, gyro_bias_radps: 0.01,
+                                             accel_noise_mps2: 0.02, accel_bias_mps2: 0.01}}
   ranges:   {backend: fake, seed: 3}
   obstacle: {backend: fake, seed: 4}
   touch:    {backend: fake}

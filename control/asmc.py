@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from enum import Enum
 
 from control.eso import Eso, ObserverUnstable
-from control.kinematic import KinematicLaw
+from control.kinematic import KinematicLaw, KinematicOutput
 from control.params import PAPER_ROBOT, KinematicGains, RobotParams
 from control.types import ZERO_TORQUE_INVALID, Measurement, Reference, WheelTorques, step_inputs_finite
 
@@ -34,7 +34,10 @@ class AsmcGains:
     """Sliding-mode gains. Paper (Section 5): Lambda = diag(0.5, 0.5), mu = diag(1.5, 1.5) (mu_hat(0)).
 
     eta (adaptation rate) is not given by the paper; mu_min/mu_max bound mu_hat; boundary_layer is phi
-    for saturation/tanh (ignored by sign); integral_limit bounds |int e| (anti-windup, 0 = off).
+    for saturation/tanh (ignored by sign); integral_limit bounds |int e| (0 = off). Outside the paper:
+    ``leakage_per_s`` pulls mu_hat back towards mu at that rate (sigma-modification: the gain can come
+    down once the disturbance is gone; 0 = the paper's ratchet), and ``anti_windup`` freezes int e
+    while the applied torque differs from the commanded one (a torque limit or the safety gate held it).
     """
 
     lambda_v: float = 0.5
@@ -47,6 +50,8 @@ class AsmcGains:
     switching: Switching = Switching.SIGN
     boundary_layer: float = 0.05
     integral_limit: float = 0.0
+    leakage_per_s: float = 0.0
+    anti_windup: bool = False
 
     def __post_init__(self) -> None:
         for name in (
@@ -59,6 +64,7 @@ class AsmcGains:
             "mu_max",
             "boundary_layer",
             "integral_limit",
+            "leakage_per_s",
         ):
             v = getattr(self, name)
             if not (isinstance(v, float | int) and math.isfinite(v) and v >= 0.0):
@@ -119,6 +125,7 @@ class AsmcController:
         self._f_v = 0.0
         self._f_w = 0.0
         self._applied = (0.0, 0.0)
+        self._held = False  # the last command was not applied as commanded (anti-windup)
         if self.observers is not None:
             self.observers[0].reset(v_mps)
             self.observers[1].reset(w_radps)
@@ -126,12 +133,17 @@ class AsmcController:
     def applied(self, tau_r_nm: float, tau_l_nm: float) -> None:
         """Tell the controller the torque that was really applied (after limits and safety)."""
         if math.isfinite(tau_r_nm) and math.isfinite(tau_l_nm):
+            cmd = self._applied
+            self._held = tau_r_nm != cmd[0] or tau_l_nm != cmd[1]
             self._applied = (tau_r_nm, tau_l_nm)
 
     def update(self, m: Measurement, ref: Reference, dt_s: float) -> WheelTorques:
         if not step_inputs_finite(m, ref, dt_s):
             return ZERO_TORQUE_INVALID
-        v, w = m.v_mps, m.w_radps
+        return self._dynamic(m.v_mps, m.w_radps, self.law.compute(m, ref), dt_s)
+
+    def _dynamic(self, v: float, w: float, k: KinematicOutput, dt_s: float) -> WheelTorques:
+        """The sliding-mode stage on zeta = (v, w) towards zeta_c of ``k`` (with the ESO if any)."""
         g = self.gains
         obs = self.observers
         if obs is not None:
@@ -150,21 +162,28 @@ class AsmcController:
                 obs[1].reset(w)
         self._started = True
 
-        k = self.law.compute(m, ref)
         self.v_c, self.w_c = k.v_c, k.w_c
         self.x_e, self.y_e, self.phi_e = k.x_e, k.y_e, k.phi_e
         e_v = k.v_c - v
         e_w = k.w_c - w
-        int_v = self.int_v + e_v * dt_s
-        int_w = self.int_w + e_w * dt_s
+        if g.anti_windup and self._held:
+            int_v, int_w = self.int_v, self.int_w
+        else:
+            int_v = self.int_v + e_v * dt_s
+            int_w = self.int_w + e_w * dt_s
         lim = g.integral_limit
         if lim > 0.0:
             int_v = min(lim, max(-lim, int_v))
             int_w = min(lim, max(-lim, int_w))
         s_v = e_v + g.lambda_v * int_v
         s_w = e_w + g.lambda_w * int_w
-        mu_v = min(g.mu_max, max(g.mu_min, self.mu_hat_v + g.eta * abs(s_v) * dt_s))
-        mu_w = min(g.mu_max, max(g.mu_min, self.mu_hat_w + g.eta * abs(s_w) * dt_s))
+        mu_v = self.mu_hat_v + g.eta * abs(s_v) * dt_s
+        mu_w = self.mu_hat_w + g.eta * abs(s_w) * dt_s
+        if g.leakage_per_s > 0.0:
+            mu_v -= g.leakage_per_s * (self.mu_hat_v - g.mu_v) * dt_s
+            mu_w -= g.leakage_per_s * (self.mu_hat_w - g.mu_w) * dt_s
+        mu_v = min(g.mu_max, max(g.mu_min, mu_v))
+        mu_w = min(g.mu_max, max(g.mu_min, mu_w))
 
         sw = g.switching
         if sw is Switching.SIGN:

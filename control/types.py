@@ -10,7 +10,8 @@ class Reference(NamedTuple):
     """A trajectory sample at time t for the tracked point (the axle midpoint P).
 
     x_m, y_m: position; phi_rad: heading; v_mps, w_radps: reference forward and yaw rates;
-    v_dot, w_dot: their time derivatives (needed by (14) when the reference velocity varies).
+    v_dot, w_dot: their time derivatives (needed by (14) when the reference velocity varies);
+    speed_scale: below 1 while the safety supervisor slows or stops the path (1: the trajectory's own).
     """
 
     x_m: float
@@ -20,6 +21,7 @@ class Reference(NamedTuple):
     w_radps: float
     v_dot: float
     w_dot: float
+    speed_scale: float = 1.0
 
 
 class SlipSample(NamedTuple):

@@ -20,6 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, TextIO
 
+from control.body_motion import BodyMotionObserver
 from control.estimator import PoseEstimator
 from control.metrics import RunningMetrics, TrackingMetrics
 from control.model import body_rates
@@ -91,6 +92,7 @@ class Runtime:
         self.motion_start_s = 0.0
         self.drivers: DriverSet | None = None
         self.estimator = PoseEstimator(cfg.estimator)
+        self.body_motion = BodyMotionObserver()
         self.controller = build_controller(cfg.controller, cfg.model)
         self.controller_config = cfg.controller
         self._last_zeta = (0.0, 0.0)
@@ -340,6 +342,8 @@ class Runtime:
         use_imu_yaw = cfg.estimator.use_imu_yaw
         last_imu_yaw_t = -math.inf
         last_gyro_t = -math.inf
+        body = self.body_motion
+        imu_fresh_s = 0.05  # an accelerometer sample older than this is not integrated
         while not self._stop:
             deadline, wake_ns, skipped = sched.wait()
             t_ns = clock()
@@ -396,12 +400,22 @@ class Runtime:
                 if fix is not None:
                     est.update_fix(fix.t_s, fix.x_m, fix.y_m, fix.yaw_rad)
             x, y, yaw = est.pose()
+            # The body's velocity at P: the accelerometer integrated, held to the estimator's slip.
+            ys = est.yaw_continuous
+            if sample is not None and now_s - sample.t_s < imu_fresh_s:
+                rate = sample.gyro_z - est.gyro_bias
+                body.update(dt, v, x, y, ys, est.v_slip, est.u_skid, rate, sample.accel_x, sample.accel_y)
+            else:
+                body.update(dt, v, x, y, ys, est.v_slip, est.u_skid, w, math.nan, math.nan)
             t2 = clock()
             # reference: the trajectory at the path time tau, time-scaled by the supervisor's speed scale
             ref, raw_ref = safety.reference(self.trajectory)
             t3 = clock()
             # control
-            cmd = ctl.update(Measurement(x, y, yaw, v, w), ref, dt)
+            # The body's motion for the controllers that use it: slip and skid, and the gyro's yaw rate
+            # (bias removed) on the ticks a new sample arrived.
+            yaw_rate = gyro - est.gyro_bias if gyro is not None else math.nan
+            cmd = ctl.update(Measurement(x, y, yaw, v, w, body.v_slip, body.u_skid, yaw_rate), ref, dt)
             t4 = clock()
             # safety: the supervisor decides on this tick's inputs and gates this tick's torque
             if not cmd.valid:

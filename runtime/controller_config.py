@@ -7,16 +7,21 @@ exact discretisation), eta = 0.5, mu_hat in [0, 5], PI tuned for w_n = 10 rad/s,
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 from control.asmc import AsmcController, AsmcGains, Switching
-from control.eso import FalEso, ObserverUnstable, make_eso
+from control.eso import FalEso, LinearEso, ObserverUnstable, make_eso
 from control.params import PAPER_ROBOT, KinematicGains, RobotParams
 from control.pi import PiController, PiGains
 from control.simulation import TrackingController
+from control.slip_asmc import SlipAsmcController, SlipCompensation
 from runtime.configtools import ConfigError, Section
 
-CONTROLLER_KINDS = ("asmc", "eso-asmc", "pi")
+CONTROLLER_KINDS = ("asmc", "eso-asmc", "pi", "slip-asmc")
+
+#: Outside the paper's study (its scenarios set the paper's values explicitly): a tanh boundary layer
+#: instead of sign, anti-windup, and an adaptive gain that can come down (docs/model.md, "Defaults").
+DEFAULT_ASMC = AsmcGains(switching=Switching.TANH, leakage_per_s=0.5, anti_windup=True)
 
 
 def parse_robot(sec: Section, base: RobotParams = PAPER_ROBOT) -> RobotParams:
@@ -52,12 +57,21 @@ class PiConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class SlipConfig:
+    """slip-asmc: its observer bandwidth (the fast disturbance channel) and the slip compensation."""
+
+    observer_bandwidth_radps: float = 100.0
+    compensation: SlipCompensation = field(default_factory=SlipCompensation)
+
+
+@dataclass(frozen=True, slots=True)
 class ControllerConfig:
     kind: str = "eso-asmc"
     kinematic: KinematicGains = field(default_factory=KinematicGains)
-    asmc: AsmcGains = field(default_factory=AsmcGains)
+    asmc: AsmcGains = field(default_factory=lambda: DEFAULT_ASMC)
     observer: ObserverConfig = field(default_factory=ObserverConfig)
     pi: PiConfig = field(default_factory=PiConfig)
+    slip: SlipConfig = field(default_factory=SlipConfig)
 
 
 def parse_controller(sec: Section, default_kind: str = "eso-asmc") -> ControllerConfig:
@@ -70,7 +84,7 @@ def parse_controller(sec: Section, default_kind: str = "eso-asmc") -> Controller
     )
     k.finish()
     a = sec.section("asmc")
-    d = AsmcGains()
+    d = DEFAULT_ASMC
     sw = a.get_str("switching", d.switching.value, choices=[s.value for s in Switching])
     try:
         asmc = AsmcGains(
@@ -84,6 +98,8 @@ def parse_controller(sec: Section, default_kind: str = "eso-asmc") -> Controller
             switching=Switching(sw),
             boundary_layer=a.get_float("boundary_layer", d.boundary_layer, gt=0.0),
             integral_limit=a.get_float("integral_limit", d.integral_limit, min=0.0),
+            leakage_per_s=a.get_float("leakage_per_s", d.leakage_per_s, min=0.0, unit="1/s"),
+            anti_windup=a.get_bool("anti_windup", d.anti_windup),
         )
     except ValueError as exc:
         raise ConfigError(a.path, str(exc)) from None
@@ -103,8 +119,29 @@ def parse_controller(sec: Section, default_kind: str = "eso-asmc") -> Controller
         torque_limit_nm=p.get_float("torque_limit_nm", 50.0, gt=0.0, unit="N m"),
     )
     p.finish()
+    slip = _parse_slip(sec.section("slip"))
     sec.finish()
-    return ControllerConfig(kind, kin, asmc, obs, pi)
+    return ControllerConfig(kind, kin, asmc, obs, pi, slip)
+
+
+def _parse_slip(sec: Section) -> SlipConfig:
+    d = SlipCompensation()
+    bw = sec.get_float(
+        "observer_bandwidth_radps", SlipConfig().observer_bandwidth_radps, gt=0.0, unit="rad/s"
+    )
+    try:
+        comp = SlipCompensation(
+            **{
+                f.name: sec.get_bool(f.name, getattr(d, f.name))
+                if isinstance(getattr(d, f.name), bool)
+                else sec.get_float(f.name, getattr(d, f.name), min=0.0)
+                for f in fields(SlipCompensation)
+            }
+        )
+    except ValueError as exc:
+        raise ConfigError(sec.path, str(exc)) from None
+    sec.finish()
+    return SlipConfig(bw, comp)
 
 
 def check_observer_rate(cfg: ControllerConfig, dt_s: float, path: str) -> None:
@@ -135,4 +172,9 @@ def build_controller(
             make_eso(o.kind, o.bandwidth_radps, o.alpha, o.sigma),
         )
         return AsmcController(model, cfg.kinematic, cfg.asmc, observers)
+    if kind == "slip-asmc":
+        bw = cfg.slip.observer_bandwidth_radps
+        return SlipAsmcController(
+            model, cfg.kinematic, cfg.asmc, (LinearEso(bw), LinearEso(bw)), cfg.slip.compensation
+        )
     raise ValueError(f"unknown controller kind {kind!r}; expected one of {', '.join(CONTROLLER_KINDS)}")

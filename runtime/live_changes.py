@@ -44,6 +44,8 @@ TRAJECTORY_KINDS = ("line", "circle", "figure-eight", "lemniscate")
 def _as_yaml_tree(cfg: ControllerConfig) -> dict[str, Any]:
     tree = asdict(cfg)
     tree["asmc"]["switching"] = cfg.asmc.switching.value
+    slip = tree["slip"]
+    tree["slip"] = {"observer_bandwidth_radps": slip["observer_bandwidth_radps"], **slip["compensation"]}
     return tree
 
 

@@ -3,8 +3,10 @@
 Why: that difference is the IMU's whole value to the estimator (encoder w = yaw rate + slip term), so
 the fake must keep it: gyro_z = PlantState.yaw_rate_radps + bias + noise, where the bias is a
 constant plus an optional random walk. Yaw, when the device provides it, is the true heading plus a
-linear drift and noise. Accelerations: forward from the finite difference of the true forward
-velocity of P between samples, lateral = forward velocity * yaw rate (centripetal), z = +9.81.
+linear drift and noise. Accelerations: the specific force at P in the body frame, from the finite
+differences of P's true body velocity (forward v_x, lateral v_y = the skid u) between samples:
+a_x = v_x_dot - yaw_rate v_y, a_y = v_y_dot + yaw_rate v_x (centripetal), z = +9.81; plus a
+constant bias and white noise (a level floor: no gravity component in x, y).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ class FakeImuSettings:
     gyro_bias_radps: float = setting(0.01, unit="rad/s", doc="constant gyro bias (all axes)")
     gyro_bias_walk: float = setting(0.0, unit="rad/s/sqrt(s)", min=0.0, doc="gyro bias random walk density")
     accel_noise_mps2: float = setting(0.0, unit="m/s^2", min=0.0, doc="std of accelerometer white noise")
+    accel_bias_mps2: float = setting(0.0, unit="m/s^2", doc="constant accelerometer bias (x and y)")
     provides_yaw: bool = setting(True, doc="whether the device reports a yaw angle (else nan)")
     yaw_noise_rad: float = setting(0.005, unit="rad", min=0.0, doc="std of the yaw noise")
     yaw_drift_radps: float = setting(0.0, unit="rad/s", doc="linear yaw drift since the first sample")
@@ -52,7 +55,7 @@ class FakeImu(FakeDriver):
         self._latest: ImuSample | None = None
         self._bias_walk = 0.0
         self._t_first: float | None = None
-        self._prev: tuple[float, float] | None = None  # (t, forward velocity) of the previous sample
+        self._prev: tuple[float, float, float] | None = None  # (t, forward, lateral) of the previous sample
 
     @property
     def bias_radps(self) -> float:
@@ -76,15 +79,18 @@ class FakeImu(FakeDriver):
         s = self.world.state()
         if self._t_first is None:
             self._t_first = now_s
-        fwd = s.forward_mps
-        a_fwd = 0.0
+        fwd, lat, rate = s.forward_mps, s.lateral_mps, s.yaw_rate_radps
+        a_fwd = -rate * lat
+        a_lat = rate * fwd
         if self._prev is not None:
             dt = now_s - self._prev[0]
             if dt > 0.0:
-                a_fwd = (fwd - self._prev[1]) / dt
+                a_fwd += (fwd - self._prev[1]) / dt
+                a_lat += (lat - self._prev[2]) / dt
             if cfg.gyro_bias_walk > 0.0:
                 self._bias_walk += cfg.gyro_bias_walk * math.sqrt(max(dt, 0.0)) * gauss(0.0, 1.0)
-        self._prev = (now_s, fwd)
+        self._prev = (now_s, fwd, lat)
+        ab = cfg.accel_bias_mps2
         bias = self.bias_radps
         gn, an = cfg.gyro_noise_radps, cfg.accel_noise_mps2
         yaw = math.nan
@@ -96,8 +102,8 @@ class FakeImu(FakeDriver):
             bias + gauss(0.0, gn),
             bias + gauss(0.0, gn),
             s.yaw_rate_radps + bias + gauss(0.0, gn),
-            a_fwd + gauss(0.0, an),
-            fwd * s.yaw_rate_radps + gauss(0.0, an),
+            a_fwd + ab + gauss(0.0, an),
+            a_lat + ab + gauss(0.0, an),
             GRAVITY_MPS2 + gauss(0.0, an),
             0.0,
             0.0,

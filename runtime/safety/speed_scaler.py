@@ -172,4 +172,5 @@ class SpeedScaler:
             s * ref.w_radps,
             s2 * ref.v_dot + sd * ref.v_mps,
             s2 * ref.w_dot + sd * ref.w_radps,
+            s,
         )

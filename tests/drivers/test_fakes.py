@@ -279,12 +279,34 @@ def test_imu_gyro_is_the_true_yaw_rate_plus_bias_under_slip() -> None:
             err.append(sample.gyro_z - imu.bias_radps - s.yaw_rate_radps)
             slip_gap.append(abs(sample.gyro_z - s.w_radps))
             assert sample.accel_z == GRAVITY_MPS2
-            assert sample.accel_y == pytest.approx(s.forward_mps * s.yaw_rate_radps)
+            if now > 0.5:  # the skid is constant: the lateral specific force is the centripetal one
+                assert sample.accel_y == pytest.approx(s.forward_mps * s.yaw_rate_radps, abs=2e-3)
             assert sample.yaw_rad == pytest.approx(s.phi_rad, abs=0.03)
     assert 398 <= n <= 402
     assert imu.bias_radps == 0.01
     assert max(abs(e) for e in err) < 5 * 0.002
     assert min(slip_gap[-100:]) > 0.3
+
+
+def test_imu_accelerations_are_the_specific_force_with_the_skid() -> None:
+    """a_x = v_x_dot - w v_y, a_y = v_y_dot + w v_x at P: a skid that builds up shows in a_y."""
+    slip = StepSlip(0.2, 100.0, 0.3, 0.0, 0.0, ramp_s=0.4)
+    w = SimWorld(slip=slip)
+    w.reset(0.0, 0.0, 0.0, 0.5, 0.0)
+    imu = FakeImu(FakeImuSettings(gyro_noise_radps=0.0, accel_bias_mps2=0.02), w)
+    imu.open()
+    lateral, integral = [], 0.0
+    prev_t = None
+    for now in _ticks(0.0, 1.5):
+        imu.poll(now)
+        sample = imu.latest()
+        if sample is not None and sample.t_s == now:
+            s = w.state()
+            if prev_t is not None:
+                integral += (sample.accel_y - 0.02 - s.forward_mps * s.yaw_rate_radps) * (now - prev_t)
+            prev_t = now
+            lateral.append(s.lateral_mps)
+    assert integral == pytest.approx(lateral[-1] - lateral[0], abs=0.02)  # integrates to the skid
 
 
 def test_imu_forward_acceleration_and_options() -> None:

@@ -1,0 +1,8 @@
+# From rest at the origin: A circle with slowly varying skid and slip (0.2 Hz): an uneven, wet floor.
+name: sinusoid-slip-circle-from-rest
+description: "circle R = 1 m at 1 rad/s; sinusoidal skid 0.1 m/s and slip 1.5 / 1 rad/s at 0.2 Hz; from rest"
+duration_s: 20.0
+dt_s: 0.002
+trajectory: {kind: circle, radius_m: 1.0, omega_radps: -1.0}
+slip: {kind: sinusoid, freq_hz: 0.2, u_amp: 0.1, theta_r_amp: 1.5, theta_l_amp: 1.0, theta_r_offset: 0.5, theta_l_offset: 0.5}
+initial: {x_m: 0.0, y_m: 0.0, phi_rad: 0.0, v_mps: 0.0, w_radps: 0.0}
