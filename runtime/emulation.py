@@ -57,6 +57,9 @@ class EmulatedDevices:
                 heartbeat_timeout_s=0.3,
                 pdo_timeout_s=0.3,
                 consumer_heartbeat_ms=300,
+                # The emulator is a thread of this process: on a loaded machine an answer can take
+                # longer than a real drive's, and a start-up timeout would not replay bit for bit.
+                sdo_timeout_s=1.0,
             )
             emu = Cia402DriveEmulator(
                 w,

@@ -9,7 +9,6 @@ its address space limited to 500 MB.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import random
@@ -25,7 +24,7 @@ from rec_helpers import KEPT, ROOT
 
 from runtime.capture import CAN_LINE_MAX_BYTES, CAN_LOG_MAX_BYTES, SERIAL_BIN_MAX_BYTES
 from runtime.cli import main
-from runtime.replay import RecordingError, read_recording
+from runtime.replay import read_recording
 
 LIMIT_AS = 500 * 1024 * 1024
 
@@ -308,20 +307,49 @@ def test_a_device_or_a_huge_random_file_as_recording_ends_fast_in_bounded_memory
         assert took < 20.0, (name, took)
 
 
+def _first_tick_unfinished(src: Path, dst: Path) -> None:
+    """The kept recording up to its first tick, which the run ended in (complete = false): a file
+    that holds no complete tick, whatever the chunk layout of the kept file."""
+    import dataclasses
+
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    from runtime import recformat as rf
+
+    with src.open("rb") as f, dst.open("wb") as out:
+        writer = Writer(out)
+        writer.start()
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            if schema is not None and schema.id not in schemas:
+                schemas[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = writer.register_channel(
+                    channel.topic,
+                    channel.message_encoding,
+                    schemas.get(channel.schema_id, 0),
+                    channel.metadata,
+                )
+            data = message.data
+            last = channel.topic == rf.TOPIC_TICKS
+            if last:
+                data = rf.encode_tick(dataclasses.replace(rf.decode_tick(data), complete=False))
+            writer.add_message(channels[channel.id], message.log_time, data, message.publish_time)
+            if last:
+                break
+        writer.finish()
+
+
 def test_partial_recording_with_no_complete_tick_is_not_a_pass(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """It used to print "IDENTICAL: every output of 0 ticks" and exit 0."""
     monkeypatch.chdir(tmp_path)
-    data = KEPT.read_bytes()
     cut = Path("cut.mcap")
-    for n in range(2_000, len(data), 500):  # the shortest cut that holds a tick at all
-        cut.write_bytes(data[:n])
-        with contextlib.suppress(RecordingError):
-            if read_recording(cut, partial=True).ticks:
-                break
-    else:
-        pytest.fail("no cut of the kept recording holds a tick")
+    _first_tick_unfinished(KEPT, cut)
+    assert read_recording(cut, partial=True).ticks
     code, out, err = _replay(capsys, str(cut), "--partial")
     assert code == 1, out + err
     assert "NOTHING COMPARED: the recording holds no complete tick" in out
