@@ -40,6 +40,8 @@ bench: $(STAMP)
 	-$(BIN)/python -m bench.recording
 	-$(BIN)/python -m bench.replay
 	-$(BIN)/python -m bench.stopping
+	-$(BIN)/python -m bench.rejection
+	-$(BIN)/python -m bench.estimator_smoothing
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache
