@@ -52,6 +52,8 @@ class SlipCompensation:
       correction (a 2 Hz skid is attenuated ~13x at 1 s).
     - ``slip_filter_s``: time constant of the low-pass on the slip feed-forward (delta_v, delta_w).
     - ``max_skid_ratio``: |u / v_d| is bounded by this in the course correction.
+    - ``skid_deadband_mps``, ``slip_deadband_mps``: skid and forward slip below these are not
+      compensated (the body-motion estimate's own offset, ~1 cm/s).
     - ``lateral_ki``: integral gain on the cross-track error (1/s^2 per m); ``lateral_integral_limit``
       bounds the integral (m s); ``lateral_leak_per_s`` lets it forget.
     - ``stop_speed_mps``: |v_d| below this is a stopped reference (no course correction, no integral).
@@ -64,9 +66,10 @@ class SlipCompensation:
     slip_filter_s: float = 0.15
     max_skid_ratio: float = 0.8
     skid_deadband_mps: float = 0.02
+    slip_deadband_mps: float = 0.015
     lateral_ki: float = 0.5
     lateral_integral_limit: float = 0.2
-    lateral_leak_per_s: float = 0.05
+    lateral_leak_per_s: float = 0.02
     stop_speed_mps: float = 0.02
     park_dwell_s: float = 0.5
     park_gain: float = 1.0
@@ -137,7 +140,11 @@ class SlipAsmcController(AsmcController):
         k = self._body_law(m, ref, vb, wb, dt_s)
         # Wheel-rate command: the body's command plus the slip the wheels must make up for. (Its rate
         # is not fed forward: differentiated, the estimate's noise costs more torque than it buys.)
-        k = k._replace(v_c=k.v_c + self.slip_v, w_c=k.w_c + self.slip_w)
+        # The forward slip passes a deadband: the body-motion estimate's own offset (~1 cm/s) would
+        # otherwise hold the robot 1 cm behind its reference for good.
+        sv, dead = self.slip_v, c.slip_deadband_mps
+        sv = sv - dead if sv > dead else (sv + dead if sv < -dead else 0.0)
+        k = k._replace(v_c=k.v_c + sv, w_c=k.w_c + self.slip_w)
         return self._dynamic(v, w, k, dt_s)
 
     def _body_law(self, m: Measurement, ref: Reference, vb: float, wb: float, dt: float) -> KinematicOutput:
