@@ -3,9 +3,9 @@
 Usage: ``python -m bench.montecarlo [--runs N] [--duration S] [--jobs J] [--scalar-sample K] [--json]``
 
 What is timed: ``wmr sim --monte-carlo N`` without printing: the draws (control/mc_draws.py) and
-``runtime.montecarlo_cli.run`` (control/montecarlo.py, every controller asmc, eso-asmc and pi, each
-run with its twin, 1 kHz, RK4 plant with 1 ms substeps, sensor noise, metrics) in ``--jobs``
-processes (default 2). Then, in the same process, the scalar simulator
+``runtime.montecarlo_cli.run`` (control/montecarlo.py, every controller asmc, eso-asmc, pi and
+slip-asmc, each run with its twin, 1 kHz, RK4 plant with 1 ms substeps, sensor noise, the
+body-motion estimate, metrics) in ``--jobs`` processes (default 2). Then, in the same process, the scalar simulator
 ``control.simulation.simulate(run_setup(draws, i), scalar_controller(kind))`` on the first
 ``--scalar-sample`` runs (default 3), for every controller and each run's twin: the same work per run
 (without the sensor noise, which simulate has no input for), extrapolated to N runs. The CPU time of

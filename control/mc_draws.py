@@ -188,16 +188,23 @@ def draw_runs(n: int, seed: int, duration_s: float) -> McDraws:
     )
 
 
-def noise_chunks(draws: McDraws, steps: int, chunk: int = 1000) -> Iterator[Array]:
-    """Unit Gaussian sensor noise for ``steps`` ticks, in chunks of shape (<= chunk, 8, N) (not scaled).
+def noise_ticks(draws: McDraws, steps: int, chunk: int = 1000) -> Iterator[Array]:
+    """Sensor noise for ``steps`` ticks, scaled by each run's sigma: one (8, N) array per tick.
 
-    Run i's noise is its own generator's stream, so it does not depend on the number of runs.
+    Run i's noise is its own generator's stream, so it does not depend on the number of runs. Each
+    generator fills its run's row of a (N, chunk, 8) buffer in place (one call per run and chunk);
+    a tick gathers its (N, 8) slice, 64 contiguous bytes per run, into a new (8, N) array.
     """
     gens = [_streams(draws.seed, draws.first_run + i)[1] for i in range(draws.n)]
+    raw: Array = np.empty((draws.n, chunk, len(NOISE_CHANNELS)))
+    sigma = draws.noise_sigma
     done = 0
     while done < steps:
         m = min(chunk, steps - done)
-        yield np.stack([g.standard_normal((m, len(NOISE_CHANNELS))) for g in gens], axis=2)
+        for i, g in enumerate(gens):
+            g.standard_normal(out=raw[i, :m])
+        for j in range(m):
+            yield np.multiply(raw[:, j].T, sigma)
         done += m
 
 
@@ -207,21 +214,30 @@ def run_noise(draws: McDraws, i: int, steps: int) -> Array:
     return out
 
 
-def _envelope(t: float, t1: Array, t2: Array) -> tuple[Array, Array]:
+def _envelope(t: float | Array, t1: Array, t2: Array) -> tuple[Array, Array]:
     """control.slip.StepSlip._envelope over arrays of t1 <= t2: (e, de/dt), the product of the rising
     edge (0 before t1 - ramp, 1 from t1) and the falling edge (1 until t2, 0 from t2 + ramp)."""
     r = ICY_RAMP_S
-    a = np.pi * np.clip((t - t1 + r) / r, 0.0, 1.0)
-    f = np.pi * np.clip((t - t2) / r, 0.0, 1.0)
+    a = np.minimum(np.maximum((t - t1 + r) / r, 0.0), 1.0)
+    a *= np.pi
+    f = np.minimum(np.maximum((t - t2) / r, 0.0), 1.0)
+    f *= np.pi
     up, down = 0.5 - 0.5 * np.cos(a), 0.5 + 0.5 * np.cos(f)
     k = 0.5 * math.pi / r
     return up * down, k * (np.sin(a) * down - up * np.sin(f))
 
 
+def _sum_first(a: Array, out: Array) -> None:
+    """out = the sum of a over its first axis (a few components: additions beat a reduction)."""
+    np.add(a[0], a[1], out=out)
+    for part in a[2:]:
+        out += part
+
+
 class BatchSlip:
-    """The N runs' slip at t, vectorised: (6, N). Successive calls h/2 apart (as a plant step makes
-    them) rotate the sinusoids' phasors instead of calling sin and cos, re-anchored exactly every
-    ``REANCHOR`` calls (the rotation's rounding stays below 1e-13)."""
+    """The N runs' slip at t, vectorised: (6, N). Successive calls the same dt apart (as a plant step
+    makes them, h/2) rotate the sinusoids' phasors in place instead of calling sin and cos,
+    re-anchored exactly every ``REANCHOR`` calls (the rotation's rounding stays below 1e-13)."""
 
     REANCHOR = 64
 
@@ -232,44 +248,81 @@ class BatchSlip:
         self._phase = np.ascontiguousarray(np.moveaxis(draws.phase, 1, 0))
         self._ampw = self._amp * self._omega
         self._bound = draws.bound
-        icy = np.flatnonzero(np.any(draws.icy_value != 0.0, axis=0))
-        self._icy_idx = icy
-        self._t1, self._t2 = draws.icy_t1[icy], draws.icy_t2[icy]
-        self._icy = draws.icy_value[:, icy]
+        # Every run's patch (zero without one).
+        self._has_icy = bool(np.any(draws.icy_value != 0.0))
+        self._t1, self._t2 = draws.icy_t1, draws.icy_t2
+        self._icy = draws.icy_value
+        r = ICY_RAMP_S
+        self._events = np.sort(np.concatenate((self._t1 - r, self._t1, self._t2, self._t2 + r)))
+        self._patch_key = (-1, -1)
+        self._plateau: Array = np.zeros_like(self._icy)
+        self._edge: NDArrayInt = np.zeros(0, dtype=np.int64)
         self._t = math.nan
         self._since = 0
         self._sin: Array = np.zeros_like(self._amp)
         self._cos: Array = np.zeros_like(self._amp)
+        self._tmp = (np.empty_like(self._amp), np.empty_like(self._amp))
         self._rot_dt = math.nan
         self._rot: tuple[Array, Array] = (self._sin, self._cos)
 
     def _phasors(self, t: float) -> tuple[Array, Array]:
         dt = t - self._t
+        s, c = self._sin, self._cos
         if self._since < self.REANCHOR and dt > 0.0 and abs(dt - self._rot_dt) <= 1e-12 * max(1.0, dt):
             cr, sr = self._rot
-            s, c = self._sin, self._cos
-            self._sin, self._cos = s * cr + c * sr, c * cr - s * sr
+            t1, t2 = self._tmp
+            np.multiply(s, sr, out=t1)
+            np.multiply(c, sr, out=t2)
+            s *= cr
+            s += t2  # sin(a + b) = sin a cos b + cos a sin b
+            c *= cr
+            c -= t1  # cos(a + b) = cos a cos b - sin a sin b
             self._since += 1
         else:
             a = self._omega * t + self._phase
-            self._sin, self._cos = np.sin(a), np.cos(a)
+            np.sin(a, out=s)
+            np.cos(a, out=c)
             self._since = 0
             if dt > 0.0 and dt != self._rot_dt:
                 self._rot_dt = dt
                 self._rot = (np.cos(self._omega * dt), np.sin(self._omega * dt))
         self._t = t
-        return self._sin, self._cos
+        return s, c
 
-    def sample(self, t: float) -> Array:
+    def sample(self, t: float, out: Array | None = None) -> Array:
+        """The (6, N) sample at t, into ``out`` when given."""
         s, c = self._phasors(t)
-        value = np.clip((self._amp * s).sum(axis=0), -self._bound, self._bound)
-        rate = (self._ampw * c).sum(axis=0)
-        if self._icy_idx.size:
-            e, de = _envelope(t, self._t1, self._t2)
-            value[:, self._icy_idx] += e * self._icy
-            rate[:, self._icy_idx] += de * self._icy
-        out: Array = np.concatenate((value, rate))
-        return out
+        res: Array = np.empty((6, self._amp.shape[-1])) if out is None else out
+        t1, _ = self._tmp
+        value, rate = res[:3], res[3:]
+        np.multiply(self._amp, s, out=t1)
+        _sum_first(t1, value)
+        np.maximum(value, -self._bound, out=value)
+        np.minimum(value, self._bound, out=value)
+        np.multiply(self._ampw, c, out=t1)
+        _sum_first(t1, rate)
+        if self._has_icy:
+            plateau, edge = self._patch_state(t)
+            value += plateau
+            if edge.size:
+                e, de = _envelope(t, self._t1[edge], self._t2[edge])
+                icy = self._icy[:, edge]
+                value[:, edge] += e * icy
+                rate[:, edge] += de * icy
+        return res
+
+    def _patch_state(self, t: float) -> tuple[Array, NDArrayInt]:
+        """The icy patches at t: the value of those on their plateau [t1, t2] (envelope 1, rate 0) and
+        the runs on an edge (t1 - ramp, t1) or (t2, t2 + ramp). Both change only at the patches' edge
+        times: cached between two consecutive ones."""
+        key = (int(np.searchsorted(self._events, t, "left")), int(np.searchsorted(self._events, t, "right")))
+        if key != self._patch_key:
+            t1, t2, r = self._t1, self._t2, ICY_RAMP_S
+            on = (t1 <= t) & (t <= t2)
+            self._plateau = self._icy * on
+            self._edge = np.flatnonzero(~on & (t > t1 - r) & (t < t2 + r) & np.any(self._icy != 0.0, axis=0))
+            self._patch_key = key
+        return self._plateau, self._edge
 
 
 @dataclass(frozen=True, slots=True)

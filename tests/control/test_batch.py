@@ -9,9 +9,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from control.batch_plant import BatchPlant
-from control.mc_draws import TRAJECTORIES, BatchSlip, draw_runs
-from control.metrics import compute_metrics
+from control.batch_plant import Array, BatchPlant
+from control.mc_draws import TRAJECTORIES, BatchSlip, draw_runs, noise_ticks, run_noise
+from control.metrics import compute_metrics, divergence_bound_m
 from control.montecarlo import KINDS, run_monte_carlo, run_setup, scalar_run
 from control.plant import Plant
 
@@ -85,7 +85,7 @@ def test_batch_plant_substeps_match_plant() -> None:
     draws = draw_runs(2, 5, 2.0)
     bs = BatchSlip(draws)
 
-    def slip(t: float, out: np.ndarray) -> None:  # type: ignore[type-arg]
+    def slip(t: float, out: Array) -> None:
         out[:] = bs.sample(t)
 
     setups = [run_setup(draws, i, 0.005) for i in range(2)]
@@ -136,16 +136,57 @@ def test_deterministic_per_seed_and_independent_of_run_count() -> None:
     np.testing.assert_allclose(e.metrics["rmse_m"], a.metrics["rmse_m"][:, 2:], rtol=1e-12)
 
 
+def _absurd(draws, value: tuple[float, float, float]):  # type: ignore[no-untyped-def]
+    """Run 1 of ``draws`` with an icy patch of ``value`` (u, theta_r, theta_l) from 0.2 s to the end."""
+    icy = draws.icy_value.copy()
+    icy[:, 1] = value
+    return replace(
+        draws, icy_value=icy, icy_t1=np.full(draws.n, 0.2), icy_t2=np.full(draws.n, draws.duration_s)
+    )
+
+
 def test_divergence_is_counted() -> None:
     """Wheels spinning 300 rad/s faster than rolling (delta_v = 18 m/s) for 6 s: the body barely moves
-    while the path goes on at >= 1 m/s; every controller ends more than 5 m behind it."""
+    while the path goes on at >= 1 m/s; the paper's controllers and PI end more than 5 m behind it.
+    slip-asmc feeds the slip forward and keeps up; a lateral skid of 10 m/s loses it too."""
     draws = draw_runs(3, 1, 7.0)
-    icy = draws.icy_value.copy()
-    icy[:, 1] = (0.0, 300.0, 300.0)
-    absurd = replace(draws, icy_value=icy, icy_t1=np.full(3, 0.2), icy_t2=np.full(3, 7.0))
-    res = run_monte_carlo(absurd)
-    assert res.diverged[:, 1].all()
+    res = run_monte_carlo(_absurd(draws, (0.0, 300.0, 300.0)))
+    slip_asmc = res.kinds.index("slip-asmc")
+    assert [res.diverged[c, 1] for c in range(len(res.kinds))] == [
+        c != slip_asmc for c in range(len(res.kinds))
+    ]
     summary = res.summary()
     for kind in KINDS:
-        assert summary[kind]["diverged"] >= 1
+        assert summary[kind]["diverged"] == (0 if kind == "slip-asmc" else 1)
         assert summary[kind]["rmse_m"]["max"] is not None  # the others still have statistics
+    skid = run_monte_carlo(_absurd(draws, (10.0, 0.0, 0.0)), ("slip-asmc",))
+    assert skid.diverged[0].tolist() == [False, True, False]
+
+
+def test_the_divergence_bound_is_twice_the_initial_error_beyond_5_m() -> None:
+    """control.metrics.divergence_bound_m, as wmr sim: a run that starts 6 m off its reference and
+    converges is not diverged for starting there (the bound is 12 m); 5 m alone would flag it."""
+    draws = draw_runs(2, 2, 3.0)
+    far = draws.offset.copy()
+    far[:, 0] = (6.0, 0.0, 0.0)
+    res = run_monte_carlo(replace(draws, offset=far), ("pi",))
+    assert res.metrics["max_error_m"][0, 0] > 5.0
+    assert not res.diverged[0, 0]
+    assert divergence_bound_m(6.0) == 12.0
+
+
+def test_batch_slip_and_noise_are_the_runs_own() -> None:
+    """BatchSlip at the plant's sample times is each run's DrawnSlip; noise_ticks is run_noise."""
+    draws = draw_runs(6, 9, 2.0)
+    bs = BatchSlip(draws)
+    for k in range(4001):
+        t = k * 0.0005
+        got = bs.sample(t)
+        if k % 97 == 0:
+            for i in range(draws.n):
+                np.testing.assert_allclose(
+                    got[:, i], tuple(draws.run_slip(i).sample(t)), rtol=0.0, atol=1e-12
+                )
+    ticks = np.array(list(noise_ticks(draws, 2500, chunk=1000)))  # (2500, 8, N)
+    for i in range(draws.n):
+        np.testing.assert_array_equal(ticks[:, :, i], run_noise(draws, i, 2500) * draws.noise_sigma[:, i])
