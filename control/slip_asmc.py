@@ -165,6 +165,7 @@ class SlipAsmcController(AsmcController):
             self._stopped_s += dt
             self.parking = self._stopped_s >= c.park_dwell_s
         if self.parking:
+            self._offset_valid = False  # no course-offset rate across a stop (park_dwell_s may be 0)
             return self._park(xe, ye, wrap_angle(ref.phi_rad - phi), vb, wb)
         # Course correction for the low-passed skid: head off by -asin(u / v_d), go sqrt(v_d^2 - u^2).
         if moving:
