@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -58,10 +58,13 @@ OBSERVER_BANDWIDTH_RADPS = 20.0
 #: slip-asmc's observer (runtime.controller_config.SlipConfig's default) and its compensation.
 SLIP_OBSERVER_BANDWIDTH_RADPS = 100.0
 SLIP_COMPENSATION = SlipCompensation()
+#: SlipConfig's own boundary layer (runtime.controller_config), over ASMC_GAINS below.
+SLIP_BOUNDARY_LAYER = 0.2
 KINEMATIC = KinematicGains()
 #: The sliding gains outside the paper study, runtime.controller_config.DEFAULT_ASMC (what ``wmr sim``
 #: runs): tanh with boundary layer 0.05, the adaptive gain leaking back to mu at 0.5 /s, anti-windup.
 ASMC_GAINS = AsmcGains(switching=Switching.TANH, boundary_layer=0.05, leakage_per_s=0.5, anti_windup=True)
+SLIP_ASMC_GAINS = replace(ASMC_GAINS, boundary_layer=SLIP_BOUNDARY_LAYER)
 #: PI from the model (w_n = 10 rad/s, damping 1), its anti-windup at the robot's torque limit.
 PI_GAINS = PiGains.from_bandwidth(PAPER_ROBOT, torque_limit_nm=TORQUE_LIMIT_NM)
 KINDS: tuple[str, ...] = ("asmc", "eso-asmc", "pi", "slip-asmc")
@@ -86,7 +89,7 @@ def batch_controller(kind: str, shape: tuple[int, ...]) -> BatchController:
         return BatchPi(shape, PAPER_ROBOT, KINEMATIC, PI_GAINS)
     if kind == "slip-asmc":
         return BatchSlipAsmc(
-            shape, PAPER_ROBOT, KINEMATIC, ASMC_GAINS, SLIP_OBSERVER_BANDWIDTH_RADPS, SLIP_COMPENSATION
+            shape, PAPER_ROBOT, KINEMATIC, SLIP_ASMC_GAINS, SLIP_OBSERVER_BANDWIDTH_RADPS, SLIP_COMPENSATION
         )
     raise ValueError(f"unknown controller kind {kind!r}; the Monte Carlo runs {', '.join(KINDS)}")
 
@@ -104,7 +107,7 @@ def scalar_controller(kind: str) -> TrackingController:
     if kind == "slip-asmc":
         bw = SLIP_OBSERVER_BANDWIDTH_RADPS
         return SlipAsmcController(
-            PAPER_ROBOT, KINEMATIC, ASMC_GAINS, (LinearEso(bw), LinearEso(bw)), SLIP_COMPENSATION
+            PAPER_ROBOT, KINEMATIC, SLIP_ASMC_GAINS, (LinearEso(bw), LinearEso(bw)), SLIP_COMPENSATION
         )
     raise ValueError(f"unknown controller kind {kind!r}; the Monte Carlo runs {', '.join(KINDS)}")
 

@@ -7,7 +7,7 @@ exact discretisation), eta = 0.5, mu_hat in [0, 5], PI tuned for w_n = 10 rad/s,
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 
 from control.asmc import AsmcController, AsmcGains, Switching
 from control.eso import FalEso, LinearEso, ObserverUnstable, make_eso
@@ -61,6 +61,9 @@ class SlipConfig:
     """slip-asmc: its observer bandwidth (the fast disturbance channel) and the slip compensation."""
 
     observer_bandwidth_radps: float = 100.0
+    # Its own boundary layer: the wider tanh takes the chatter its noisier inputs would add (the
+    # paper's controllers keep controller.asmc.boundary_layer).
+    boundary_layer: float = 0.2
     compensation: SlipCompensation = field(default_factory=SlipCompensation)
 
 
@@ -126,9 +129,9 @@ def parse_controller(sec: Section, default_kind: str = "eso-asmc") -> Controller
 
 def _parse_slip(sec: Section) -> SlipConfig:
     d = SlipCompensation()
-    bw = sec.get_float(
-        "observer_bandwidth_radps", SlipConfig().observer_bandwidth_radps, gt=0.0, unit="rad/s"
-    )
+    base = SlipConfig()
+    bw = sec.get_float("observer_bandwidth_radps", base.observer_bandwidth_radps, gt=0.0, unit="rad/s")
+    phi = sec.get_float("boundary_layer", base.boundary_layer, gt=0.0)
     try:
         comp = SlipCompensation(
             **{
@@ -141,7 +144,7 @@ def _parse_slip(sec: Section) -> SlipConfig:
     except ValueError as exc:
         raise ConfigError(sec.path, str(exc)) from None
     sec.finish()
-    return SlipConfig(bw, comp)
+    return SlipConfig(bw, phi, comp)
 
 
 def check_observer_rate(cfg: ControllerConfig, dt_s: float, path: str) -> None:
@@ -174,7 +177,8 @@ def build_controller(
         return AsmcController(model, cfg.kinematic, cfg.asmc, observers)
     if kind == "slip-asmc":
         bw = cfg.slip.observer_bandwidth_radps
+        sliding = replace(cfg.asmc, boundary_layer=cfg.slip.boundary_layer)
         return SlipAsmcController(
-            model, cfg.kinematic, cfg.asmc, (LinearEso(bw), LinearEso(bw)), cfg.slip.compensation
+            model, cfg.kinematic, sliding, (LinearEso(bw), LinearEso(bw)), cfg.slip.compensation
         )
     raise ValueError(f"unknown controller kind {kind!r}; expected one of {', '.join(CONTROLLER_KINDS)}")

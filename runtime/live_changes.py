@@ -45,7 +45,11 @@ def _as_yaml_tree(cfg: ControllerConfig) -> dict[str, Any]:
     tree = asdict(cfg)
     tree["asmc"]["switching"] = cfg.asmc.switching.value
     slip = tree["slip"]
-    tree["slip"] = {"observer_bandwidth_radps": slip["observer_bandwidth_radps"], **slip["compensation"]}
+    tree["slip"] = {
+        "observer_bandwidth_radps": slip["observer_bandwidth_radps"],
+        "boundary_layer": slip["boundary_layer"],
+        **slip["compensation"],
+    }
     return tree
 
 
