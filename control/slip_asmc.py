@@ -27,7 +27,7 @@ u, and the gyro's true yaw rate (delta_w = w - gyro), and:
    backwards, at a bounded speed, then turn to the goal heading).
 
 Without these inputs (``Measurement`` defaults: no slip, no skid, no gyro) it is ESO-ASMC with its own
-gains. Per-tick cost: plain floats, about 1.5x ESO-ASMC's step (bench/controller_step.py).
+gains. Per-tick cost: plain floats, 7.9 us median against ESO-ASMC's 3.6 us (bench/controller_step.py).
 """
 
 from __future__ import annotations
