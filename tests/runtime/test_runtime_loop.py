@@ -72,11 +72,23 @@ def test_overrun_skips_missed_ticks_and_counts_them() -> None:
 
 
 def test_estimator_within_2cm_under_paper_slip() -> None:
-    """Fake StarGazer 10 Hz, 50 ms late, 1 cm noise; IMU 200 Hz with bias; encoders every tick."""
+    """Fake StarGazer 10 Hz, 50 ms late, 1 cm noise; IMU 200 Hz with bias; encoders every tick. The
+    filter itself within 2 cm RMS; what the controller sees (the output, its fix corrections smoothed
+    over 0.1 s: docs/estimation.md) lags it during the start-up skid, within 2.5 cm."""
     rt = Runtime(sim_config(rate_hz=500.0))
+    err2: list[float] = []
+
+    def filter_error(r: Runtime, now_s: float) -> None:
+        if r.world is not None and r.estimator.initialised:
+            truth = r.world.state()
+            x, y, _ = r.estimator.filter_pose()
+            err2.append((truth.x_p_m - x) ** 2 + (truth.y_p_m - y) ** 2)
+
+    rt.hooks.append(filter_error)
     s = rt.run(duration_s=10.0)
     assert s.estimation_rms_m is not None
-    assert s.estimation_rms_m <= 0.02
+    assert (sum(err2) / len(err2)) ** 0.5 <= 0.02
+    assert s.estimation_rms_m <= 0.025
 
 
 def test_startup_without_position_fix_fails_cleanly() -> None:
