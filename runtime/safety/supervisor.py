@@ -530,10 +530,8 @@ class SafetySupervisor:
     # ------------------------------------------------------------------ internals (off the quiet path)
 
     def _stop_too_slow(self, now: float, v: float, w: float) -> bool:
-        """Whether a STOP is slower than the deceleration it was given: after ``stop_monitor_margin_s``
-        (the controller's lag), |v| and |w| must stay under the commanded ramp from (v0, w0) down to
-        zero over the ramp time, plus a standstill tolerance (encoder resolution, noise, the
-        controller's own slow correction towards the frozen reference), else ESTOP."""
+        """A STOP slower than its ramp: after the margin, |v| and |w| above the ramp from (v0, w0) to
+        zero over the ramp time plus the standstill tolerances (encoders, noise, creep): ESTOP."""
         cfg = self.config
         elapsed = now - self._stop_t0 - cfg.stop_monitor_margin_s
         if elapsed <= 0.0:
