@@ -210,13 +210,19 @@ def test_fleet_router_enforces_the_fleet_acl(pki: Pki) -> None:
                 ),
                 3.0,
             ), "the viewer does not see both robots through the router"
-            for i in range(10):
-                n1.offer_state(_state("r1", i))
-                n2.offer_state(_state("r2", i))
-            assert wait_until(
-                lambda: bool(got.extend(viewer.drain())) or len([r for r in got if r.kind == "state"]) >= 20,
-                3.0,
-            )
+            # Liveliness can reach the viewer before its subscription has reached the router: keep
+            # offering (state samples are best effort) until 20 have come through.
+            sent = [0]
+
+            def states_through() -> bool:
+                if sent[0] < 500:  # ticks stay clear of the impostor's 999 below
+                    n1.offer_state(_state("r1", sent[0]))
+                    n2.offer_state(_state("r2", sent[0]))
+                    sent[0] += 1
+                got.extend(viewer.drain())
+                return len([r for r in got if r.kind == "state"]) >= 20
+
+            assert wait_until(states_through, 5.0), f"{sent[0]} offered, the viewer got too few"
             # r1 cannot speak for r2: the router drops r1's put on r2's key
             assert n1._session is not None
             n1._session.put("wmr/r2/telemetry/state", json.dumps(_state("r1", 999)))
