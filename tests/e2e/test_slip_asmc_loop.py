@@ -16,7 +16,7 @@ def _loop(capsys: pytest.CaptureFixture[str], scenario: str, controller: str) ->
     out = capsys.readouterr().out
     assert code == 0, out
     data = json.loads(out)
-    runs: list[dict[str, Any]] = data["runs"] if "runs" in data else [data]
+    runs: list[dict[str, Any]] = data.get("runs", [data])
     return runs
 
 
