@@ -488,7 +488,8 @@ class Cia402Drives:
                     return False
                 self.health.timeouts += 1
                 states = ", ".join(f"node {n.node_id}: {n.state}" for n in self._nodes)
-                err = DriverFault if any(n.state == PS.FAULT for n in self._nodes) else DriverTimeout
+                faulted = any(n.state in (PS.FAULT, PS.FAULT_REACTION_ACTIVE) for n in self._nodes)
+                err = DriverFault if faulted else DriverTimeout
                 last = f"; last error: {self.health.last_error}" if self.health.last_error else ""
                 raise err(f"{self.name}: drives did not reach {target} ({states}){last}")
             for n in self._nodes:

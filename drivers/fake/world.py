@@ -259,22 +259,26 @@ class SimWorld:
 #: 70 rad/s of bandwidth on the paper robot's wheel (0.14 kg m^2 of reduced inertia per wheel).
 BRAKE_LOOP_S = 0.001
 BRAKE_GAIN_NM_PER_RADPS = 10.0
-#: |wheel rate| below which a drive at the end of its ramp is at standstill and removes torque.
+#: |wheel rate| below which a drive at the end of its ramp is at standstill, and for how long it must
+#: stay there (holding zero speed) before the drive removes torque: a wheel that stops first is held
+#: while the other still brakes, or the body's momentum would spin it backwards.
 BRAKE_STANDSTILL_RADPS = 0.05
+BRAKE_STANDSTILL_S = 0.3
 
 
 class DriveBrake:
     """One drive's quick stop: a speed ramp from the wheel rate at the start down to zero at
     ``decel_radps2``, tracked by a proportional speed loop with the drive's torque limit; at the end
-    of the ramp and standstill the power stage is switched off (option code 2)."""
+    of the ramp, after BRAKE_STANDSTILL_S at standstill, the power stage is switched off (option 2)."""
 
-    __slots__ = ("decel", "done", "limit", "target")
+    __slots__ = ("decel", "done", "limit", "still_s", "target")
 
     def __init__(self, rate_radps: float, decel_radps2: float, torque_limit_nm: float) -> None:
         self.target = rate_radps
         self.decel = decel_radps2
         self.limit = torque_limit_nm
         self.done = False
+        self.still_s = 0.0
 
     def torque(self, rate_radps: float, h: float) -> float:
         if self.done:
@@ -284,8 +288,12 @@ class DriveBrake:
         t = t - step if t > step else (t + step if t < -step else 0.0)
         self.target = t
         if t == 0.0 and abs(rate_radps) < BRAKE_STANDSTILL_RADPS:
-            self.done = True
-            return 0.0
+            self.still_s += h
+            if self.still_s >= BRAKE_STANDSTILL_S:
+                self.done = True
+                return 0.0
+        else:
+            self.still_s = 0.0
         tau = BRAKE_GAIN_NM_PER_RADPS * (t - rate_radps)
         lim = self.limit
         return lim if tau > lim else (-lim if tau < -lim else tau)

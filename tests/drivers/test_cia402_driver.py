@@ -224,7 +224,9 @@ def test_heartbeat_loss_faults_within_the_timeout_and_activate_recovers(make_rig
     rig.emu.clear()
     rig.tick(0.05)
     assert "heartbeat lost" in rig.drives.fault  # latched, though the heartbeats are back
-    assert rig.emu.power_state(1) == PS.FAULT  # the drive missed our heartbeat meanwhile
+    # The drive missed our heartbeat meanwhile: its fault reaction (a quick stop, held at standstill
+    # for 0.3 s) ends in FAULT.
+    rig.tick_until(lambda: rig.emu.power_state(1) == PS.FAULT, 1.0)
     rig.drives.activate()  # fault reset, then enable
     assert rig.drives.fault == "" and rig.drives.enabled
     rig.tick(0.05, (1.0, 1.0))
@@ -413,10 +415,10 @@ def test_deactivate_gives_zero_torque_and_disabled(
     assert rig.world.torque == (0.0, 0.0)
     assert not rig.drives.enabled
     assert rig.emu.power_state(1) == rig.emu.power_state(2) == stopped
-    rig.tick(0.05, (1.0, 1.0))
+    # Quick stop option code 2: held at standstill for 0.3 s, then switch on disabled, torque off.
+    rig.tick_until(lambda: rig.emu.power_state(1) == PS.SWITCH_ON_DISABLED, 1.0, (1.0, 1.0))
+    rig.tick(0.02, (1.0, 1.0))
     assert rig.world.torque == (0.0, 0.0) and rig.drives.fault == ""
-    # Quick stop option code 2: at standstill the drive leaves quick stop for switch on disabled.
-    assert rig.emu.power_state(1) in (stopped, PS.SWITCH_ON_DISABLED)
     rig.drives.activate()
     rig.tick(0.02)
     assert rig.world.torque == (0.0, 0.0)  # the command does not survive a deactivate

@@ -28,3 +28,40 @@ def test_real_drivers_drive_the_emulated_robot() -> None:
     for d in rt.drivers.all():
         assert d.health.messages > 0, d.name
     assert threading.active_count() <= threads_before  # every emulator thread was stopped
+
+
+def test_an_operator_estop_is_a_quick_stop_by_the_emulated_drives_and_a_reset_restarts() -> None:
+    """Issue 10.1/10.3 on the real CiA 402 driver: e-stop at 1.5 s -> the drives' own quick stop ramp
+    (the robot stands within 0.1 s of braking distance, not a coast), reset and start -> RUN again."""
+    from drivers.cia402.protocol import PowerState as PS
+
+    cfg = load_config()
+    assert cfg.sim is not None
+    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, devices="emulated"))
+    rt = Runtime(cfg)
+    seen: dict[str, object] = {}
+
+    def script(r: Runtime, now_s: float) -> None:
+        t = now_s - r.motion_start_s
+        assert r.world is not None and r.emulated is not None
+        if t >= 1.5 and "estop" not in seen:
+            seen["estop"] = r.world.state().forward_mps
+            r.commands.put("estop", source="test")
+        if t >= 2.5 and "stood" not in seen:
+            emu = r.emulated.emulators["drives"]
+            seen["stood"] = abs(r.world.state().forward_mps)
+            seen["states"] = (emu.power_state(1), emu.power_state(2))  # type: ignore[attr-defined]
+            r.commands.put("reset", source="test")
+        if t >= 2.7 and "start" not in seen:
+            seen["start"] = True
+            r.commands.put("start", source="test")
+        if t >= 3.8 and "moving" not in seen and r.safety is not None:
+            seen["moving"] = (r.safety.output.state.value, abs(r.world.state().forward_mps))
+
+    rt.hooks.append(script)
+    rt.run(duration_s=4.0)
+    assert abs(float(seen["estop"])) > 0.2  # it was moving  # type: ignore[arg-type]
+    assert float(seen["stood"]) < 0.01  # type: ignore[arg-type]
+    assert seen["states"] == (PS.SWITCH_ON_DISABLED, PS.SWITCH_ON_DISABLED)  # ramped, then off
+    state, speed = seen["moving"]  # type: ignore[misc]
+    assert state == "RUN" and speed > 0.05
