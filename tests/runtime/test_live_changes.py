@@ -29,6 +29,17 @@ def test_apply_gains_validates_like_the_config() -> None:
         apply_gains(cfg, (("k1", "-1"),))
 
 
+def test_gains_of_a_slip_asmc_keep_its_slip_section() -> None:
+    """The slip section round-trips through a live change (its keys are nested in the config)."""
+    from runtime.configtools import Section
+    from runtime.controller_config import parse_controller
+
+    cfg = parse_controller(Section({"kind": "slip-asmc", "slip": {"skid_filter_s": 0.3}}, "controller"))
+    new = apply_gains(cfg, (("k1", "1.2"),))
+    assert new.kind == "slip-asmc" and new.kinematic.k1 == 1.2
+    assert new.slip == cfg.slip
+
+
 def test_named_trajectory() -> None:
     assert named_trajectory("circle").sample(0.0).y_m == 1.0
     with pytest.raises(ConfigError, match="expected one of line, circle"):
