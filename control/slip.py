@@ -37,6 +37,8 @@ __all__ = [
 ]
 
 _TWO_PI = 2.0 * math.pi
+#: Timed rows closer than this (s) are refused: a vanishing step is an infinite slope.
+MIN_STEP_S = 1e-6
 #: When the paper's slip counts as ended: its slowest channel, e^-t, is down to 1 % (t = ln 100).
 PAPER_SLIP_END_S = math.log(100.0)
 
@@ -296,8 +298,10 @@ class CsvSlip:
                 if not math.isfinite(v):
                     raise ValueError(f"{label}[{i}] must be finite, got {v!r}")
         for i in range(1, len(ts)):
-            if not ts[i] > ts[i - 1]:
-                raise ValueError(f"t must be strictly increasing, got t[{i}]={ts[i]!r} after {ts[i - 1]!r}")
+            if not ts[i] - ts[i - 1] >= MIN_STEP_S:  # a vanishing step is an infinite slope
+                raise ValueError(
+                    f"t must increase by at least {MIN_STEP_S:g} s, got t[{i}]={ts[i]!r} after {ts[i - 1]!r}"
+                )
         self._name = name
         self._t = tuple(ts)
         self._v = tuple(zip(cols[1], cols[2], cols[3], strict=True))
@@ -377,9 +381,9 @@ def parse_slip_csv(text: str, name: str = "csv", max_rows: int = MAX_CSV_ROWS) -
             ) from None
         if not all(math.isfinite(v) for v in row):
             raise ValueError(f"line {lineno}: values must be finite, got {_clip(line)}")
-        if rows and not row[0] > rows[-1][0]:
+        if rows and not row[0] - rows[-1][0] >= MIN_STEP_S:
             raise ValueError(
-                f"line {lineno}: t must be strictly increasing, got {row[0]!r} after {rows[-1][0]!r}"
+                f"line {lineno}: t must increase by at least {MIN_STEP_S:g} s, got {row[0]!r} after {rows[-1][0]!r}"
             )
         if len(rows) >= max_rows:
             raise ValueError(f"line {lineno}: more than the limit of {max_rows} rows")

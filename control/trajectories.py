@@ -33,6 +33,8 @@ _TWO_PI = 2.0 * math.pi
 _HALF_PI = 0.5 * math.pi
 #: Below this speed (m/s) the heading of a spline is undefined and the knot heading is kept.
 _SPEED_EPS = 1e-9
+#: Timed points closer than this (s) are refused: a spline over a vanishing step is not a path.
+MIN_STEP_S = 1e-6
 
 
 def _check_finite(obj: Any) -> None:
@@ -273,12 +275,16 @@ class CsvTrajectory:
                 if not math.isfinite(v):
                     raise ValueError(f"{label}[{i}] must be finite, got {v!r}")
         for i in range(1, len(ts)):
-            if not ts[i] > ts[i - 1]:
-                raise ValueError(f"t must be strictly increasing, got t[{i}]={ts[i]!r} after {ts[i - 1]!r}")
+            if not ts[i] - ts[i - 1] >= MIN_STEP_S:
+                raise ValueError(
+                    f"t must increase by at least {MIN_STEP_S:g} s, got t[{i}]={ts[i]!r} after {ts[i - 1]!r}"
+                )
         self._name = name
         self._t = tuple(ts)
         self._cx = tuple(_natural_spline(ts, xs))
         self._cy = tuple(_natural_spline(ts, ys))
+        if not all(math.isfinite(c) for seg in (*self._cx, *self._cy) for c in seg):
+            raise ValueError("the spline through these points overflows (values or slopes too large)")
         # Knot headings: velocity direction at each knot, unwrapped along t; zero-speed knots inherit.
         raw: list[float | None] = []
         for i in range(len(ts)):
@@ -370,6 +376,10 @@ def parse_trajectory_csv(text: str, name: str = "csv", max_rows: int = MAX_CSV_R
             raise ValueError(f"line {lineno}: values must be finite, got {_clip(line)}")
         if ts and not t > ts[-1]:
             raise ValueError(f"line {lineno}: t must be strictly increasing, got {t!r} after {ts[-1]!r}")
+        if ts and t - ts[-1] < MIN_STEP_S:
+            raise ValueError(
+                f"line {lineno}: t must increase by at least {MIN_STEP_S:g} s, got {t!r} after {ts[-1]!r}"
+            )
         if len(ts) >= max_rows:
             raise ValueError(f"line {lineno}: more than the limit of {max_rows} rows")
         ts.append(t)

@@ -228,7 +228,7 @@ def test_csv_slip_from_arrays() -> None:
         CsvSlip.from_points([0, 1], [0, 1], [0], [0, 1])
     with pytest.raises(ValueError, match="at least 2 points"):
         CsvSlip.from_points([0], [0], [0], [0])
-    with pytest.raises(ValueError, match=r"t must be strictly increasing, got t\[1\]"):
+    with pytest.raises(ValueError, match=r"t must increase by at least 1e-06 s, got t\[1\]"):
         CsvSlip.from_points([0, 0], [0, 1], [0, 1], [0, 1])
 
 
@@ -237,7 +237,7 @@ def test_csv_slip_from_arrays() -> None:
     [
         ("t,u,theta_r,theta_l\n0,0,0,0\n1,x,0,0\n", "line 3: expected numbers"),
         ("0,0,0,0\n1,0,0\n", "line 2: expected 4 columns"),
-        ("0,0,0,0\n\n2,0,0,0\n2,1,1,1\n", "line 4: t must be strictly increasing"),
+        ("0,0,0,0\n\n2,0,0,0\n2,1,1,1\n", "line 4: t must increase by at least 1e-06 s"),
         ("0,0,0,0\n1,nan,0,0\n", "line 2: values must be finite"),
         ("t,u,theta_r,theta_l\n0,0,0,0\n", "need at least 2 points, got 1"),
         ("t,u,tr,tl\n0,0,0,0\n1,0,0,0\n", "line 1: expected numbers"),

@@ -261,12 +261,18 @@ def test_parse_csv_errors_name_the_line(text: str, match: str) -> None:
         parse_trajectory_csv(text)
 
 
+def test_a_vanishing_time_step_is_refused() -> None:
+    """Issue 10: steps of 1e-320 s gave a NaN reference; now refused with the line."""
+    with pytest.raises(ValueError, match=r"line 3: t must increase by at least 1e-06 s"):
+        parse_trajectory_csv("t,x,y\n0,0,0\n1e-320,1,1\n2e-320,2,2\n3e-320,3,3\n")
+
+
 def test_from_points_validation() -> None:
     with pytest.raises(ValueError, match="equal lengths"):
         CsvTrajectory.from_points([0, 1, 2, 3], [0, 1, 2], [0, 1, 2, 3])
     with pytest.raises(ValueError, match="at least 4 points"):
         CsvTrajectory.from_points([0, 1, 2], [0, 1, 2], [0, 1, 2])
-    with pytest.raises(ValueError, match=r"t must be strictly increasing, got t\[2\]"):
+    with pytest.raises(ValueError, match=r"t must increase by at least 1e-06 s, got t\[2\]"):
         CsvTrajectory.from_points([0, 1, 1, 3], [0, 1, 2, 3], [0, 1, 2, 3])
     with pytest.raises(ValueError, match=r"y\[1\] must be finite"):
         CsvTrajectory.from_points([0, 1, 2, 3], [0, 1, 2, 3], [0, math.nan, 2, 3])
