@@ -58,7 +58,7 @@ def test_a_writer_that_falls_behind_drops_counts_and_marks_the_gap(
     cfg = _cfg(tmp_path)
     path = tmp_path / "gap.mcap"
     rec = _StallingRecorder(path, cfg, buffer_items=400)
-    _record(path, cfg, 1.2, rec)
+    _record(path, cfg, 2.0, rec)  # long enough after the stall for the writer to catch up on a slow machine
     s = rec.close()
     assert rec.stalled
     assert s.dropped > 0 and s.gaps >= 1 and not s.error, s
