@@ -21,7 +21,7 @@ from control.params import RobotParams
 from control.types import SlipProfile, Trajectory
 from drivers import registry
 from drivers.errors import DriverConfigError
-from runtime.configtools import ConfigError, Section, load_yaml_file, show
+from runtime.configtools import ConfigError, Section, load_checked
 from runtime.controller_config import ControllerConfig, check_observer_rate, parse_controller, parse_robot
 from runtime.profiles_config import parse_slip, parse_trajectory
 from runtime.realtime import RealtimeConfig
@@ -128,15 +128,7 @@ def default_config_path() -> Path:
 
 
 def load_config(path: Path | None = None) -> RuntimeConfig:
-    path = path if path is not None else default_config_path()
-    try:
-        return parse_config(load_yaml_file(path), path)
-    except ConfigError:
-        raise
-    except Exception as exc:  # a check that missed a hostile value: still exit 2 and one line
-        raise ConfigError(
-            str(path), f"internal error reading it ({type(exc).__name__}: {show(str(exc))})"
-        ) from exc
+    return load_checked(path if path is not None else default_config_path(), parse_config)
 
 
 #: A timeout must span this many periods of what it watches: one late or lost sample (or one

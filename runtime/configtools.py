@@ -15,12 +15,14 @@ from __future__ import annotations
 import difflib
 import math
 import reprlib
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
-from typing import Any, Final
+from typing import Any, Final, TypeVar
 
 import yaml
 from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
+
+T = TypeVar("T")
 
 MAX_YAML_BYTES: Final = 1 << 20  # 1 MiB: a config is a few KiB; anything larger is a mistake
 MAX_DEPTH: Final = 64  # nesting of mappings and lists (the shipped files use 5)
@@ -111,6 +113,19 @@ def decode_utf8(data: bytes, origin: str) -> str:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ConfigError(origin, f"not UTF-8 text ({exc.reason} at byte offset {exc.start})") from None
+
+
+def load_checked(path: Path, parse: Callable[[Any, Path], T]) -> T:
+    """Read and parse a configuration or scenario file; an exception a check missed (a hostile value)
+    still becomes a one-line ConfigError (exit 2), never a traceback."""
+    try:
+        return parse(load_yaml_file(path), path)
+    except ConfigError:
+        raise
+    except Exception as exc:
+        raise ConfigError(
+            str(path), f"internal error reading it ({type(exc).__name__}: {show(str(exc))})"
+        ) from exc
 
 
 def load_yaml_file(path: Path) -> Any:

@@ -15,7 +15,7 @@ from typing import Any
 
 from control.params import PAPER_ROBOT, RobotParams
 from control.simulation import SimSetup
-from runtime.configtools import ConfigError, Section, load_yaml_file, show
+from runtime.configtools import ConfigError, Section, load_checked, show
 from runtime.controller_config import ControllerConfig, check_observer_rate, parse_controller, parse_robot
 from runtime.events import Event, parse_events
 from runtime.profiles_config import parse_slip, parse_trajectory
@@ -64,15 +64,7 @@ def resolve_scenario(name_or_path: str) -> Path:
 
 
 def load_scenario(name_or_path: str) -> Scenario:
-    path = resolve_scenario(name_or_path)
-    try:
-        return parse_scenario(load_yaml_file(path), path)
-    except ConfigError:
-        raise
-    except Exception as exc:  # a check that missed a hostile value: still exit 2 and one line
-        raise ConfigError(
-            str(path), f"internal error reading it ({type(exc).__name__}: {show(str(exc))})"
-        ) from exc
+    return load_checked(resolve_scenario(name_or_path), parse_scenario)
 
 
 def check_loop_timeouts(dt_s: float, safety: SafetyConfig | None) -> None:
