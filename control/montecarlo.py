@@ -47,7 +47,6 @@ from control.mc_draws import BatchSlip, McDraws, noise_ticks, reference_table, r
 from control.metrics import DIVERGENCE_MIN_M
 from control.params import PAPER_ROBOT, KinematicGains
 from control.pi import PiController, PiGains
-from control.plant import Plant
 from control.simulation import BODY_MOTION_LAG_S, SimSetup, TrackingController
 from control.slip_asmc import SlipAsmcController, SlipCompensation
 from control.types import Measurement, Reference
@@ -415,15 +414,7 @@ def scalar_run(
     sensing as run_monte_carlo: the reference the batch must reproduce. Signals (n + 1,): x, y, phi,
     v, w (true P and zeta), tau_r, tau_l (applied)."""
     setup = run_setup(draws, i, dt_s, twin)
-    plant = Plant(
-        setup.plant_params,
-        setup.slip,
-        load_torque_nm=setup.load_torque_nm,
-        load_ripple_nm=setup.load_ripple_nm,
-        load_ripple_hz=setup.load_ripple_hz,
-        rolling_resistance=setup.rolling_resistance,
-    )
-    plant.reset(*setup.initial_pose, *setup.initial_velocity)
+    plant = setup.plant()
     ctl = scalar_controller(kind)
     ctl.reset(*setup.initial_velocity)
     steps = round(setup.duration_s / dt_s)

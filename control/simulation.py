@@ -78,6 +78,20 @@ class SimSetup:
         if not self.torque_limit_nm > 0.0:
             raise ValueError(f"torque_limit_nm must be > 0, got {self.torque_limit_nm!r}")
 
+    def plant(self) -> Plant:
+        """The simulated robot of this setup, placed at its initial pose and velocity."""
+        plant = Plant(
+            self.plant_params,
+            self.slip,
+            load_torque_nm=self.load_torque_nm,
+            load_ripple_nm=self.load_ripple_nm,
+            load_ripple_hz=self.load_ripple_hz,
+            rolling_resistance=self.rolling_resistance,
+            max_substep_s=self.max_substep_s,
+        )
+        plant.reset(*self.initial_pose, *self.initial_velocity)
+        return plant
+
 
 @dataclass(slots=True)
 class SimResult:
@@ -123,19 +137,8 @@ SIGNALS = (
 
 def simulate(setup: SimSetup, controller: TrackingController) -> SimResult:
     """Run the closed loop for duration_s at dt_s; sample k holds the state at t_k and the torque over [t_k, t_k+1)."""
-    plant = Plant(
-        setup.plant_params,
-        setup.slip,
-        load_torque_nm=setup.load_torque_nm,
-        load_ripple_nm=setup.load_ripple_nm,
-        load_ripple_hz=setup.load_ripple_hz,
-        rolling_resistance=setup.rolling_resistance,
-        max_substep_s=setup.max_substep_s,
-    )
-    x0, y0, phi0 = setup.initial_pose
-    v0, w0 = setup.initial_velocity
-    plant.reset(x0, y0, phi0, v0, w0)
-    controller.reset(v0, w0)
+    plant = setup.plant()
+    controller.reset(*setup.initial_velocity)
     n = round(setup.duration_s / setup.dt_s)
     dt = setup.dt_s
     lim = setup.torque_limit_nm

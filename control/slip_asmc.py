@@ -44,6 +44,11 @@ from control.types import ZERO_TORQUE_INVALID, Measurement, Reference, WheelTorq
 _HALF_PI = 0.5 * math.pi
 
 
+def _deadband(x: float, width: float) -> float:
+    """x moved towards 0 by width, and 0 within it (continuous: no step at the edge)."""
+    return x - width if x > width else (x + width if x < -width else 0.0)
+
+
 @dataclass(frozen=True, slots=True)
 class SlipCompensation:
     """How the body's motion enters (docs/model.md, "slip-asmc"). SI units.
@@ -142,8 +147,7 @@ class SlipAsmcController(AsmcController):
         # is not fed forward: differentiated, the estimate's noise costs more torque than it buys.)
         # The forward slip passes a deadband: the body-motion estimate's own offset (~1 cm/s) would
         # otherwise hold the robot 1 cm behind its reference for good.
-        sv, dead = self.slip_v, c.slip_deadband_mps
-        sv = sv - dead if sv > dead else (sv + dead if sv < -dead else 0.0)
+        sv = _deadband(self.slip_v, c.slip_deadband_mps)
         k = k._replace(v_c=k.v_c + sv, w_c=k.w_c + self.slip_w)
         return self._dynamic(v, w, k, dt_s)
 
@@ -171,10 +175,7 @@ class SlipAsmcController(AsmcController):
         if moving:
             # A deadband: the estimate's own small bias (a yaw error of 0.01 rad is 5 mm/s of skid at
             # 0.5 m/s) is not turned into a heading offset; the cross-track integral takes the rest.
-            u_dead = c.skid_deadband_mps
-            su = self.skid_u
-            su = su - u_dead if su > u_dead else (su + u_dead if su < -u_dead else 0.0)
-            ratio = su / vd
+            ratio = _deadband(self.skid_u, c.skid_deadband_mps) / vd
             lim = c.max_skid_ratio
             ratio = lim if ratio > lim else (-lim if ratio < -lim else ratio)
             offset = -math.asin(ratio)
