@@ -156,8 +156,8 @@ def test_random_slip_never_exceeds_bound(
         s = p.sample(float(t))
         assert abs(s.u_mps) <= u_max
         assert abs(s.theta_r_radps) <= theta_max and abs(s.theta_l_radps) <= theta_max
-        assert abs(s.u_dot) <= rate_u * (1 + 1e-12)
-        assert abs(s.theta_r_dot) <= rate_t * (1 + 1e-12) and abs(s.theta_l_dot) <= rate_t * (1 + 1e-12)
+        assert abs(s.u_dot) <= rate_u * (1 + 1e-12) + 1e-300  # subnormal bounds round
+        assert max(abs(s.theta_r_dot), abs(s.theta_l_dot)) <= rate_t * (1 + 1e-12) + 1e-300
 
 
 def test_random_slip_uses_its_range() -> None:
