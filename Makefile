@@ -24,9 +24,14 @@ sim: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
+# mypy cannot follow the installed wmr.* mapping (an import hook): it reads .typing/wmr, a tree of
+# links to the top-level folders laid out as they are installed.
 lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	@mkdir -p .typing/wmr
+	@for d in configs control drivers runtime; do ln -sfn ../../$$d .typing/wmr/$$d; done
+	@for f in __init__.py __main__.py py.typed; do ln -sfn ../../wmr/$$f .typing/wmr/$$f; done
 	$(BIN)/mypy
 
 # Every benchmark prints a table and TARGET MET/MISSED; '-' lets the others run when one misses.
@@ -44,4 +49,4 @@ bench: $(STAMP)
 	-$(BIN)/python -m bench.estimator_smoothing
 
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache .typing

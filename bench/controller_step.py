@@ -36,6 +36,16 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from wmr.control.asmc import AsmcController, AsmcGains
+from wmr.control.eso import LinearEso
+from wmr.control.model import reduced_inertia, reduced_input
+from wmr.control.params import PAPER_ROBOT, KinematicGains, RobotParams
+from wmr.control.pi import PiController
+from wmr.control.simulation import SimSetup, TrackingController, simulate
+from wmr.control.slip import PaperSlip
+from wmr.control.slip_asmc import SlipAsmcController
+from wmr.control.trajectories import PAPER_CIRCLE, PAPER_LINE
+from wmr.control.types import ZERO_TORQUE_INVALID, Measurement, Reference, WheelTorques
 
 from bench.common import (
     TimingStats,
@@ -46,16 +56,6 @@ from bench.common import (
     timing_stats,
     verdict,
 )
-from control.asmc import AsmcController, AsmcGains
-from control.eso import LinearEso
-from control.model import reduced_inertia, reduced_input
-from control.params import PAPER_ROBOT, KinematicGains, RobotParams
-from control.pi import PiController
-from control.simulation import SimSetup, TrackingController, simulate
-from control.slip import PaperSlip
-from control.slip_asmc import SlipAsmcController
-from control.trajectories import PAPER_CIRCLE, PAPER_LINE
-from control.types import ZERO_TORQUE_INVALID, Measurement, Reference, WheelTorques
 
 Array = NDArray[np.float64]
 Inputs = list[tuple[Measurement, Reference, float, float]]

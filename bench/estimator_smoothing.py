@@ -4,7 +4,7 @@ Usage: ``python -m bench.estimator_smoothing [--json] [--seeds N] [--duration S]
 
 What is measured: the embedded simulation (configs/sim.yaml: the paper's robot, circle and slip,
 ESO-ASMC, fake drivers with the StarGazer at 10 Hz and 50 ms late, 1 cm / 0.01 rad noise, the IMU at
-200 Hz) run through the real loop in simulated time (``runtime.scenario_loop``'s virtual clock) for
+200 Hz) run through the real loop in simulated time (``wmr.runtime.sim.scenario_loop``'s virtual clock) for
 each ``estimator.output_smoothing_s``, with the sensors' seeds 1..N (StarGazer seed k, IMU seed
 k + 1). Per run, from a tick observer:
 
@@ -36,14 +36,14 @@ import sys
 from typing import Any
 
 import numpy as np
+from wmr.control.estimator import EstimatorSettings
+from wmr.runtime.config.runtime_config import RuntimeConfig, load_config
+from wmr.runtime.loop.clock import VirtualClock
+from wmr.runtime.loop.realtime import RealtimeConfig
+from wmr.runtime.loop.runtime import Runtime
+from wmr.runtime.loop.sdnotify import SdNotifier
 
 from bench.common import emit_json, machine_description, print_table, verdict
-from control.estimator import EstimatorSettings
-from runtime.app import Runtime
-from runtime.clock import VirtualClock
-from runtime.config import RuntimeConfig, load_config
-from runtime.realtime import RealtimeConfig
-from runtime.sdnotify import SdNotifier
 
 DEFAULT_TAUS = (0.0, 0.05, 0.1, 0.15, 0.2, 0.3)
 SETTLE_S = 2.0  # the start-up skid (u(0) = 0.5 m/s) is over: "after 2 s" figures

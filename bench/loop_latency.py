@@ -4,10 +4,10 @@ Usage: ``python -m bench.loop_latency [--seconds S] [--rates 500,1000] [--fifo] 
 [--cpu N] [--cyclictest CMD] [--json]``
 
 What is measured: ``FixedRateScheduler(period).wait()`` (absolute deadlines start + k * period on
-CLOCK_MONOTONIC, slept to with clock_nanosleep(TIMER_ABSTIME), runtime/clock.py), called in a loop
+CLOCK_MONOTONIC, slept to with clock_nanosleep(TIMER_ABSTIME), runtime/loop/clock.py), called in a loop
 whose tick body is trivial (no drivers): each call's wake latency (the time from the deadline to the
 clock read after the sleep, what ``wait()`` returns) goes into the runtime's 1 us histogram
-(runtime/timing.py), and skipped deadlines are counted as missed ticks. The garbage collector is
+(runtime/loop/timing.py), and skipped deadlines are counted as missed ticks. The garbage collector is
 frozen and off during the run, as the runtime has it on its hot path (``gc_freeze``).
 
 Beside it, in the same run and one after the other (never concurrently), at the same interval and
@@ -44,15 +44,16 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from wmr.runtime.loop.clock import HAVE_ABSOLUTE_SLEEP
+from wmr.runtime.loop.realtime import freeze_heap, restore_gc
+from wmr.runtime.loop.scheduler import FixedRateScheduler
+from wmr.runtime.loop.timing import N_BINS, Histogram
+
 from bench.common import emit_json, machine_description, print_table, python_description, verdict
-from runtime.clock import HAVE_ABSOLUTE_SLEEP
-from runtime.realtime import freeze_heap, restore_gc
-from runtime.scheduler import FixedRateScheduler
-from runtime.timing import N_BINS, Histogram
 
 TARGET_RATIO = 1.5
 FIFO_PRIORITY = 80
-HIST_MAX_US = N_BINS  # cyclictest -h: track to 20 ms in 1 us bins, as runtime.timing does
+HIST_MAX_US = N_BINS  # cyclictest -h: track to 20 ms in 1 us bins, as wmr.runtime.loop.timing does
 MCL_CURRENT, MCL_FUTURE = 1, 2
 
 

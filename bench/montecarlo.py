@@ -3,10 +3,10 @@
 Usage: ``python -m bench.montecarlo [--runs N] [--duration S] [--jobs J] [--scalar-sample K] [--json]``
 
 What is timed: ``wmr sim --monte-carlo N`` without printing: the draws (control/mc_draws.py) and
-``runtime.montecarlo_cli.run`` (control/montecarlo.py, every controller asmc, eso-asmc, pi and
+``wmr.runtime.cli.montecarlo.run`` (control/montecarlo.py, every controller asmc, eso-asmc, pi and
 slip-asmc, each run with its twin, 1 kHz, RK4 plant with 1 ms substeps, sensor noise, the
 body-motion estimate, metrics) in ``--jobs`` processes (default 2). Then, in the same process, the scalar simulator
-``control.simulation.simulate(run_setup(draws, i), scalar_controller(kind))`` on the first
+``wmr.control.simulation.simulate(run_setup(draws, i), scalar_controller(kind))`` on the first
 ``--scalar-sample`` runs (default 3), for every controller and each run's twin: the same work per run
 (without the sensor noise, which simulate has no input for), extrapolated to N runs. The CPU time of
 the vectorised run (all its processes) and the 1-minute load average are reported beside the wall
@@ -26,11 +26,12 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
+from wmr.control.mc_draws import draw_runs
+from wmr.control.montecarlo import KINDS, run_setup, scalar_controller
+from wmr.control.simulation import simulate
+from wmr.runtime.cli.montecarlo import DT_S, run
+
 from bench.common import emit_json, machine_description, print_table, python_description, verdict
-from control.mc_draws import draw_runs
-from control.montecarlo import KINDS, run_setup, scalar_controller
-from control.simulation import simulate
-from runtime.montecarlo_cli import DT_S, run
 
 TARGET_WALL_S = 60.0
 

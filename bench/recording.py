@@ -41,15 +41,15 @@ from pathlib import Path
 from typing import Any
 
 import can
+from wmr.drivers.transport import TransportFactory
+from wmr.runtime.config.runtime_config import RuntimeConfig
+from wmr.runtime.loop.runtime import Runtime
+from wmr.runtime.loop.sdnotify import SdNotifier
+from wmr.runtime.record.recorder import Recorder, RecordingCanBus, RecordingTransportFactory
+from wmr.runtime.record.replay import Recording, Replayer, read_recording, replay_config
 
 from bench.common import emit_json, machine_description, print_table, python_description, verdict
 from bench.replay import record_emulated
-from drivers.transport import TransportFactory
-from runtime.app import Runtime
-from runtime.config import RuntimeConfig
-from runtime.recording import Recorder, RecordingCanBus, RecordingTransportFactory
-from runtime.replay import Recording, Replayer, read_recording, replay_config
-from runtime.sdnotify import SdNotifier
 
 TARGET_ADDED_P99_US = 50.0
 
@@ -178,9 +178,9 @@ class TickHistogram:
 
 
 def run_emulated(seconds: float, out: Path | None) -> dict[str, Any]:
-    from runtime.config import load_config
-    from runtime.recording import start_recording
-    from runtime.telemetry.config import TelemetryConfig
+    from wmr.runtime.config.runtime_config import load_config
+    from wmr.runtime.record.recorder import start_recording
+    from wmr.runtime.telemetry.config import TelemetryConfig
 
     cfg = load_config()
     assert cfg.sim is not None
@@ -211,7 +211,7 @@ class _Instant(can.BusABC):
 
 def per_call_cost(tmp: Path, n: int = 200_000) -> dict[str, float]:
     """ns added per call by the recorder's loop-side code (the writer held off), and per tick."""
-    from runtime.config import load_config
+    from wmr.runtime.config.runtime_config import load_config
 
     cfg = load_config()
     inner = _Instant()

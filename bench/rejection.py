@@ -22,9 +22,10 @@ import argparse
 import sys
 from typing import Any
 
+from wmr.runtime.sim.runs import run_one
+from wmr.runtime.sim.scenario import load_scenario
+
 from bench.common import emit_json, machine_description, print_table, verdict
-from runtime.scenario import load_scenario
-from runtime.sim_runs import run_one
 
 SCENARIOS = (
     "icy-figure-eight",

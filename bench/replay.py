@@ -5,7 +5,7 @@ Usage: ``python -m bench.replay [--seconds S] [--repeats N] [--json]``
 What is measured: the kept recording tests/data/emulated-2s.mcap, and a fresh recording of the
 emulated robot (configs/sim.yaml with ``sim.devices: emulated``: the real CiA 402, StarGazer,
 WitMotion and sensor-board drivers against device emulators; telemetry off) of ``--seconds`` of
-motion (default 10), each replayed ``--repeats`` times (default 3) by ``runtime.replay.Replayer``
+motion (default 10), each replayed ``--repeats`` times (default 3) by ``wmr.runtime.record.replay.Replayer``
 as fast as possible, with every output compared. Reading the file and building the configuration
 are timed apart. Two figures per replay, best of the repeats:
 
@@ -31,20 +31,21 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from wmr.runtime.record.replay import Replayer, read_recording, replay_config
+
 from bench.common import emit_json, machine_description, print_table, python_description, verdict
-from runtime.replay import Replayer, read_recording, replay_config
 
 TARGET_SPEED = 20.0
 KEPT = Path(__file__).resolve().parents[1] / "tests" / "data" / "emulated-2s.mcap"
 
 
 def record_emulated(path: Path, seconds: float) -> dict[str, Any]:
-    """A fresh recording of the emulated robot (what ``python -m runtime.replay_cli --make-test-data`` does)."""
-    from runtime.app import Runtime
-    from runtime.config import load_config
-    from runtime.recording import start_recording
-    from runtime.sdnotify import SdNotifier
-    from runtime.telemetry.config import TelemetryConfig
+    """A fresh recording of the emulated robot (what ``python -m wmr.runtime.cli.replay --make-test-data`` does)."""
+    from wmr.runtime.config.runtime_config import load_config
+    from wmr.runtime.loop.runtime import Runtime
+    from wmr.runtime.loop.sdnotify import SdNotifier
+    from wmr.runtime.record.recorder import start_recording
+    from wmr.runtime.telemetry.config import TelemetryConfig
 
     cfg = load_config()
     assert cfg.sim is not None

@@ -2,7 +2,7 @@
 
 Usage: ``python -m bench.sim_speed [--duration S] [--repeats N] [--json]``
 
-What is timed: ``control.simulation.simulate(SimSetup(trajectory, PaperSlip(), duration_s, dt_s=0.001),
+What is timed: ``wmr.control.simulation.simulate(SimSetup(trajectory, PaperSlip(), duration_s, dt_s=0.001),
 controller)`` (1 kHz controller rate, RK4 plant with 1 ms substeps, signal recording and metrics
 included) for PAPER_LINE and PAPER_CIRCLE with the asmc, eso-asmc (two LinearEso(20.0)) and pi
 controllers. Each run is repeated ``--repeats`` times (default 3) with a fresh controller and the best
@@ -20,14 +20,15 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from wmr.control.asmc import AsmcController
+from wmr.control.eso import LinearEso
+from wmr.control.pi import PiController
+from wmr.control.simulation import SimSetup, TrackingController, simulate
+from wmr.control.slip import PaperSlip
+from wmr.control.trajectories import PAPER_CIRCLE, PAPER_LINE
+from wmr.control.types import Trajectory
+
 from bench.common import emit_json, machine_description, print_table, python_description, verdict
-from control.asmc import AsmcController
-from control.eso import LinearEso
-from control.pi import PiController
-from control.simulation import SimSetup, TrackingController, simulate
-from control.slip import PaperSlip
-from control.trajectories import PAPER_CIRCLE, PAPER_LINE
-from control.types import Trajectory
 
 TARGET_REALTIME_FACTOR = 50.0
 DT_S = 0.001

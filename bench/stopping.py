@@ -21,10 +21,11 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from wmr.runtime.cli.sim import run_one
+from wmr.runtime.config.tools import load_yaml_text
+from wmr.runtime.sim.scenario import parse_scenario
+
 from bench.common import emit_json, machine_description, print_table, verdict
-from runtime.configtools import load_yaml_text
-from runtime.scenario import parse_scenario
-from runtime.sim_cli import run_one
 
 G = 9.80665
 TRIGGER_S = 3.0

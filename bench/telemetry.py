@@ -37,6 +37,12 @@ from collections.abc import Sequence
 from datetime import UTC, datetime
 from typing import Any
 
+from wmr.drivers.interfaces import DriverHealth
+from wmr.runtime.loop.commands import CommandBox
+from wmr.runtime.telemetry.config import TelemetryConfig, client_config
+from wmr.runtime.telemetry.publisher import TelemetryNode
+from wmr.runtime.telemetry.schema import state_sample
+
 from bench.common import (
     TimingStats,
     emit_json,
@@ -46,11 +52,6 @@ from bench.common import (
     timing_stats,
     verdict,
 )
-from drivers.interfaces import DriverHealth
-from runtime.commands import CommandBox
-from runtime.telemetry.config import TelemetryConfig, client_config
-from runtime.telemetry.publisher import TelemetryNode
-from runtime.telemetry.schema import state_sample
 
 TARGET_OFFER_P50_US = 100.0
 TARGET_OFFER_P99_US = 400.0
@@ -80,7 +81,7 @@ def _sample(tick: int, mono_ns: int) -> dict[str, Any]:
 
 _CHILD = """
 import json, sys, time, zenoh
-from runtime.telemetry.config import client_config
+from wmr.runtime.telemetry.config import client_config
 s = zenoh.open(client_config((sys.argv[1],)))
 arrivals = []
 def on(sample):  # CLOCK_MONOTONIC is system-wide: comparable with the publisher's

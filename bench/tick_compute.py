@@ -2,13 +2,13 @@
 
 Usage: ``python -m bench.tick_compute [--seconds S] [--rates 1000,500] [--json]``
 
-What is measured: ``Runtime(cfg, status_stream=None).run(duration_s)`` (runtime/app.py) with the
+What is measured: ``Runtime(cfg, status_stream=None).run(duration_s)`` (runtime/loop/runtime.py) with the
 embedded configs/sim.yaml (every driver a fake fed from the simulated plant, ESO-ASMC on the paper's
 circle), its ``loop.rate_hz`` set by ``dataclasses.replace``. The loop measures itself: ``stats.tick``
 is the time from the wake (the clock read after the scheduler's sleep) to the end of the publish stage,
 and ``stats.stages`` splits it into read (driver polls, which also advance the simulated plant),
 estimate, reference, control, safety, write and publish (metrics record, watchdog, status). The
-figures come from the runtime's own 1 us histograms (runtime/timing.py: each percentile is the upper
+figures come from the runtime's own 1 us histograms (runtime/loop/timing.py: each percentile is the upper
 edge of its 1 us bin, so a stage under 1 us reads 1.0). The notifier is disabled explicitly (as it is
 without NOTIFY_SOCKET), and the config's real-time settings are used as they are (gc frozen and off on
 the hot path, a generation-0 collection at a safe point at most once a second; no SCHED_FIFO).
@@ -28,11 +28,12 @@ from dataclasses import replace
 from datetime import UTC, datetime
 from typing import Any
 
+from wmr.runtime.config.runtime_config import load_config
+from wmr.runtime.loop.runtime import Runtime
+from wmr.runtime.loop.sdnotify import SdNotifier
+from wmr.runtime.loop.timing import STAGES
+
 from bench.common import emit_json, machine_description, print_table, python_description, verdict
-from runtime.app import Runtime
-from runtime.config import load_config
-from runtime.sdnotify import SdNotifier
-from runtime.timing import STAGES
 
 TARGET_RATE_HZ = 1000.0
 TARGET_P50_US = 100.0

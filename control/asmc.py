@@ -17,10 +17,10 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 
-from control.eso import Eso, ObserverUnstable
-from control.kinematic import KinematicLaw, KinematicOutput
-from control.params import PAPER_ROBOT, KinematicGains, RobotParams
-from control.types import ZERO_TORQUE_INVALID, Measurement, Reference, WheelTorques, step_inputs_finite
+from wmr.control.eso import Eso, ObserverUnstable
+from wmr.control.kinematic import KinematicLaw, KinematicOutput
+from wmr.control.params import PAPER_ROBOT, KinematicGains, RobotParams
+from wmr.control.types import ZERO_TORQUE_INVALID, Measurement, Reference, WheelTorques, step_inputs_finite
 
 
 class Switching(Enum):

@@ -22,19 +22,18 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
-
-from control.asmc import AsmcGains, Switching
-from control.batch_plant import Array
-from control.params import PAPER_ROBOT, KinematicGains, RobotParams
-from control.pi import PiGains
-from control.slip_asmc import SlipCompensation
+from wmr.control.asmc import AsmcGains, Switching
+from wmr.control.batch_plant import Array
+from wmr.control.params import PAPER_ROBOT, KinematicGains, RobotParams
+from wmr.control.pi import PiGains
+from wmr.control.slip_asmc import SlipCompensation
 
 _HALF_PI = 0.5 * math.pi
 BoolArray = NDArray[np.bool_]
 
 
 class BatchReference(NamedTuple):
-    """control.types.Reference with arrays (or floats) broadcastable to the lanes; optionally the
+    """wmr.control.types.Reference with arrays (or floats) broadcastable to the lanes; optionally the
     cosine and sine of phi_rad (computed when None)."""
 
     x_m: Array
@@ -50,7 +49,7 @@ class BatchReference(NamedTuple):
 
 
 class BatchMeasurement(NamedTuple):
-    """control.types.Measurement with arrays over the lanes; optionally the cosine and sine of
+    """wmr.control.types.Measurement with arrays over the lanes; optionally the cosine and sine of
     phi_rad (computed when None)."""
 
     x_m: Array
@@ -66,7 +65,7 @@ class BatchMeasurement(NamedTuple):
 
 
 class BatchKinematic(NamedTuple):
-    """control.kinematic.KinematicOutput; phi_e is not wrapped (see the module docstring)."""
+    """wmr.control.kinematic.KinematicOutput; phi_e is not wrapped (see the module docstring)."""
 
     v_c: Array
     w_c: Array
@@ -79,7 +78,7 @@ class BatchKinematic(NamedTuple):
 
 class BatchController(Protocol):
     """What run_monte_carlo needs; ``standard_law``: the controller's zeta_c is kinematic_law's with
-    control.montecarlo.KINEMATIC, so the caller may compute it once for every lane and pass ``kin``."""
+    wmr.control.montecarlo.KINEMATIC, so the caller may compute it once for every lane and pass ``kin``."""
 
     name: str
     standard_law: bool
@@ -135,7 +134,7 @@ def _deadband(x: Array, dead: float) -> Array:
 
 
 class BatchLinearEso:
-    """control.eso.LinearEso over the lanes (current estimator, double pole at e^{-w_o h})."""
+    """wmr.control.eso.LinearEso over the lanes (current estimator, double pole at e^{-w_o h})."""
 
     def __init__(self, bandwidth_radps: float, shape: tuple[int, ...]) -> None:
         if not (math.isfinite(bandwidth_radps) and bandwidth_radps > 0.0):
@@ -168,7 +167,7 @@ class BatchLinearEso:
 
 
 class BatchAsmc:
-    """control.asmc.AsmcController over the lanes; ESO-ASMC when given an observer bandwidth."""
+    """wmr.control.asmc.AsmcController over the lanes; ESO-ASMC when given an observer bandwidth."""
 
     def __init__(
         self,
@@ -311,7 +310,7 @@ class BatchAsmc:
 
 
 class BatchSlipAsmc(BatchAsmc):
-    """control.slip_asmc.SlipAsmcController over the lanes: the body law on the body's motion, the slip
+    """wmr.control.slip_asmc.SlipAsmcController over the lanes: the body law on the body's motion, the slip
     fed forward, the ASMC with its ESO (BatchAsmc.dynamic); the goal regulated where the reference
     stops (computed only on steps where some lane parks)."""
 
@@ -449,7 +448,7 @@ class BatchSlipAsmc(BatchAsmc):
 
 
 class BatchPi:
-    """control.pi.PiController over the lanes (per-wheel PI, conditional integration at the limit)."""
+    """wmr.control.pi.PiController over the lanes (per-wheel PI, conditional integration at the limit)."""
 
     name = "pi"
     standard_law = True

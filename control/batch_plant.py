@@ -1,6 +1,6 @@
 """The plant of control/plant.py for many robots at once: every state is a numpy array over the lanes.
 
-Same equations as ``control.plant.Plant`` (docs/model.md, "The plant"), the same RK4 with substeps of
+Same equations as ``wmr.control.plant.Plant`` (docs/model.md, "The plant"), the same RK4 with substeps of
 at most ``max_substep_s``, the torque held over a step (zero-order hold), the same load torque
 (constant plus sinusoidal ripple, evaluated at the start of the step) and rolling resistance (a
 tanh-smoothed drag held over the step), the same skid/slip inputs p0 = (u, theta_r, theta_l) and
@@ -30,8 +30,7 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
-
-from control.params import PAPER_ROBOT, RobotParams
+from wmr.control.params import PAPER_ROBOT, RobotParams
 
 Array = NDArray[np.float64]
 #: Writes the slip sample (u, theta_r, theta_l, u_dot, theta_r_dot, theta_l_dot) at t into out[0..5].
@@ -62,7 +61,7 @@ class _SlipTerms(NamedTuple):
 
 
 class BatchPlant:
-    """RK4 integration of many skidding, slipping WMRs (control.plant.Plant, vectorised over lanes)."""
+    """RK4 integration of many skidding, slipping WMRs (wmr.control.plant.Plant, vectorised over lanes)."""
 
     def __init__(
         self,

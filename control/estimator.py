@@ -39,7 +39,7 @@ from __future__ import annotations
 import math
 from collections import deque
 
-from control.estimator_math import (
+from wmr.control.estimator_math import (
     DIAG,
     FIX,
     INFLATE,
@@ -59,8 +59,8 @@ from control.estimator_math import (
     unpack,
     wrap_angle,
 )
-from control.estimator_settings import EstimatorHealth, EstimatorSettings
-from control.types import Measurement
+from wmr.control.estimator_settings import EstimatorHealth, EstimatorSettings
+from wmr.control.types import Measurement
 
 __all__ = ["N_STATES", "STATE_NAMES", "EstimatorHealth", "EstimatorSettings", "PoseEstimator", "wrap_angle"]
 

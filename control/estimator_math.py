@@ -1,4 +1,4 @@
-"""The EKF algebra of control.estimator: the 6-state covariance kept as its 21 upper-triangle entries,
+"""The EKF algebra of wmr.control.estimator: the 6-state covariance kept as its 21 upper-triangle entries,
 the prediction step with F P F^T written out for the sparse Jacobian, and the measurement update.
 
 Pure functions of plain floats and tuples (no numpy in the tick). State order STATE_NAMES; the

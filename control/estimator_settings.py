@@ -1,4 +1,4 @@
-"""Settings and health report of control.estimator.PoseEstimator (split from it to keep modules small)."""
+"""Settings and health report of wmr.control.estimator.PoseEstimator (split from it to keep modules small)."""
 
 from __future__ import annotations
 

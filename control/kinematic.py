@@ -10,8 +10,8 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from control.params import KinematicGains
-from control.types import Measurement, Reference
+from wmr.control.params import KinematicGains
+from wmr.control.types import Measurement, Reference
 
 _TWO_PI = 2.0 * math.pi
 

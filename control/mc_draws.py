@@ -9,10 +9,10 @@ spawned in two (parameters, sensor noise), so run i is the same whatever the num
   and a figure-eight (Gerono, a = 2 m, period 20 s);
 - start: moving on the reference at its velocity; half the runs exactly on it, half offset by
   U(-0.1, 0.1) m in x and y and U(-0.1, 0.1) rad in heading;
-- random slip (control.slip.RandomSlip's construction): each channel a sum of 4 sinusoids, frequency
+- random slip (wmr.control.slip.RandomSlip's construction): each channel a sum of 4 sinusoids, frequency
   U(0, B], B ~ U(0.1, 2) Hz, random phases, amplitudes summing to the bound: |u| <= U(0, 0.2) m/s,
   |theta_r|, |theta_l| <= U(0, 2) rad/s;
-- an icy patch with probability 1/2 (control.slip.StepSlip, 0.1 s raised-cosine edges): from
+- an icy patch with probability 1/2 (wmr.control.slip.StepSlip, 0.1 s raised-cosine edges): from
   U(0.2, 0.7) T for U(0.05, 0.15) T, u ~ U(-0.2, 0.2) m/s, theta_r, theta_l ~ U(0, 3) rad/s each;
 - plant mismatch: mass x U(0.8, 1.3), yaw inertia x U(0.8, 1.4) (the controllers keep Table 1);
 - load: a constant torque U(-2, 2) N m on each wheel (independent), a ripple of U(0, 0.5) N m at
@@ -30,10 +30,9 @@ from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import numpy as np
-
-from control.batch_plant import Array
-from control.trajectories import PAPER_CIRCLE, PAPER_LINE, FigureEight
-from control.types import SlipSample, Trajectory
+from wmr.control.batch_plant import Array
+from wmr.control.trajectories import PAPER_CIRCLE, PAPER_LINE, FigureEight
+from wmr.control.types import SlipSample, Trajectory
 
 #: The trajectories a run picks from (index = McDraws.trajectory).
 TRAJECTORIES: tuple[Trajectory, ...] = (PAPER_CIRCLE, PAPER_LINE, FigureEight(a_m=2.0, period_s=20.0))
@@ -84,7 +83,7 @@ class McDraws:
         return replace(self, **cut, first_run=self.first_run + start)
 
     def run_slip(self, i: int) -> DrawnSlip:
-        """Run i's slip as a scalar SlipProfile (for control.plant.Plant)."""
+        """Run i's slip as a scalar SlipProfile (for wmr.control.plant.Plant)."""
         return DrawnSlip(
             tuple(
                 tuple((float(a), float(w), float(p)) for a, w, p in zip(*comps, strict=True))
@@ -215,7 +214,7 @@ def run_noise(draws: McDraws, i: int, steps: int) -> Array:
 
 
 def _envelope(t: float | Array, t1: Array, t2: Array) -> tuple[Array, Array]:
-    """control.slip.StepSlip._envelope over arrays of t1 <= t2: (e, de/dt), the product of the rising
+    """wmr.control.slip.StepSlip._envelope over arrays of t1 <= t2: (e, de/dt), the product of the rising
     edge (0 before t1 - ramp, 1 from t1) and the falling edge (1 until t2, 0 from t2 + ramp)."""
     r = ICY_RAMP_S
     a = np.minimum(np.maximum((t - t1 + r) / r, 0.0), 1.0)

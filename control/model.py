@@ -15,9 +15,8 @@ import math
 
 import numpy as np
 from numpy.typing import NDArray
-
-from control.params import RobotParams
-from control.types import SlipSample
+from wmr.control.params import RobotParams
+from wmr.control.types import SlipSample
 
 Matrix = NDArray[np.float64]
 

@@ -12,12 +12,12 @@ the true delta_v and the true skid u through a first-order low-pass of time cons
 BODY_MOTION_LAG_S (exact discretisation, started at zero: the estimator starts knowing no slip; the
 measurement at t_k sees the filter fed up to t_k-1), plus noise; the true yaw rate plus gyro noise.
 The torque command is clipped to the torque limit and the controller told what was applied, as
-control.simulation.simulate does.
+wmr.control.simulation.simulate does.
 
-Metrics per lane (the definitions of control.metrics where they exist): rmse_m, max_error_m,
+Metrics per lane (the definitions of wmr.control.metrics where they exist): rmse_m, max_error_m,
 steady_state_error_m (RMS over the samples t >= 0.8 T), disturbance_rms_m and disturbance_max_m
 (distance to the twin), torque_tv (N m/s, both wheels), energy_j, and diverged (non-finite, or an
-error above control.metrics.divergence_bound_m of the run's initial error, max(5 m, 2 e(0)), at any
+error above wmr.control.metrics.divergence_bound_m of the run's initial error, max(5 m, 2 e(0)), at any
 sample: the rule of ``wmr sim``).
 """
 
@@ -29,9 +29,8 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-
-from control.asmc import AsmcController, AsmcGains, Switching
-from control.batch_controllers import (
+from wmr.control.asmc import AsmcController, AsmcGains, Switching
+from wmr.control.batch_controllers import (
     BatchAsmc,
     BatchController,
     BatchKinematic,
@@ -41,26 +40,26 @@ from control.batch_controllers import (
     BatchSlipAsmc,
     kinematic_law,
 )
-from control.batch_plant import Array, BatchPlant
-from control.eso import LinearEso
-from control.mc_draws import BatchSlip, McDraws, noise_ticks, reference_table, run_noise
-from control.metrics import DIVERGENCE_MIN_M
-from control.params import PAPER_ROBOT, KinematicGains
-from control.pi import PiController, PiGains
-from control.simulation import BODY_MOTION_LAG_S, SimSetup, TrackingController
-from control.slip_asmc import SlipAsmcController, SlipCompensation
-from control.types import Measurement, Reference
+from wmr.control.batch_plant import Array, BatchPlant
+from wmr.control.eso import LinearEso
+from wmr.control.mc_draws import BatchSlip, McDraws, noise_ticks, reference_table, run_noise
+from wmr.control.metrics import DIVERGENCE_MIN_M
+from wmr.control.params import PAPER_ROBOT, KinematicGains
+from wmr.control.pi import PiController, PiGains
+from wmr.control.simulation import BODY_MOTION_LAG_S, SimSetup, TrackingController
+from wmr.control.slip_asmc import SlipAsmcController, SlipCompensation
+from wmr.control.types import Measurement, Reference
 
 #: The robot's torque limit (N m), applied to every controller.
 TORQUE_LIMIT_NM = 20.0
 OBSERVER_BANDWIDTH_RADPS = 20.0
-#: slip-asmc's observer (runtime.controller_config.SlipConfig's default) and its compensation.
+#: slip-asmc's observer (wmr.runtime.config.controller.SlipConfig's default) and its compensation.
 SLIP_OBSERVER_BANDWIDTH_RADPS = 100.0
 SLIP_COMPENSATION = SlipCompensation()
-#: SlipConfig's own boundary layer (runtime.controller_config), over ASMC_GAINS below.
+#: SlipConfig's own boundary layer (wmr.runtime.config.controller), over ASMC_GAINS below.
 SLIP_BOUNDARY_LAYER = 0.2
 KINEMATIC = KinematicGains()
-#: The sliding gains outside the paper study, runtime.controller_config.DEFAULT_ASMC (what ``wmr sim``
+#: The sliding gains outside the paper study, wmr.runtime.config.controller.DEFAULT_ASMC (what ``wmr sim``
 #: runs): tanh with boundary layer 0.05, the adaptive gain leaking back to mu at 0.5 /s, anti-windup.
 ASMC_GAINS = AsmcGains(switching=Switching.TANH, boundary_layer=0.05, leakage_per_s=0.5, anti_windup=True)
 SLIP_ASMC_GAINS = replace(ASMC_GAINS, boundary_layer=SLIP_BOUNDARY_LAYER)
@@ -94,7 +93,7 @@ def batch_controller(kind: str, shape: tuple[int, ...]) -> BatchController:
 
 
 def scalar_controller(kind: str) -> TrackingController:
-    """The scalar controller batch_controller(kind) vectorises (same gains; runtime.controller_config.
+    """The scalar controller batch_controller(kind) vectorises (same gains; wmr.runtime.config.controller.
     build_controller's construction)."""
     if kind == "asmc":
         return AsmcController(PAPER_ROBOT, KINEMATIC, ASMC_GAINS)
@@ -119,9 +118,9 @@ def initial_state(draws: McDraws, dt_s: float) -> tuple[Array, Array, Array, Arr
 
 
 def run_setup(draws: McDraws, i: int, dt_s: float, twin: bool = False) -> SimSetup:
-    """Run i (or its twin) as a control.simulation.SimSetup for the scalar simulator (no sensor noise)."""
-    from control.mc_draws import TRAJECTORIES
-    from control.slip import NoSlip
+    """Run i (or its twin) as a wmr.control.simulation.SimSetup for the scalar simulator (no sensor noise)."""
+    from wmr.control.mc_draws import TRAJECTORIES
+    from wmr.control.slip import NoSlip
 
     x0, y0, p0, v0, w0 = (float(a[i]) for a in initial_state(draws, dt_s))
     if twin:
@@ -198,7 +197,7 @@ class _Sensing:
         n_runs = shape[2]
         p = PAPER_ROBOT
         self._r, self._b, self._d = p.wheel_radius_m, p.half_track_m, p.centroid_offset_m
-        self._lag = -math.expm1(-dt_s / BODY_MOTION_LAG_S)  # control.simulation's body-motion low-pass
+        self._lag = -math.expm1(-dt_s / BODY_MOTION_LAG_S)  # wmr.control.simulation's body-motion low-pass
         self.est_dv, self.est_u = np.zeros(n_runs), np.zeros(n_runs)  # started at zero
         self.dw = np.zeros((2, n_runs))  # the true delta_w of the run (the twin has none)
         self.v_slip, self.u_skid = np.zeros((2, n_runs)), np.zeros((2, n_runs))
@@ -273,7 +272,7 @@ class _Metrics:
         np.subtract(y_d, yp, out=tmp)
         tmp *= tmp
         e_sq += tmp
-        if k == 0:  # control.metrics.divergence_bound_m: max(5 m, 2 x the initial error)
+        if k == 0:  # wmr.control.metrics.divergence_bound_m: max(5 m, 2 x the initial error)
             np.maximum(self.bound_sq, np.where(np.isfinite(e_sq), 4.0 * e_sq, 0.0), out=self.bound_sq)
         self.e2 += e_sq
         if k >= self.k_ss:
@@ -422,7 +421,7 @@ def scalar_run(
     r, b = PAPER_ROBOT.wheel_radius_m, PAPER_ROBOT.half_track_m
     lag = -math.expm1(-dt_s / BODY_MOTION_LAG_S)
     lim = TORQUE_LIMIT_NM
-    est_dv = est_u = 0.0  # as control.simulation.simulate: from zero, fed after the measurement
+    est_dv = est_u = 0.0  # as wmr.control.simulation.simulate: from zero, fed after the measurement
     rows: list[tuple[float, ...]] = []
     for k in range(steps + 1):
         st = plant.state()

@@ -12,9 +12,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from control.kinematic import KinematicLaw
-from control.params import PAPER_ROBOT, KinematicGains, RobotParams
-from control.types import ZERO_TORQUE_INVALID, Measurement, Reference, WheelTorques, step_inputs_finite
+from wmr.control.kinematic import KinematicLaw
+from wmr.control.params import PAPER_ROBOT, KinematicGains, RobotParams
+from wmr.control.types import ZERO_TORQUE_INVALID, Measurement, Reference, WheelTorques, step_inputs_finite
 
 
 @dataclass(frozen=True, slots=True)

@@ -19,8 +19,8 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from control.params import PAPER_ROBOT, RobotParams
-from control.types import SlipProfile, SlipSample
+from wmr.control.params import PAPER_ROBOT, RobotParams
+from wmr.control.types import SlipProfile, SlipSample
 
 _NO_SLIP_SAMPLE = SlipSample(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 

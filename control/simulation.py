@@ -23,12 +23,11 @@ from operator import attrgetter
 from typing import Protocol
 
 import numpy as np
-
-from control.metrics import Array, TrackingMetrics, compute_metrics
-from control.params import PAPER_ROBOT, RobotParams
-from control.plant import Plant
-from control.slip import NoSlip
-from control.types import Measurement, Reference, SlipProfile, Trajectory, WheelTorques
+from wmr.control.metrics import Array, TrackingMetrics, compute_metrics
+from wmr.control.params import PAPER_ROBOT, RobotParams
+from wmr.control.plant import Plant
+from wmr.control.slip import NoSlip
+from wmr.control.types import Measurement, Reference, SlipProfile, Trajectory, WheelTorques
 
 #: Time constant of the estimated slip and skid in the pure simulation: the EKF's tracking lag on its
 #: slip states (docs/estimation.md), so a controller fed with them is not judged on an oracle.

@@ -19,7 +19,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import MISSING, dataclass, field, fields
 from typing import Any
 
-from control.types import NO_SLIP, SlipProfile, SlipSample
+from wmr.control.types import NO_SLIP, SlipProfile, SlipSample
 
 __all__ = [
     "MAX_CSV_ROWS",

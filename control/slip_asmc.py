@@ -35,11 +35,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
-from control.asmc import AsmcController, AsmcGains
-from control.eso import Eso
-from control.kinematic import KinematicOutput, wrap_angle
-from control.params import PAPER_ROBOT, KinematicGains, RobotParams
-from control.types import ZERO_TORQUE_INVALID, Measurement, Reference, WheelTorques, step_inputs_finite
+from wmr.control.asmc import AsmcController, AsmcGains
+from wmr.control.eso import Eso
+from wmr.control.kinematic import KinematicOutput, wrap_angle
+from wmr.control.params import PAPER_ROBOT, KinematicGains, RobotParams
+from wmr.control.types import ZERO_TORQUE_INVALID, Measurement, Reference, WheelTorques, step_inputs_finite
 
 _HALF_PI = 0.5 * math.pi
 

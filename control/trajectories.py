@@ -1,6 +1,6 @@
 """Reference trajectories for the tracked point P (the axle midpoint).
 
-Every trajectory is a pure function of time returning a :class:`~control.types.Reference`:
+Every trajectory is a pure function of time returning a :class:`~wmr.control.types.Reference`:
 position, heading phi = atan2(ydot, xdot), speed v = |(xdot, ydot)|, yaw rate w = d phi / dt and
 the derivatives v_dot, w_dot that the controller's feed-forward needs. All derivatives are analytic
 (closed-form chain rule), so sample() costs a handful of float operations and is safe at 1 kHz.
@@ -14,7 +14,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import MISSING, dataclass, field, fields
 from typing import Any
 
-from control.types import Reference, Trajectory
+from wmr.control.types import Reference, Trajectory
 
 __all__ = [
     "MAX_CSV_ROWS",

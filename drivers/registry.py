@@ -13,8 +13,8 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any, cast
 
-from drivers.errors import DriverConfigError
-from drivers.interfaces import (
+from wmr.drivers.errors import DriverConfigError
+from wmr.drivers.interfaces import (
     Driver,
     Imu,
     ObstacleDetector,
@@ -25,7 +25,7 @@ from drivers.interfaces import (
 )
 
 if TYPE_CHECKING:
-    from drivers.fake.world import SimWorld
+    from wmr.drivers.sim.world import SimWorld
 
 #: The device kinds and the interface a backend of that kind implements.
 INTERFACES: dict[str, type] = {
@@ -39,39 +39,51 @@ INTERFACES: dict[str, type] = {
 
 #: (kind, backend) -> ("module:DriverClass", "module:SettingsClass").
 BACKENDS: dict[tuple[str, str], tuple[str, str]] = {
-    ("drives", "fake"): ("drivers.fake.drives:FakeWheelDrives", "drivers.fake.drives:FakeDriveSettings"),
+    ("drives", "fake"): (
+        "wmr.drivers.sim.fake.drives:FakeWheelDrives",
+        "wmr.drivers.sim.fake.drives:FakeDriveSettings",
+    ),
     ("position", "fake"): (
-        "drivers.fake.stargazer:FakeStarGazer",
-        "drivers.fake.stargazer:FakeStarGazerSettings",
+        "wmr.drivers.sim.fake.stargazer:FakeStarGazer",
+        "wmr.drivers.sim.fake.stargazer:FakeStarGazerSettings",
     ),
-    ("imu", "fake"): ("drivers.fake.imu:FakeImu", "drivers.fake.imu:FakeImuSettings"),
-    ("ranges", "fake"): ("drivers.fake.ranges:FakeRangeSensors", "drivers.fake.ranges:FakeRangeSettings"),
+    ("imu", "fake"): ("wmr.drivers.sim.fake.imu:FakeImu", "wmr.drivers.sim.fake.imu:FakeImuSettings"),
+    ("ranges", "fake"): (
+        "wmr.drivers.sim.fake.ranges:FakeRangeSensors",
+        "wmr.drivers.sim.fake.ranges:FakeRangeSettings",
+    ),
     ("obstacle", "fake"): (
-        "drivers.fake.ranges:FakeObstacleDetector",
-        "drivers.fake.ranges:FakeObstacleSettings",
+        "wmr.drivers.sim.fake.ranges:FakeObstacleDetector",
+        "wmr.drivers.sim.fake.ranges:FakeObstacleSettings",
     ),
-    ("touch", "fake"): ("drivers.fake.ranges:FakeTouchSensor", "drivers.fake.ranges:FakeTouchSettings"),
+    ("touch", "fake"): (
+        "wmr.drivers.sim.fake.ranges:FakeTouchSensor",
+        "wmr.drivers.sim.fake.ranges:FakeTouchSettings",
+    ),
     # Real devices.
-    ("drives", "cia402"): ("drivers.cia402.driver:Cia402Drives", "drivers.cia402.settings:Cia402Settings"),
+    ("drives", "cia402"): (
+        "wmr.drivers.cia402.driver:Cia402Drives",
+        "wmr.drivers.cia402.settings:Cia402Settings",
+    ),
     ("position", "stargazer"): (
-        "drivers.stargazer.driver:StarGazerSensor",
-        "drivers.stargazer.driver:StarGazerSettings",
+        "wmr.drivers.stargazer.driver:StarGazerSensor",
+        "wmr.drivers.stargazer.driver:StarGazerSettings",
     ),
     ("imu", "witmotion"): (
-        "drivers.witmotion.driver:WitMotionImu",
-        "drivers.witmotion.driver:WitMotionSettings",
+        "wmr.drivers.witmotion.driver:WitMotionImu",
+        "wmr.drivers.witmotion.driver:WitMotionSettings",
     ),
     ("ranges", "sensorboard"): (
-        "drivers.sensorboard.driver:SensorBoardRanges",
-        "drivers.sensorboard.driver:SensorBoardSettings",
+        "wmr.drivers.sensorboard.driver:SensorBoardRanges",
+        "wmr.drivers.sensorboard.driver:SensorBoardSettings",
     ),
     ("obstacle", "sensorboard"): (
-        "drivers.sensorboard.driver:SensorBoardObstacle",
-        "drivers.sensorboard.driver:SensorBoardSettings",
+        "wmr.drivers.sensorboard.driver:SensorBoardObstacle",
+        "wmr.drivers.sensorboard.driver:SensorBoardSettings",
     ),
     ("touch", "sensorboard"): (
-        "drivers.sensorboard.driver:SensorBoardTouch",
-        "drivers.sensorboard.driver:SensorBoardSettings",
+        "wmr.drivers.sensorboard.driver:SensorBoardTouch",
+        "wmr.drivers.sensorboard.driver:SensorBoardSettings",
     ),
 }
 

@@ -19,7 +19,7 @@ import typing
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
-from drivers.errors import DriverConfigError
+from wmr.drivers.errors import DriverConfigError
 
 #: The metadata keys ``setting`` writes (all present on every setting field).
 SETTING_KEYS = ("unit", "min", "max", "gt", "lt", "choices", "doc")

@@ -3,8 +3,8 @@
 Every real driver opens its bus or port through ``open_can_bus`` / ``open_serial`` and nothing else,
 so the whole process's device I/O can be swapped at one point: the process-wide ``TransportFactory``.
 The default opens the real thing (``can.Bus``, ``serial.Serial``). ``wmr run --record`` installs a
-factory whose buses and ports record every frame and byte they pass (runtime/recording.py);
-``wmr replay`` installs one whose buses and ports serve a recording back (runtime/replay.py).
+factory whose buses and ports record every frame and byte they pass (runtime/record/recorder.py);
+``wmr replay`` installs one whose buses and ports serve a recording back (runtime/record/replay.py).
 
 ``owner`` names the driver that opens the transport (``cia402``, ``stargazer``, ...): a recording
 keys its streams by it, because channel and port names differ from run to run (an emulated robot's

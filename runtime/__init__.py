@@ -1,8 +1,5 @@
-"""The loop process: configuration, scheduler, tick pipeline, safety supervisor, telemetry, CLI."""
+"""The loop process and its tools: configuration, the loop, safety, telemetry, recording, simulation, CLI."""
 
-from importlib.metadata import PackageNotFoundError, version
+from wmr import __version__
 
-try:
-    __version__ = version("wmr-runtime")
-except PackageNotFoundError:  # running from a source tree that is not installed
-    __version__ = "0.0.0+source"
+__all__ = ["__version__"]

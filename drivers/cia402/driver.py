@@ -34,13 +34,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import can
-
-from drivers import transport
-from drivers.cia402 import protocol as p
-from drivers.cia402.protocol import PowerState as PS
-from drivers.cia402.settings import Cia402Settings
-from drivers.errors import DriverError, DriverFault, DriverOpenError, DriverTimeout
-from drivers.interfaces import DriverHealth, WheelState
+from wmr.drivers import transport
+from wmr.drivers.cia402 import protocol as p
+from wmr.drivers.cia402.protocol import PowerState as PS
+from wmr.drivers.cia402.settings import Cia402Settings
+from wmr.drivers.errors import DriverError, DriverFault, DriverOpenError, DriverTimeout
+from wmr.drivers.interfaces import DriverHealth, WheelState
 
 _CYCLE_S = 0.01  # blocking phases: how long one RPDO/SYNC cycle waits for both TPDO1
 

@@ -31,8 +31,7 @@ from typing import Literal, NamedTuple
 import cantools
 from cantools.database.can import Database, Message
 from cantools.database.errors import Error as CantoolsError
-
-from drivers.errors import DriverConfigError
+from wmr.drivers.errors import DriverConfigError
 
 #: The DBC shipped in the configs package; an empty dbc_path means this one.
 SHIPPED_DBC = "sensors.dbc"
@@ -94,7 +93,7 @@ class BoardMapping:
 
 
 def shipped_dbc_text() -> str:
-    return importlib.resources.files("configs").joinpath(SHIPPED_DBC).read_text(encoding="utf-8")
+    return importlib.resources.files("wmr.configs").joinpath(SHIPPED_DBC).read_text(encoding="utf-8")
 
 
 def resolve_dbc_path(path: str) -> str:

@@ -31,12 +31,10 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import can
-
-from drivers import transport
-from drivers.errors import DriverConfigError, DriverError, DriverOpenError
-from drivers.fake.ranges import DEFAULT_RING
-from drivers.interfaces import DriverHealth, ObstacleState, RangeReading, RangeSensorGeometry, TouchState
-from drivers.sensorboard.dbc import (
+from wmr.drivers import transport
+from wmr.drivers.errors import DriverConfigError, DriverError, DriverOpenError
+from wmr.drivers.interfaces import DriverHealth, ObstacleState, RangeReading, RangeSensorGeometry, TouchState
+from wmr.drivers.sensorboard.dbc import (
     BoardDecoder,
     BoardMapping,
     Role,
@@ -46,7 +44,8 @@ from drivers.sensorboard.dbc import (
     parse_signal_list,
     resolve_dbc_path,
 )
-from drivers.settings import SettingError, check_rows, check_settings, setting
+from wmr.drivers.settings import SettingError, check_rows, check_settings, setting
+from wmr.drivers.sim.fake.ranges import DEFAULT_RING
 
 #: Defaults that match the shipped configs/sensors.dbc.
 DEFAULT_RANGE_SIGNALS = ",".join(f"ULTRASONIC_{1 + i // 4}.US_RANGE_{i}" for i in range(8))

@@ -4,7 +4,7 @@
 ``driver`` holds the pyserial driver (``StarGazerSensor``) and its settings, imported on demand.
 """
 
-from drivers.stargazer.protocol import (
+from wmr.drivers.stargazer.protocol import (
     COMMANDS,
     MARK_MODES,
     MARK_TYPES,

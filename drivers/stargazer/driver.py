@@ -29,12 +29,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import serial
-
-from drivers import transport
-from drivers.errors import DriverError, DriverFault, DriverOpenError, DriverTimeout
-from drivers.interfaces import DriverHealth, PositionFix
-from drivers.settings import check_settings, setting
-from drivers.stargazer.protocol import (
+from wmr.drivers import transport
+from wmr.drivers.errors import DriverError, DriverFault, DriverOpenError, DriverTimeout
+from wmr.drivers.interfaces import DriverHealth, PositionFix
+from wmr.drivers.settings import check_settings, setting
+from wmr.drivers.stargazer.protocol import (
     MARK_MODES,
     MARK_TYPES,
     Ack,
@@ -51,7 +50,7 @@ from drivers.stargazer.protocol import (
     to_fix,
     write_param,
 )
-from drivers.transport import SerialLike
+from wmr.drivers.transport import SerialLike
 
 log = logging.getLogger(__name__)
 

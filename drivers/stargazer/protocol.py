@@ -43,7 +43,7 @@ import re
 from dataclasses import dataclass
 from typing import Protocol
 
-from drivers.interfaces import PositionFix
+from wmr.drivers.interfaces import PositionFix
 
 STX = 0x7E  # "~"
 ETX = 0x60  # "`"

@@ -24,12 +24,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import serial
-
-from drivers import transport
-from drivers.errors import DriverError, DriverOpenError, DriverTimeout
-from drivers.interfaces import DriverHealth, ImuSample
-from drivers.settings import SettingError, check_settings, setting
-from drivers.witmotion import protocol as wp
+from wmr.drivers import transport
+from wmr.drivers.errors import DriverError, DriverOpenError, DriverTimeout
+from wmr.drivers.interfaces import DriverHealth, ImuSample
+from wmr.drivers.settings import SettingError, check_settings, setting
+from wmr.drivers.witmotion import protocol as wp
 
 #: The rates ``configure_rate_hz`` may ask for (0 = leave the device's rate).
 CONFIG_RATES_HZ = (0, 1, 2, 5, 10, 20, 50, 100, 200)
@@ -179,7 +178,7 @@ _NAN3 = (math.nan, math.nan, math.nan)
 
 
 class WitMotionImu:
-    """A WitMotion WT901-family IMU on a serial port (implements ``drivers.interfaces.Imu``)."""
+    """A WitMotion WT901-family IMU on a serial port (implements ``wmr.drivers.interfaces.Imu``)."""
 
     def __init__(self, settings: WitMotionSettings, *, name: str = "witmotion_imu") -> None:
         self.name = name

@@ -3,11 +3,11 @@
 See docs/safety.md. Everything here is pure (no I/O, no clock, no threads) and cheap per tick.
 """
 
-from runtime.safety.config import SafetyConfig
-from runtime.safety.geometry import SensorCone, SensorLayout
-from runtime.safety.inputs import SafetyInputs, SafetyOutput, SafetyState, Transition
-from runtime.safety.speed_scaler import SpeedScaler
-from runtime.safety.supervisor import CAUSE_KINDS, SafetySupervisor
+from wmr.runtime.safety.config import SafetyConfig
+from wmr.runtime.safety.geometry import SensorCone, SensorLayout
+from wmr.runtime.safety.inputs import SafetyInputs, SafetyOutput, SafetyState, Transition
+from wmr.runtime.safety.speed_scaler import SpeedScaler
+from wmr.runtime.safety.supervisor import CAUSE_KINDS, SafetySupervisor
 
 __all__ = [
     "CAUSE_KINDS",

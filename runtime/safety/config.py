@@ -22,7 +22,7 @@ _ZERO_OK = frozenset(
 
 @dataclass(frozen=True, slots=True)
 class SafetyConfig:
-    """Thresholds of :class:`runtime.safety.SafetySupervisor`. SI units; angles in degrees where named.
+    """Thresholds of :class:`wmr.runtime.safety.SafetySupervisor`. SI units; angles in degrees where named.
 
     Limits applied to every torque command (``SafetySupervisor.gate``):
 

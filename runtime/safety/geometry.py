@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from drivers.interfaces import RangeSensorGeometry
+from wmr.drivers.interfaces import RangeSensorGeometry
 
 __all__ = ["BACKWARD", "FORWARD", "SensorCone", "SensorLayout", "min_range"]
 

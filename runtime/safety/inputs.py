@@ -12,7 +12,7 @@ from enum import Enum
 from typing import TYPE_CHECKING, NamedTuple
 
 if TYPE_CHECKING:
-    from drivers.interfaces import ObstacleState, RangeReading, TouchState, WheelState
+    from wmr.drivers.interfaces import ObstacleState, RangeReading, TouchState, WheelState
 
 __all__ = ["SafetyInputs", "SafetyOutput", "SafetyState", "Transition"]
 
@@ -38,7 +38,7 @@ class SafetyOutput(NamedTuple):
     """What the supervisor decided this tick.
 
     speed_scale: the *target* fraction of the reference speed (RUN 1, SLOW in (0, 1), else 0); feed it
-    to a :class:`~runtime.safety.SpeedScaler`, which ramps towards it within the deceleration limits.
+    to a :class:`~wmr.runtime.safety.SpeedScaler`, which ramps towards it within the deceleration limits.
     clearance_m: the clearance in the direction of motion (inf: nothing seen); direction: +1 forward,
     -1 backward, 0 not translating.
     """

@@ -33,8 +33,8 @@ from __future__ import annotations
 
 import math
 
-from control.types import Reference
-from runtime.safety.config import SafetyConfig
+from wmr.control.types import Reference
+from wmr.runtime.safety.config import SafetyConfig
 
 __all__ = ["SpeedScaler"]
 

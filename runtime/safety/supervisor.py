@@ -22,11 +22,11 @@ from __future__ import annotations
 import math
 from collections import deque
 
-from drivers.interfaces import RangeSensorGeometry
-from runtime.limits import limit_torques, overspeed_brake
-from runtime.safety.config import SafetyConfig
-from runtime.safety.geometry import SensorLayout, min_range
-from runtime.safety.inputs import SafetyInputs, SafetyOutput, SafetyState, Transition
+from wmr.drivers.interfaces import RangeSensorGeometry
+from wmr.runtime.safety.config import SafetyConfig
+from wmr.runtime.safety.geometry import SensorLayout, min_range
+from wmr.runtime.safety.inputs import SafetyInputs, SafetyOutput, SafetyState, Transition
+from wmr.runtime.safety.limits import limit_torques, overspeed_brake
 
 __all__ = ["CAUSE_KINDS", "SafetyInputs", "SafetyOutput", "SafetyState", "SafetySupervisor", "Transition"]
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from runtime.configtools import ConfigError, Section
+from wmr.runtime.config.tools import ConfigError, Section
 
 if TYPE_CHECKING:
     import zenoh

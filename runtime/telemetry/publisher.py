@@ -43,10 +43,11 @@ import weakref
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-from runtime.commands import COMMANDS, CommandBox
-from runtime.log import Throttle, log
-from runtime.telemetry.config import TelemetryConfig, keys, zenoh_config
-from runtime.telemetry.schema import (
+from wmr.runtime.log import Throttle, log
+from wmr.runtime.loop.commands import COMMANDS, CommandBox
+from wmr.runtime.loop.timing import Histogram
+from wmr.runtime.telemetry.config import TelemetryConfig, keys, zenoh_config
+from wmr.runtime.telemetry.schema import (
     COMMAND_REPLY_SCHEMA,
     EVENT_SCHEMA,
     STATE_SCHEMA,
@@ -54,7 +55,6 @@ from runtime.telemetry.schema import (
     dumps,
     encoding,
 )
-from runtime.timing import Histogram
 
 if TYPE_CHECKING:
     import zenoh
@@ -97,7 +97,7 @@ def parse_command(key: str, payload: str) -> tuple[str, tuple[tuple[str, str], .
     The key is ``wmr/<id>/cmd/<name>`` (``<id>`` may be a wildcard: fleet-wide commands); the payload
     is empty, the trajectory name (``trajectory``) or ``KEY=VALUE`` pairs separated by spaces or
     commas (``gains``). This is the syntax only: the loop checks names, keys and values against the
-    configuration's rules (runtime/live_changes.py) and answers with its reason.
+    configuration's rules (runtime/loop/live_changes.py) and answers with its reason.
     """
     parts = key.split("/")
     if len(parts) != 4 or parts[0] != "wmr" or parts[2] != "cmd":
@@ -423,7 +423,7 @@ class TelemetryNode:
         }
 
     def _on_status(self, query: zenoh.Query) -> None:
-        from runtime import __version__
+        from wmr.runtime import __version__
 
         try:
             body: dict[str, Any] = {

@@ -3,7 +3,7 @@
 Every payload is a JSON object whose ``schema`` field names its schema and version; the zenoh sample's
 encoding says the same (``application/json;wmr.telemetry.state/1``, see ``encoding``). The schema
 document is ``TELEMETRY_SCHEMA`` below; docs/telemetry.schema.json is a copy of it, regenerated with
-``python -m runtime.telemetry.schema > docs/telemetry.schema.json`` (a test keeps the two equal).
+``python -m wmr.runtime.telemetry.schema > docs/telemetry.schema.json`` (a test keeps the two equal).
 
 ``state_sample`` is called from the loop at the telemetry rate: it only builds a dict from the plain
 floats it is given (a few microseconds); serialising it is the publisher's job. Non-finite numbers
@@ -21,8 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     import zenoh
-
-    from drivers.interfaces import DriverHealth
+    from wmr.drivers.interfaces import DriverHealth
 
 STATE_SCHEMA = "wmr.telemetry.state/1"
 EVENT_SCHEMA = "wmr.telemetry.event/1"

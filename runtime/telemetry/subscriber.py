@@ -23,8 +23,8 @@ from pathlib import Path
 from types import ModuleType
 from typing import TYPE_CHECKING, Any, BinaryIO
 
-from runtime.telemetry.config import client_config
-from runtime.telemetry.schema import (
+from wmr.runtime.telemetry.config import client_config
+from wmr.runtime.telemetry.schema import (
     COMMAND_REPLY_SCHEMA,
     EVENT_SCHEMA,
     STATE_SCHEMA,
@@ -291,7 +291,7 @@ class McapRecorder:
         self.path = path
         self._f: BinaryIO = path.open("wb")
         self._w = Writer(self._f)
-        from runtime import __version__
+        from wmr.runtime import __version__
 
         self._w.start(profile="", library=f"wmr-runtime {__version__}")
         self._schemas: dict[str, int] = {}

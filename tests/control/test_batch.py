@@ -8,12 +8,11 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-
-from control.batch_plant import Array, BatchPlant
-from control.mc_draws import TRAJECTORIES, BatchSlip, draw_runs, noise_ticks, run_noise
-from control.metrics import compute_metrics, divergence_bound_m
-from control.montecarlo import KINDS, run_monte_carlo, run_setup, scalar_run
-from control.plant import Plant
+from wmr.control.batch_plant import Array, BatchPlant
+from wmr.control.mc_draws import TRAJECTORIES, BatchSlip, draw_runs, noise_ticks, run_noise
+from wmr.control.metrics import compute_metrics, divergence_bound_m
+from wmr.control.montecarlo import KINDS, run_monte_carlo, run_setup, scalar_run
+from wmr.control.plant import Plant
 
 DURATION_S = 1.5
 
@@ -164,7 +163,7 @@ def test_divergence_is_counted() -> None:
 
 
 def test_the_divergence_bound_is_twice_the_initial_error_beyond_5_m() -> None:
-    """control.metrics.divergence_bound_m, as wmr sim: a run that starts 6 m off its reference and
+    """wmr.control.metrics.divergence_bound_m, as wmr sim: a run that starts 6 m off its reference and
     converges is not diverged for starting there (the bound is 12 m); 5 m alone would flag it."""
     draws = draw_runs(2, 2, 3.0)
     far = draws.offset.copy()

@@ -15,11 +15,10 @@ import math
 
 import numpy as np
 import pytest
-
-from control.batch_controllers import BatchMeasurement, BatchReference, BatchSlipAsmc
-from control.eso import LinearEso
-from control.mc_draws import draw_runs
-from control.montecarlo import (
+from wmr.control.batch_controllers import BatchMeasurement, BatchReference, BatchSlipAsmc
+from wmr.control.eso import LinearEso
+from wmr.control.mc_draws import draw_runs
+from wmr.control.montecarlo import (
     ASMC_GAINS,
     KINDS,
     SLIP_COMPENSATION,
@@ -28,13 +27,13 @@ from control.montecarlo import (
     scalar_controller,
     scalar_run,
 )
-from control.params import PAPER_ROBOT, KinematicGains
-from control.plant import Plant
-from control.simulation import simulate
-from control.slip import StepSlip
-from control.slip_asmc import SlipAsmcController
-from control.types import Measurement, Reference
-from runtime.controller_config import DEFAULT_ASMC, ControllerConfig, SlipConfig, build_controller
+from wmr.control.params import PAPER_ROBOT, KinematicGains
+from wmr.control.plant import Plant
+from wmr.control.simulation import simulate
+from wmr.control.slip import StepSlip
+from wmr.control.slip_asmc import SlipAsmcController
+from wmr.control.types import Measurement, Reference
+from wmr.runtime.config.controller import DEFAULT_ASMC, ControllerConfig, SlipConfig, build_controller
 
 DT = 0.002
 
@@ -124,7 +123,7 @@ def test_batch_slip_asmc_reproduces_the_scalar_controller() -> None:
 
 
 def test_the_monte_carlo_runs_the_shipped_settings() -> None:
-    """The Monte Carlo's gains are those ``wmr sim`` builds (runtime.controller_config)."""
+    """The Monte Carlo's gains are those ``wmr sim`` builds (wmr.runtime.config.controller)."""
     assert ASMC_GAINS == DEFAULT_ASMC
     assert SlipConfig().observer_bandwidth_radps == SLIP_OBSERVER_BANDWIDTH_RADPS
     assert SlipConfig().compensation == SLIP_COMPENSATION
@@ -140,7 +139,7 @@ def test_the_monte_carlo_runs_the_shipped_settings() -> None:
 @pytest.mark.parametrize("kind", ["slip-asmc", "eso-asmc"])
 def test_the_sensing_is_the_pure_simulations_without_noise(kind: str) -> None:
     """With the noise off, the Monte Carlo's reference run (scalar_run, the batch's model) is
-    control.simulation.simulate of the same setup: the same body-motion low-pass, from zero."""
+    wmr.control.simulation.simulate of the same setup: the same body-motion low-pass, from zero."""
     draws = draw_runs(4, 7, 1.0)
     quiet = draws.__class__(**{**{f: getattr(draws, f) for f in draws.__dataclass_fields__},
                                "noise_sigma": np.zeros_like(draws.noise_sigma)})  # fmt: skip

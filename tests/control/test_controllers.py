@@ -9,16 +9,15 @@ import numpy as np
 import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
-
-from control import model
-from control.asmc import AsmcController, AsmcGains, Switching
-from control.eso import FalEso, LinearEso
-from control.kinematic import KinematicLaw, wrap_angle
-from control.params import PAPER_ROBOT, KinematicGains
-from control.pi import PiController, PiGains
-from control.simulation import SimSetup, simulate
-from control.slip import NoSlip
-from control.types import Measurement, Reference
+from wmr.control import model
+from wmr.control.asmc import AsmcController, AsmcGains, Switching
+from wmr.control.eso import FalEso, LinearEso
+from wmr.control.kinematic import KinematicLaw, wrap_angle
+from wmr.control.params import PAPER_ROBOT, KinematicGains
+from wmr.control.pi import PiController, PiGains
+from wmr.control.simulation import SimSetup, simulate
+from wmr.control.slip import NoSlip
+from wmr.control.types import Measurement, Reference
 
 P = PAPER_ROBOT
 

@@ -1,4 +1,4 @@
-"""Tests for control.eso on a first-order channel y_dot = g(t) + D(t) with g known, D to estimate.
+"""Tests for wmr.control.eso on a first-order channel y_dot = g(t) + D(t) with g known, D to estimate.
 
 The observer is driven as the controller drives it: once per period dt with the new measurement y_k and
 the known input over the period that just ended (here the exact interval mean of g, as for a torque held
@@ -17,8 +17,7 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-
-from control.eso import Eso, FalEso, LinearEso, ObserverUnstable, fal, make_eso
+from wmr.control.eso import Eso, FalEso, LinearEso, ObserverUnstable, fal, make_eso
 
 G_AMP, G_FREQ = 1.0, 2.0
 

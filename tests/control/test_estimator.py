@@ -1,6 +1,6 @@
-"""Tests for control.estimator on synthetic sensors built from the plant.
+"""Tests for wmr.control.estimator on synthetic sensors built from the plant.
 
-The robot (control.plant.Plant, the paper's dynamics with skid and slip) is driven in closed loop by
+The robot (wmr.control.plant.Plant, the paper's dynamics with skid and slip) is driven in closed loop by
 ASMC using its TRUE pose, from rest at the origin; the estimator only listens. Sensors, at the runtime's
 500 Hz loop:
 - encoders: zeta = (v, w) from the wheel-angle increments over the last tick, as an encoder gives it,
@@ -20,14 +20,13 @@ from typing import Any
 
 import numpy as np
 import pytest
-
-from control.asmc import AsmcController
-from control.estimator import EstimatorSettings, PoseEstimator, wrap_angle
-from control.params import PAPER_ROBOT
-from control.plant import Plant
-from control.slip import PaperSlip, StepSlip
-from control.trajectories import PAPER_CIRCLE, Line
-from control.types import Measurement, SlipProfile, Trajectory
+from wmr.control.asmc import AsmcController
+from wmr.control.estimator import EstimatorSettings, PoseEstimator, wrap_angle
+from wmr.control.params import PAPER_ROBOT
+from wmr.control.plant import Plant
+from wmr.control.slip import PaperSlip, StepSlip
+from wmr.control.trajectories import PAPER_CIRCLE, Line
+from wmr.control.types import Measurement, SlipProfile, Trajectory
 
 DT = 0.002  # 500 Hz loop
 GYRO_HZ = 200.0
@@ -541,9 +540,9 @@ def test_imu_yaw_update_is_optional_and_gated() -> None:
 def test_covariance_step_matches_dense_jacobian(gyro: float | None) -> None:
     """The hand-written F P F^T + Q dt equals numpy's with a finite-difference Jacobian of the state step
     (the O(dt^2) bias term through the midpoint heading is dropped on purpose)."""
-    from control.estimator_math import pack as _pack
-    from control.estimator_math import propagate as _propagate
-    from control.estimator_math import unpack as _full
+    from wmr.control.estimator_math import pack as _pack
+    from wmr.control.estimator_math import propagate as _propagate
+    from wmr.control.estimator_math import unpack as _full
 
     a = np.random.default_rng(0).normal(size=(6, 6))
     p = a @ a.T

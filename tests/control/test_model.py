@@ -1,4 +1,4 @@
-"""Tests for control.model: the constraint geometry, the reduced dynamics and the closed forms.
+"""Tests for wmr.control.model: the constraint geometry, the reduced dynamics and the closed forms.
 
 The matrix functions are the reference (they follow the paper's construction J^T M J etc.); the
 float closed forms the plant and the controllers use must agree with them for any parameters.
@@ -12,12 +12,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from control import model
-from control.params import PAPER_ROBOT, RobotParams
-from control.plant import Plant
-from control.slip import PaperSlip
-from control.types import NO_SLIP, SlipSample
+from wmr.control import model
+from wmr.control.params import PAPER_ROBOT, RobotParams
+from wmr.control.plant import Plant
+from wmr.control.slip import PaperSlip
+from wmr.control.types import NO_SLIP, SlipSample
 
 angles = st.floats(-4.0 * math.pi, 4.0 * math.pi, allow_nan=False)
 rates = st.floats(-5.0, 5.0, allow_nan=False)

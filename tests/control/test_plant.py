@@ -1,4 +1,4 @@
-"""Tests for control.plant: energy, the unicycle of P, the reduced dynamics, slip, RK4 order, loads."""
+"""Tests for wmr.control.plant: energy, the unicycle of P, the reduced dynamics, slip, RK4 order, loads."""
 
 from __future__ import annotations
 
@@ -9,12 +9,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from control import model
-from control.params import PAPER_ROBOT
-from control.plant import Plant
-from control.slip import SinusoidSlip
-from control.types import SlipSample
+from wmr.control import model
+from wmr.control.params import PAPER_ROBOT
+from wmr.control.plant import Plant
+from wmr.control.slip import SinusoidSlip
+from wmr.control.types import SlipSample
 
 P = PAPER_ROBOT
 
@@ -158,7 +157,7 @@ def test_p_moves_as_unicycle_without_slip(phi: float, v: float, w: float, tr: fl
     tl=st.floats(-20.0, 20.0),
 )
 def test_zeta_dot_matches_reduced_dynamics(phi: float, v: float, w: float, tr: float, tl: float) -> None:
-    """M_bar zeta_dot + V_bar zeta = T_bar tau, with the numpy matrices of control.model."""
+    """M_bar zeta_dot + V_bar zeta = T_bar tau, with the numpy matrices of wmr.control.model."""
     plant = Plant(P)
     plant.reset(0.0, 0.0, phi, v, w)
     h = 1e-6

@@ -1,5 +1,5 @@
-"""Rejection metrics (control.metrics), when slip ends (control.slip), the body's motion fed to the
-controller and the twin in the pure simulation (control.simulation)."""
+"""Rejection metrics (wmr.control.metrics), when slip ends (wmr.control.slip), the body's motion fed to the
+controller and the twin in the pure simulation (wmr.control.simulation)."""
 
 from __future__ import annotations
 
@@ -7,18 +7,17 @@ import math
 
 import numpy as np
 import pytest
-
-from control.metrics import (
+from wmr.control.metrics import (
     DIVERGENCE_MIN_M,
     divergence_bound_m,
     rejection_metrics,
     settling_time,
     steady_state_error,
 )
-from control.params import PAPER_ROBOT
-from control.plant import Plant
-from control.simulation import BODY_MOTION_LAG_S, SimSetup, simulate, twin_setup
-from control.slip import (
+from wmr.control.params import PAPER_ROBOT
+from wmr.control.plant import Plant
+from wmr.control.simulation import BODY_MOTION_LAG_S, SimSetup, simulate, twin_setup
+from wmr.control.slip import (
     PAPER_SLIP_END_S,
     CsvSlip,
     NoSlip,
@@ -29,7 +28,7 @@ from control.slip import (
     StepSlip,
     slip_active_until_s,
 )
-from control.types import Measurement, Reference, WheelTorques
+from wmr.control.types import Measurement, Reference, WheelTorques
 
 
 def test_when_each_slip_profile_ends() -> None:

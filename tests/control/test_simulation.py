@@ -1,4 +1,4 @@
-"""Closed-loop tests of control.simulation (and control.metrics) on the paper's circle, no slip."""
+"""Closed-loop tests of wmr.control.simulation (and wmr.control.metrics) on the paper's circle, no slip."""
 
 from __future__ import annotations
 
@@ -8,15 +8,14 @@ from typing import Any
 
 import numpy as np
 import pytest
-
-from control.asmc import AsmcController
-from control.eso import LinearEso
-from control.metrics import compute_metrics, position_error
-from control.params import PAPER_ROBOT
-from control.pi import PiController
-from control.simulation import SIGNALS, SimSetup, simulate
-from control.slip import NoSlip
-from control.types import Reference
+from wmr.control.asmc import AsmcController
+from wmr.control.eso import LinearEso
+from wmr.control.metrics import compute_metrics, position_error
+from wmr.control.params import PAPER_ROBOT
+from wmr.control.pi import PiController
+from wmr.control.simulation import SIGNALS, SimSetup, simulate
+from wmr.control.slip import NoSlip
+from wmr.control.types import Reference
 
 P = PAPER_ROBOT
 

@@ -1,4 +1,4 @@
-"""Tests for control.slip: paper profile, bounds, analytic derivatives vs finite differences, CSV, factory."""
+"""Tests for wmr.control.slip: paper profile, bounds, analytic derivatives vs finite differences, CSV, factory."""
 
 from __future__ import annotations
 
@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from control.slip import (
+from wmr.control.slip import (
     CsvSlip,
     NoSlip,
     PaperSlip,
@@ -21,7 +20,7 @@ from control.slip import (
     make_slip,
     parse_slip_csv,
 )
-from control.types import NO_SLIP, SlipProfile, SlipSample
+from wmr.control.types import NO_SLIP, SlipProfile, SlipSample
 
 H = 1e-6
 

@@ -10,18 +10,17 @@ from __future__ import annotations
 import math
 
 import pytest
-
-from control.asmc import AsmcController
-from control.body_motion import BodyMotionObserver
-from control.eso import LinearEso
-from control.params import PAPER_ROBOT
-from control.plant import Plant
-from control.slip import StepSlip
-from control.slip_asmc import SlipAsmcController, SlipCompensation
-from control.trajectories import Line
-from control.types import Measurement, Reference
-from runtime.configtools import ConfigError, Section
-from runtime.controller_config import build_controller, parse_controller
+from wmr.control.asmc import AsmcController
+from wmr.control.body_motion import BodyMotionObserver
+from wmr.control.eso import LinearEso
+from wmr.control.params import PAPER_ROBOT
+from wmr.control.plant import Plant
+from wmr.control.slip import StepSlip
+from wmr.control.slip_asmc import SlipAsmcController, SlipCompensation
+from wmr.control.trajectories import Line
+from wmr.control.types import Measurement, Reference
+from wmr.runtime.config.controller import build_controller, parse_controller
+from wmr.runtime.config.tools import ConfigError, Section
 
 DT = 0.002
 

@@ -1,4 +1,4 @@
-"""Tests for control.trajectories: paper Table 2 exactly, analytic derivatives vs finite differences."""
+"""Tests for wmr.control.trajectories: paper Table 2 exactly, analytic derivatives vs finite differences."""
 
 from __future__ import annotations
 
@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from control.trajectories import (
+from wmr.control.trajectories import (
     PAPER_CIRCLE,
     PAPER_LINE,
     Circle,
@@ -20,7 +19,7 @@ from control.trajectories import (
     make_trajectory,
     parse_trajectory_csv,
 )
-from control.types import Reference, Trajectory
+from wmr.control.types import Reference, Trajectory
 
 H = 1e-5  # finite-difference step (s)
 

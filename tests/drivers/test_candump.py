@@ -4,8 +4,7 @@ from __future__ import annotations
 
 from hypothesis import given
 from hypothesis import strategies as st
-
-from drivers.candump import LoggedFrame, ParseError, format_line, parse_line, parse_log
+from wmr.drivers.candump import LoggedFrame, ParseError, format_line, parse_line, parse_log
 
 
 def test_golden_lines() -> None:

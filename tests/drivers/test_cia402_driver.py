@@ -14,16 +14,15 @@ from dataclasses import dataclass, replace
 
 import can
 import pytest
-
-from drivers.cia402 import protocol as p
-from drivers.cia402.driver import Cia402Drives
-from drivers.cia402.protocol import PowerState as PS
-from drivers.cia402.settings import Cia402Settings
-from drivers.emulators.cia402_drive import Cia402DriveEmulator
-from drivers.errors import DriverFault, DriverTimeout
-from drivers.fake.world import SimWorld
-from drivers.interfaces import WheelDrives
-from drivers.settings import SettingError, describe_settings
+from wmr.drivers.cia402 import protocol as p
+from wmr.drivers.cia402.driver import Cia402Drives
+from wmr.drivers.cia402.protocol import PowerState as PS
+from wmr.drivers.cia402.settings import Cia402Settings
+from wmr.drivers.errors import DriverFault, DriverTimeout
+from wmr.drivers.interfaces import WheelDrives
+from wmr.drivers.settings import SettingError, describe_settings
+from wmr.drivers.sim.emulators.cia402_drive import Cia402DriveEmulator
+from wmr.drivers.sim.world import SimWorld
 
 TICK = 0.002
 _channels = itertools.count()

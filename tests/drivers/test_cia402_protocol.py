@@ -7,11 +7,10 @@ import math
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-
-from drivers.cia402 import protocol as p
-from drivers.cia402.protocol import Frame
-from drivers.cia402.protocol import PowerState as PS
-from drivers.emulators.cia402_drive import statusword_for, transition
+from wmr.drivers.cia402 import protocol as p
+from wmr.drivers.cia402.protocol import Frame
+from wmr.drivers.cia402.protocol import PowerState as PS
+from wmr.drivers.sim.emulators.cia402_drive import statusword_for, transition
 
 NODES = frozenset({1, 2})
 

@@ -1,8 +1,8 @@
 """One contract suite per driver interface, run against every backend in BACKEND_CASES.
 
 Each kind runs against its ``fake`` backend (on simulated time, polled as fast as it goes) and
-against its real driver talking to the device emulator (drivers/emulators/, wired as
-runtime/emulation.py does: CAN devices on a private python-can ``virtual`` channel, serial devices
+against its real driver talking to the device emulator (drivers/sim/emulators/, wired as
+runtime/sim/emulation.py does: CAN devices on a private python-can ``virtual`` channel, serial devices
 on a pty). The emulators run in threads and advance the world on time.monotonic() themselves, so
 those cases are polled in real time (every TICK_S, now_s = the monotonic clock since the set-up).
 
@@ -22,15 +22,9 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import pytest
-
-from drivers import registry
-from drivers.cia402.settings import Cia402Settings
-from drivers.emulators.cia402_drive import Cia402DriveEmulator
-from drivers.emulators.sensorboard import SensorBoardEmulator
-from drivers.emulators.stargazer import StarGazerEmulator
-from drivers.emulators.witmotion import WitMotionEmulator
-from drivers.fake.world import Obstacle, SimWorld
-from drivers.interfaces import (
+from wmr.drivers import registry
+from wmr.drivers.cia402.settings import Cia402Settings
+from wmr.drivers.interfaces import (
     Driver,
     DriverHealth,
     Imu,
@@ -41,9 +35,14 @@ from drivers.interfaces import (
     TouchSensor,
     WheelDrives,
 )
-from drivers.sensorboard.driver import SensorBoardSettings
-from drivers.stargazer.driver import StarGazerSettings
-from drivers.witmotion.driver import WitMotionSettings
+from wmr.drivers.sensorboard.driver import SensorBoardSettings
+from wmr.drivers.sim.emulators.cia402_drive import Cia402DriveEmulator
+from wmr.drivers.sim.emulators.sensorboard import SensorBoardEmulator
+from wmr.drivers.sim.emulators.stargazer import StarGazerEmulator
+from wmr.drivers.sim.emulators.witmotion import WitMotionEmulator
+from wmr.drivers.sim.world import Obstacle, SimWorld
+from wmr.drivers.stargazer.driver import StarGazerSettings
+from wmr.drivers.witmotion.driver import WitMotionSettings
 
 DT = 0.001  # the loop's tick on simulated time
 TICK_S = 0.002  # the loop's tick in real time (the runtime's 500 Hz)
@@ -101,7 +100,7 @@ def _channel(kind: str) -> str:
 @contextlib.contextmanager
 def _cia402(world: SimWorld, seed: int) -> Iterator[Driver]:
     channel = _channel("drives")
-    # Supervision as loose as runtime/emulation.py's: the emulator's thread shares a loaded machine.
+    # Supervision as loose as runtime/sim/emulation.py's: the emulator's thread shares a loaded machine.
     s = Cia402Settings(
         interface="virtual",
         channel=channel,
@@ -131,7 +130,7 @@ def _cia402(world: SimWorld, seed: int) -> Iterator[Driver]:
 
 @contextlib.contextmanager
 def _stargazer(world: SimWorld, seed: int) -> Iterator[Driver]:
-    # The emulator reports at once (latency 0, as runtime/emulation.py sets it); quick vendor pacing
+    # The emulator reports at once (latency 0, as runtime/sim/emulation.py sets it); quick vendor pacing
     # and ack timeout (as in test_stargazer_driver.py) keep open() short.
     s = StarGazerSettings(port="/dev/null", latency_s=0.0, byte_pause_s=0.002, ack_timeout_s=0.2)
     with contextlib.ExitStack() as stack:

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from control.slip import StepSlip
-from drivers.fake.drives import FakeDriveSettings, FakeWheelDrives
-from drivers.fake.imu import GRAVITY_MPS2, FakeImu, FakeImuSettings
-from drivers.fake.ranges import (
+from wmr.control.slip import StepSlip
+from wmr.drivers.interfaces import PositionFix
+from wmr.drivers.sim.fake.drives import FakeDriveSettings, FakeWheelDrives
+from wmr.drivers.sim.fake.imu import GRAVITY_MPS2, FakeImu, FakeImuSettings
+from wmr.drivers.sim.fake.ranges import (
     FakeObstacleDetector,
     FakeObstacleSettings,
     FakeRangeSensors,
@@ -20,9 +20,8 @@ from drivers.fake.ranges import (
     FakeTouchSensor,
     FakeTouchSettings,
 )
-from drivers.fake.stargazer import FakeStarGazer, FakeStarGazerSettings
-from drivers.fake.world import Obstacle, SimWorld
-from drivers.interfaces import PositionFix
+from wmr.drivers.sim.fake.stargazer import FakeStarGazer, FakeStarGazerSettings
+from wmr.drivers.sim.world import Obstacle, SimWorld
 
 DT = 0.001
 

@@ -15,21 +15,20 @@ import can
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from drivers.emulators.sensorboard import SensorBoardEmulator
-from drivers.errors import DriverConfigError, DriverError, DriverOpenError
-from drivers.fake.ranges import DEFAULT_RING
-from drivers.fake.world import Obstacle, SimWorld
-from drivers.interfaces import ObstacleDetector, RangeSensorGeometry, RangeSensors, TouchSensor
-from drivers.sensorboard.dbc import BoardDecoder, load_database, parse_signal_list
-from drivers.sensorboard.driver import (
+from wmr.drivers.errors import DriverConfigError, DriverError, DriverOpenError
+from wmr.drivers.interfaces import ObstacleDetector, RangeSensorGeometry, RangeSensors, TouchSensor
+from wmr.drivers.sensorboard.dbc import BoardDecoder, load_database, parse_signal_list
+from wmr.drivers.sensorboard.driver import (
     SensorBoardObstacle,
     SensorBoardRanges,
     SensorBoardSettings,
     SensorBoardTouch,
     shared_links,
 )
-from drivers.settings import SettingError
+from wmr.drivers.settings import SettingError
+from wmr.drivers.sim.emulators.sensorboard import SensorBoardEmulator
+from wmr.drivers.sim.fake.ranges import DEFAULT_RING
+from wmr.drivers.sim.world import Obstacle, SimWorld
 
 US1, US2, OBS, TOUCH, STATUS = 0x310, 0x311, 0x320, 0x330, 0x3F0
 BOARD_IDS = (US1, US2, OBS, TOUCH, STATUS)

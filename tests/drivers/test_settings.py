@@ -1,4 +1,4 @@
-"""Tests of drivers.settings (bounds in metadata, errors naming the field) and drivers.registry."""
+"""Tests of wmr.drivers.settings (bounds in metadata, errors naming the field) and wmr.drivers.registry."""
 
 from __future__ import annotations
 
@@ -9,15 +9,14 @@ import sys
 import textwrap
 
 import pytest
-
-from drivers import registry
-from drivers.errors import DriverConfigError
-from drivers.fake.drives import FakeDriveSettings, FakeWheelDrives
-from drivers.fake.imu import FakeImuSettings
-from drivers.fake.ranges import FakeRangeSettings
-from drivers.fake.stargazer import FakeStarGazerSettings
-from drivers.fake.world import SimWorld
-from drivers.settings import SettingError, check_settings, describe_settings, setting
+from wmr.drivers import registry
+from wmr.drivers.errors import DriverConfigError
+from wmr.drivers.settings import SettingError, check_settings, describe_settings, setting
+from wmr.drivers.sim.fake.drives import FakeDriveSettings, FakeWheelDrives
+from wmr.drivers.sim.fake.imu import FakeImuSettings
+from wmr.drivers.sim.fake.ranges import FakeRangeSettings
+from wmr.drivers.sim.fake.stargazer import FakeStarGazerSettings
+from wmr.drivers.sim.world import SimWorld
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -145,13 +144,13 @@ def test_registry_imports_backends_lazily() -> None:
     code = textwrap.dedent(
         """
         import sys
-        from drivers import registry
-        assert not [m for m in sys.modules if m.startswith("drivers.fake")], "eager import"
+        from wmr.drivers import registry
+        assert not [m for m in sys.modules if m.startswith("wmr.drivers.sim.fake")], "eager import"
         assert registry.known_backends("imu") == ["fake", "witmotion"]
-        assert "drivers.fake.imu" not in sys.modules
+        assert "wmr.drivers.sim.fake.imu" not in sys.modules
         registry.settings_type("imu", "fake")
-        assert "drivers.fake.imu" in sys.modules
-        assert "drivers.fake.stargazer" not in sys.modules
+        assert "wmr.drivers.sim.fake.imu" in sys.modules
+        assert "wmr.drivers.sim.fake.stargazer" not in sys.modules
         """
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)

@@ -13,13 +13,12 @@ from typing import Any
 
 import pytest
 import serial
-
-from drivers.emulators.stargazer import StarGazerEmulator
-from drivers.errors import DriverFault, DriverOpenError, DriverTimeout
-from drivers.fake.world import SimWorld
-from drivers.interfaces import PositionFix, PositionSensor
-from drivers.settings import SettingError
-from drivers.stargazer.driver import MAX_READ, StarGazerSensor, StarGazerSettings
+from wmr.drivers.errors import DriverFault, DriverOpenError, DriverTimeout
+from wmr.drivers.interfaces import PositionFix, PositionSensor
+from wmr.drivers.settings import SettingError
+from wmr.drivers.sim.emulators.stargazer import StarGazerEmulator
+from wmr.drivers.sim.world import SimWorld
+from wmr.drivers.stargazer.driver import MAX_READ, StarGazerSensor, StarGazerSettings
 
 POSE = (1.25, -0.8, 2.4)  # where P is: x, y (m), heading (rad)
 # A convention that exercises every term: swapped and signed axes, angle offset, a sensor mounted

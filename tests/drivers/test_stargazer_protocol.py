@@ -8,8 +8,7 @@ import math
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from drivers.stargazer.protocol import (
+from wmr.drivers.stargazer.protocol import (
     MAX_FRAME,
     Ack,
     DeadZone,

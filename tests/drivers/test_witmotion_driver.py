@@ -11,14 +11,13 @@ from dataclasses import dataclass, field
 
 import pytest
 import serial
-
-from drivers.emulators.witmotion import WitMotionEmulator, matrix_to_quaternion
-from drivers.errors import DriverOpenError
-from drivers.fake.world import SimWorld
-from drivers.interfaces import Imu, ImuSample
-from drivers.settings import SettingError, describe_settings
-from drivers.witmotion import protocol as wp
-from drivers.witmotion.driver import (
+from wmr.drivers.errors import DriverOpenError
+from wmr.drivers.interfaces import Imu, ImuSample
+from wmr.drivers.settings import SettingError, describe_settings
+from wmr.drivers.sim.emulators.witmotion import WitMotionEmulator, matrix_to_quaternion
+from wmr.drivers.sim.world import SimWorld
+from wmr.drivers.witmotion import protocol as wp
+from wmr.drivers.witmotion.driver import (
     MAX_POLL_BYTES,
     Mounting,
     WitMotionImu,

@@ -9,9 +9,8 @@ import struct
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from drivers.witmotion import protocol as wp
-from drivers.witmotion.protocol import (
+from wmr.drivers.witmotion import protocol as wp
+from wmr.drivers.witmotion.protocol import (
     Acceleration,
     Angle,
     AngularRate,

@@ -5,8 +5,8 @@ from __future__ import annotations
 import dataclasses
 import threading
 
-from runtime.app import Runtime
-from runtime.config import load_config
+from wmr.runtime.config.runtime_config import load_config
+from wmr.runtime.loop.runtime import Runtime
 
 
 def test_real_drivers_drive_the_emulated_robot() -> None:
@@ -33,7 +33,7 @@ def test_real_drivers_drive_the_emulated_robot() -> None:
 def test_an_operator_estop_is_a_quick_stop_by_the_emulated_drives_and_a_reset_restarts() -> None:
     """Issue 10.1/10.3 on the real CiA 402 driver: e-stop at 1.5 s -> the drives' own quick stop ramp
     (the robot stands within 0.1 s of braking distance, not a coast), reset and start -> RUN again."""
-    from drivers.cia402.protocol import PowerState as PS
+    from wmr.drivers.cia402.protocol import PowerState as PS
 
     cfg = load_config()
     assert cfg.sim is not None

@@ -10,12 +10,11 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-
-from control.asmc import AsmcController, AsmcGains
-from control.eso import FalEso
-from control.params import PAPER_ROBOT, KinematicGains
-from control.types import Measurement, Reference
-from runtime.cli import main
+from wmr.control.asmc import AsmcController, AsmcGains
+from wmr.control.eso import FalEso
+from wmr.control.params import PAPER_ROBOT, KinematicGains
+from wmr.control.types import Measurement, Reference
+from wmr.runtime.cli.main import main
 
 G = 9.80665
 

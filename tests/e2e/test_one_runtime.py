@@ -18,7 +18,7 @@ from typing import Any
 
 import yaml
 
-WMR = [sys.executable, "-m", "runtime.cli"]
+WMR = [sys.executable, "-m", "wmr.runtime.cli.main"]
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -116,8 +116,8 @@ def _robot_yaml(lock_dir: Path, robot_id: str, imu_port: str) -> dict[str, Any]:
 HOLDER = """
 import sys, time
 from pathlib import Path
-from runtime.config import load_config
-from runtime.locks import RuntimeLocks, device_locks, lock_dir
+from wmr.runtime.config.runtime_config import load_config
+from wmr.runtime.loop.locks import RuntimeLocks, device_locks, lock_dir
 cfg = load_config(Path(sys.argv[1]))
 locks = RuntimeLocks(lock_dir(cfg.loop.lock_dir), device_locks(cfg)).acquire()
 print("HELD", flush=True)
@@ -202,7 +202,7 @@ def test_required_telemetry_on_a_taken_port_is_a_start_up_error(tmp_path: Path) 
 
 
 def test_shipped_configs_say_whether_telemetry_is_required(tmp_path: Path) -> None:
-    from runtime.config import load_config
+    from wmr.runtime.config.runtime_config import load_config
 
     assert load_config(ROOT / "configs" / "sim.yaml").telemetry.required is False
     robot: dict[str, Any] = yaml.safe_load((ROOT / "configs" / "robot.yaml").read_text())

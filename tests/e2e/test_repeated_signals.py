@@ -22,7 +22,7 @@ from typing import Any
 import pytest
 import yaml
 
-WMR = [sys.executable, "-m", "runtime.cli"]
+WMR = [sys.executable, "-m", "wmr.runtime.cli.main"]
 ROOT = Path(__file__).resolve().parents[2]
 
 # Seconds between the first and the second SIGINT; "summary": the second one as soon as the first summary

@@ -8,14 +8,13 @@ import itertools
 from typing import Any
 
 import pytest
-
-from runtime.app import Runtime
-from runtime.clock import VirtualClock
-from runtime.events import Event, EventRunner
-from runtime.scenario import load_scenario
-from runtime.scenario_loop import loop_config
-from runtime.sdnotify import SdNotifier
-from runtime.sim_cli import run_one
+from wmr.runtime.cli.sim import run_one
+from wmr.runtime.loop.clock import VirtualClock
+from wmr.runtime.loop.runtime import Runtime
+from wmr.runtime.loop.sdnotify import SdNotifier
+from wmr.runtime.sim.events import Event, EventRunner
+from wmr.runtime.sim.scenario import load_scenario
+from wmr.runtime.sim.scenario_loop import loop_config
 
 DT = 0.002
 

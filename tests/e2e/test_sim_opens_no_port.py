@@ -15,7 +15,7 @@ import sys
 import threading
 from pathlib import Path
 
-WMR = [sys.executable, "-m", "runtime.cli"]
+WMR = [sys.executable, "-m", "wmr.runtime.cli.main"]
 
 
 def _free_port() -> int:

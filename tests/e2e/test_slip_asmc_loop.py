@@ -7,8 +7,7 @@ import json
 from typing import Any
 
 import pytest
-
-from runtime.cli import main
+from wmr.runtime.cli.main import main
 
 
 def _loop(capsys: pytest.CaptureFixture[str], scenario: str, controller: str) -> list[dict[str, Any]]:

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import yaml
 
-WMR = [sys.executable, "-m", "runtime.cli"]
+WMR = [sys.executable, "-m", "wmr.runtime.cli.main"]
 ROOT = Path(__file__).resolve().parents[2]
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-WMR = [sys.executable, "-m", "runtime.cli"]
+WMR = [sys.executable, "-m", "wmr.runtime.cli.main"]
 
 
 def test_sigterm_is_a_commanded_stop_within_100ms(tmp_path: Path) -> None:

@@ -10,7 +10,7 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[2]
 KEPT = ROOT / "tests" / "data" / "emulated-2s.mcap"
-WMR = [sys.executable, "-m", "runtime.cli"]
+WMR = [sys.executable, "-m", "wmr.runtime.cli.main"]
 
 
 def emulated_yaml(base: Path | None = None) -> dict[str, object]:

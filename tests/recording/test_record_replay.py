@@ -9,10 +9,9 @@ from pathlib import Path
 
 import pytest
 from rec_helpers import KEPT, Recorded
-
-from drivers.candump import LoggedFrame, parse_line
-from runtime.cli import main
-from runtime.replay import Recording, Replayer, read_recording, replay_config
+from wmr.drivers.candump import LoggedFrame, parse_line
+from wmr.runtime.cli.main import main
+from wmr.runtime.record.replay import Recording, Replayer, read_recording, replay_config
 
 
 def _replay_json(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, dict[str, object]]:

@@ -11,15 +11,14 @@ import can
 import pytest
 import yaml
 from rec_helpers import KEPT, emulated_yaml
-
-from drivers import transport
-from runtime.app import Runtime
-from runtime.cli import main
-from runtime.config import RuntimeConfig, load_config
-from runtime.export import export_can
-from runtime.recording import Recorder, start_recording
-from runtime.replay import ErrorItem, item_wall_ns, read_recording, replay_file
-from runtime.sdnotify import SdNotifier
+from wmr.drivers import transport
+from wmr.runtime.cli.main import main
+from wmr.runtime.config.runtime_config import RuntimeConfig, load_config
+from wmr.runtime.loop.runtime import Runtime
+from wmr.runtime.loop.sdnotify import SdNotifier
+from wmr.runtime.record.export import export_can
+from wmr.runtime.record.recorder import Recorder, start_recording
+from wmr.runtime.record.replay import ErrorItem, item_wall_ns, read_recording, replay_file
 
 
 def _cfg(tmp_path: Path) -> RuntimeConfig:

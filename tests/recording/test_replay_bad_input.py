@@ -2,7 +2,7 @@
 garbage, devices, huge or cut short end with exit 2 and one short line naming the file and where in
 it, never a traceback, in bounded time and memory; a recording with no complete tick is not a pass.
 
-Each case goes through the public entry point: ``runtime.cli.main`` in-process, and for the
+Each case goes through the public entry point: ``wmr.runtime.cli.main.main`` in-process, and for the
 unbounded inputs (/dev/urandom, a huge file) ``wmr replay`` in a child process with a timeout and
 its address space limited to 500 MB.
 """
@@ -21,10 +21,9 @@ from pathlib import Path
 import pytest
 import yaml
 from rec_helpers import KEPT, ROOT
-
-from runtime.capture import CAN_LINE_MAX_BYTES, CAN_LOG_MAX_BYTES, SERIAL_BIN_MAX_BYTES
-from runtime.cli import main
-from runtime.replay import read_recording
+from wmr.runtime.cli.main import main
+from wmr.runtime.record.capture import CAN_LINE_MAX_BYTES, CAN_LOG_MAX_BYTES, SERIAL_BIN_MAX_BYTES
+from wmr.runtime.record.replay import read_recording
 
 LIMIT_AS = 500 * 1024 * 1024
 
@@ -55,7 +54,7 @@ def _replay_child(*args: str, cwd: Path, timeout_s: float = 30.0) -> tuple[int, 
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     t0 = time.monotonic()
     proc = subprocess.run(
-        [sys.executable, "-m", "runtime.cli", "replay", *args],
+        [sys.executable, "-m", "wmr.runtime.cli.main", "replay", *args],
         capture_output=True,
         text=True,
         timeout=timeout_s,
@@ -314,8 +313,7 @@ def _first_tick_unfinished(src: Path, dst: Path) -> None:
 
     from mcap.reader import make_reader
     from mcap.writer import Writer
-
-    from runtime import recformat as rf
+    from wmr.runtime.record import format as rf
 
     with src.open("rb") as f, dst.open("wb") as out:
         writer = Writer(out)

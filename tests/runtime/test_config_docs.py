@@ -23,12 +23,11 @@ from typing import Any
 
 import pytest
 import yaml
-
-from control.estimator import EstimatorSettings
-from drivers import registry
-from drivers.settings import describe_settings
-from runtime.cli import main
-from runtime.safety import SafetyConfig
+from wmr.control.estimator import EstimatorSettings
+from wmr.drivers import registry
+from wmr.drivers.settings import describe_settings
+from wmr.runtime.cli.main import main
+from wmr.runtime.safety import SafetyConfig
 
 ROOT = Path(__file__).resolve().parents[2]
 DOC_PATH = ROOT / "docs" / "configuration.md"
@@ -396,8 +395,8 @@ _LOAD_ROW = re.compile(
 
 def test_documented_bus_loads(doc: str) -> None:
     """The doc's bus-load table (rate, bitrate, cycle alone, with heartbeats every 20 ms, verdict) is
-    what drivers.cia402.protocol.bus_load computes, and the verdict is the 80 % rule."""
-    from drivers.cia402.protocol import bus_load
+    what wmr.drivers.cia402.protocol.bus_load computes, and the verdict is the 80 % rule."""
+    from wmr.drivers.cia402.protocol import bus_load
 
     rows = _LOAD_ROW.findall(doc)
     assert len(rows) >= 3, "the bus-load table has no rows"

@@ -3,7 +3,7 @@ check-config`` and of ``wmr sim --scenario`` is exit 0, or exit 2 with one line 
 characters; never a traceback, never the loader's "internal error" fallback (that would be a check
 missing), each within 10 s and 500 MB.
 
-In-process for speed: ``runtime.cli.main`` with argv, stdout and stderr captured. For scenarios the
+In-process for speed: ``wmr.runtime.cli.main.main`` with argv, stdout and stderr captured. For scenarios the
 simulation itself is replaced by a stub once the file is loaded (a valid but long scenario would
 only measure the simulator; reading the file is what is under test). The subprocess tests with real
 resource limits are in test_config_limits.py.
@@ -30,9 +30,8 @@ from unittest import mock
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from runtime import sim_cli
-from runtime.cli import main
+from wmr.runtime.cli import sim as sim_cli
+from wmr.runtime.cli.main import main
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "configs"

@@ -16,9 +16,8 @@ from unittest import mock
 
 import pytest
 import yaml
-
-from runtime.cli import main
-from runtime.scenario import list_scenarios
+from wmr.runtime.cli.main import main
+from wmr.runtime.sim.scenario import list_scenarios
 
 ROOT = Path(__file__).resolve().parents[2]
 SIM_PATH = ROOT / "configs" / "sim.yaml"
@@ -198,7 +197,10 @@ def test_an_unexpected_exception_while_loading_is_still_one_line(
         raise RuntimeError("a bug\nwith " + "x" * 10_000)
 
     (tmp_path / "s.yaml").write_text(SCENARIO, encoding="utf-8")
-    with mock.patch("runtime.config.parse_config", boom), mock.patch("runtime.scenario.parse_scenario", boom):
+    with (
+        mock.patch("wmr.runtime.config.runtime_config.parse_config", boom),
+        mock.patch("wmr.runtime.sim.scenario.parse_scenario", boom),
+    ):
         assert main(["check-config", str(SIM_PATH)]) == 2
         _one_error_line(capsys.readouterr().err, "sim.yaml: internal error reading it (RuntimeError: 'a bug")
         assert main(["sim", "--scenario", str(tmp_path / "s.yaml"), "--json"]) == 2
@@ -355,6 +357,6 @@ def test_event_scenario_timeouts_are_checked_at_its_dt(
 
 @pytest.mark.parametrize("name", list_scenarios())
 def test_shipped_scenarios_load(name: str) -> None:
-    from runtime.scenario import load_scenario
+    from wmr.runtime.sim.scenario import load_scenario
 
     load_scenario(name)

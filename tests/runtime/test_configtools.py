@@ -5,8 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-
-from runtime.configtools import ConfigError, Section, load_yaml_file, load_yaml_text
+from wmr.runtime.config.tools import ConfigError, Section, load_yaml_file, load_yaml_text
 
 
 def test_float_reads_and_checks_range() -> None:

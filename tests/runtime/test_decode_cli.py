@@ -10,9 +10,8 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from drivers.witmotion.protocol import AngularRate, encode
-from runtime.cli import build_parser
+from wmr.drivers.witmotion.protocol import AngularRate, encode
+from wmr.runtime.cli.main import build_parser
 
 
 def _decode(

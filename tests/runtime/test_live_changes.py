@@ -5,15 +5,14 @@ from __future__ import annotations
 import dataclasses
 
 import pytest
-
-from runtime.app import Runtime
-from runtime.clock import VirtualClock
-from runtime.config import load_config
-from runtime.configtools import ConfigError
-from runtime.live_changes import apply_gains, named_trajectory
-from runtime.scenario import load_scenario
-from runtime.scenario_loop import loop_config
-from runtime.sdnotify import SdNotifier
+from wmr.runtime.config.runtime_config import load_config
+from wmr.runtime.config.tools import ConfigError
+from wmr.runtime.loop.clock import VirtualClock
+from wmr.runtime.loop.live_changes import apply_gains, named_trajectory
+from wmr.runtime.loop.runtime import Runtime
+from wmr.runtime.loop.sdnotify import SdNotifier
+from wmr.runtime.sim.scenario import load_scenario
+from wmr.runtime.sim.scenario_loop import loop_config
 
 
 def test_apply_gains_validates_like_the_config() -> None:
@@ -31,8 +30,8 @@ def test_apply_gains_validates_like_the_config() -> None:
 
 def test_gains_of_a_slip_asmc_keep_its_slip_section() -> None:
     """The slip section round-trips through a live change (its keys are nested in the config)."""
-    from runtime.configtools import Section
-    from runtime.controller_config import parse_controller
+    from wmr.runtime.config.controller import parse_controller
+    from wmr.runtime.config.tools import Section
 
     cfg = parse_controller(Section({"kind": "slip-asmc", "slip": {"skid_filter_s": 0.3}}, "controller"))
     new = apply_gains(cfg, (("k1", "1.2"),))

@@ -1,4 +1,4 @@
-"""runtime/locks.py: which locks a configuration takes, where, and what a refusal says."""
+"""runtime/loop/locks.py: which locks a configuration takes, where, and what a refusal says."""
 
 from __future__ import annotations
 
@@ -8,10 +8,9 @@ from pathlib import Path
 
 import pytest
 import yaml
-
-from runtime import locks
-from runtime.config import load_config
-from runtime.locks import LockError, LockHeld, RuntimeLocks, lock_dir, lock_runtime, runtime_locks
+from wmr.runtime.config.runtime_config import load_config
+from wmr.runtime.loop import locks
+from wmr.runtime.loop.locks import LockError, LockHeld, RuntimeLocks, lock_dir, lock_runtime, runtime_locks
 
 ROOT = Path(__file__).resolve().parents[2]
 

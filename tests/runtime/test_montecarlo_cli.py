@@ -6,9 +6,8 @@ import json
 from pathlib import Path
 
 import pytest
-
-from control.montecarlo import KINDS, METRICS
-from runtime.cli import main
+from wmr.control.montecarlo import KINDS, METRICS
+from wmr.runtime.cli.main import main
 
 
 def test_tiny_monte_carlo_prints_statistics_per_controller(capsys: pytest.CaptureFixture[str]) -> None:

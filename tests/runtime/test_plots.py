@@ -1,4 +1,4 @@
-"""Tests for runtime.plots: PNGs written and valid, per-panel files, disturbance figure, no matplotlib."""
+"""Tests for wmr.runtime.sim.plots: PNGs written and valid, per-panel files, disturbance figure, no matplotlib."""
 
 from __future__ import annotations
 
@@ -8,8 +8,7 @@ import sys
 
 import numpy as np
 import pytest
-
-from control.simulation import SIGNALS, SimResult
+from wmr.control.simulation import SIGNALS, SimResult
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 PANEL_FILES = (
@@ -63,7 +62,7 @@ def _assert_png(path: pathlib.Path) -> None:
 def test_comparison_figures_written(tmp_path: pathlib.Path, results: list[SimResult]) -> None:
     pytest.importorskip("matplotlib")
     plt = pytest.importorskip("matplotlib.pyplot")
-    from runtime.plots import write_comparison_figures
+    from wmr.runtime.sim.plots import write_comparison_figures
 
     before = set(plt.get_fignums())
     out = tmp_path / "nested" / "figs"  # created on demand
@@ -79,7 +78,7 @@ def test_comparison_figures_written(tmp_path: pathlib.Path, results: list[SimRes
 
 def test_single_result_and_unknown_controller(tmp_path: pathlib.Path) -> None:
     pytest.importorskip("matplotlib")
-    from runtime.plots import write_comparison_figures
+    from wmr.runtime.sim.plots import write_comparison_figures
 
     paths = write_comparison_figures([_synthetic("custom", 1.0, eso=False, n=50)], tmp_path, "s1")
     assert len(paths) == 7
@@ -88,7 +87,7 @@ def test_single_result_and_unknown_controller(tmp_path: pathlib.Path) -> None:
 
 
 def test_colours_fixed_per_controller(results: list[SimResult]) -> None:
-    from runtime.plots import CONTROLLER_COLOURS, _colours
+    from wmr.runtime.sim.plots import CONTROLLER_COLOURS, _colours
 
     c = _colours(results)
     assert c == {k: CONTROLLER_COLOURS[k] for k in ("asmc", "eso-asmc", "pi")}
@@ -100,7 +99,7 @@ def test_colours_fixed_per_controller(results: list[SimResult]) -> None:
 
 def test_disturbance_figure_only_with_estimate(tmp_path: pathlib.Path, results: list[SimResult]) -> None:
     pytest.importorskip("matplotlib")
-    from runtime.plots import write_disturbance_figure
+    from wmr.runtime.sim.plots import write_disturbance_figure
 
     assert write_disturbance_figure(results[0], tmp_path, "circle") is None  # asmc: d_hat == 0
     assert write_disturbance_figure(results[2], tmp_path, "circle") is None  # pi
@@ -111,7 +110,7 @@ def test_disturbance_figure_only_with_estimate(tmp_path: pathlib.Path, results: 
 
 
 def test_bad_input_rejected(tmp_path: pathlib.Path) -> None:
-    from runtime.plots import write_comparison_figures
+    from wmr.runtime.sim.plots import write_comparison_figures
 
     with pytest.raises(ValueError, match="at least one"):
         write_comparison_figures([], tmp_path, "x")
@@ -127,8 +126,8 @@ def test_missing_matplotlib(
 ) -> None:
     monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib -> ImportError
     monkeypatch.setitem(sys.modules, "matplotlib.pyplot", None)
-    monkeypatch.delitem(sys.modules, "runtime.plots", raising=False)
-    plots = importlib.import_module("runtime.plots")  # the import itself must not need matplotlib
+    monkeypatch.delitem(sys.modules, "wmr.runtime.sim.plots", raising=False)
+    plots = importlib.import_module("wmr.runtime.sim.plots")  # the import itself must not need matplotlib
 
     msg = r"plotting needs matplotlib: pip install 'wmr-runtime\[plot\]'"
     with pytest.raises(RuntimeError, match=msg):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import gc
 import os
 
-from runtime.realtime import RealtimeConfig, apply_realtime, freeze_heap, restore_gc
+from wmr.runtime.loop.realtime import RealtimeConfig, apply_realtime, freeze_heap, restore_gc
 
 
 def test_each_setting_reports_an_outcome_and_never_raises() -> None:

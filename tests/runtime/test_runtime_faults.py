@@ -15,13 +15,12 @@ from typing import Any
 
 import pytest
 import yaml
-
-from control.estimator import PoseEstimator
-from runtime.app import Runtime
-from runtime.cli import main
-from runtime.clock import VirtualClock
-from runtime.config import RuntimeConfig, load_config
-from runtime.sdnotify import SdNotifier
+from wmr.control.estimator import PoseEstimator
+from wmr.runtime.cli.main import main
+from wmr.runtime.config.runtime_config import RuntimeConfig, load_config
+from wmr.runtime.loop.clock import VirtualClock
+from wmr.runtime.loop.runtime import Runtime
+from wmr.runtime.loop.sdnotify import SdNotifier
 
 ROOT = Path(__file__).resolve().parents[2]
 FAULT_AT_S = 0.5

@@ -9,10 +9,9 @@ import time
 from pathlib import Path
 
 import pytest
-
-from runtime.app import Runtime, StartupError
-from runtime.config import RuntimeConfig, load_config
-from runtime.sdnotify import SdNotifier
+from wmr.runtime.config.runtime_config import RuntimeConfig, load_config
+from wmr.runtime.loop.runtime import Runtime, StartupError
+from wmr.runtime.loop.sdnotify import SdNotifier
 
 
 def sim_config(**loop_changes: object) -> RuntimeConfig:

@@ -7,12 +7,11 @@ from __future__ import annotations
 import dataclasses
 
 import pytest
-
-from drivers.fake.drives import FakeWheelDrives
-from runtime.app import Runtime
-from runtime.clock import VirtualClock
-from runtime.config import load_config
-from runtime.sdnotify import SdNotifier
+from wmr.drivers.sim.fake.drives import FakeWheelDrives
+from wmr.runtime.config.runtime_config import load_config
+from wmr.runtime.loop.clock import VirtualClock
+from wmr.runtime.loop.runtime import Runtime
+from wmr.runtime.loop.sdnotify import SdNotifier
 
 
 def _runtime(autostart: bool = False) -> Runtime:

@@ -12,11 +12,10 @@ from dataclasses import replace
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from control.types import Reference
-from drivers.fake.ranges import DEFAULT_RING
-from drivers.interfaces import ObstacleState, RangeReading, RangeSensorGeometry, TouchState, WheelState
-from runtime.safety import (
+from wmr.control.types import Reference
+from wmr.drivers.interfaces import ObstacleState, RangeReading, RangeSensorGeometry, TouchState, WheelState
+from wmr.drivers.sim.fake.ranges import DEFAULT_RING
+from wmr.runtime.safety import (
     CAUSE_KINDS,
     SafetyConfig,
     SafetyInputs,

@@ -7,10 +7,9 @@ import math
 from pathlib import Path
 
 import pytest
-
-from runtime.cli import main
-from runtime.configtools import ConfigError
-from runtime.scenario import list_scenarios, load_scenario, parse_scenario
+from wmr.runtime.cli.main import main
+from wmr.runtime.config.tools import ConfigError
+from wmr.runtime.sim.scenario import list_scenarios, load_scenario, parse_scenario
 
 
 def test_shipped_scenarios_load() -> None:

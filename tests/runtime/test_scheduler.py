@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import time
 
-from runtime.clock import HAVE_ABSOLUTE_SLEEP, monotonic_ns, sleep_until_ns
-from runtime.scheduler import FixedRateScheduler
-from runtime.timing import Histogram, LoopStats
+from wmr.runtime.loop.clock import HAVE_ABSOLUTE_SLEEP, monotonic_ns, sleep_until_ns
+from wmr.runtime.loop.scheduler import FixedRateScheduler
+from wmr.runtime.loop.timing import Histogram, LoopStats
 
 
 class FakeClock:

@@ -11,8 +11,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-
-from runtime.sdnotify import SdNotifier
+from wmr.runtime.loop.sdnotify import SdNotifier
 
 #: sockaddr_un.sun_path is 108 bytes on Linux, NUL included.
 _MAX_UNIX_PATH = 100

@@ -1,4 +1,4 @@
-"""`wmr sim` end to end (runtime.cli.main in-process): --loop and `loop: true` on any scenario, the
+"""`wmr sim` end to end (wmr.runtime.cli.main.main in-process): --loop and `loop: true` on any scenario, the
 twin's disturbance metrics, divergence (exit 1), the default torque limit, and the paper study."""
 
 from __future__ import annotations
@@ -8,8 +8,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-
-from runtime.cli import main
+from wmr.runtime.cli.main import main
 
 NEW_KEYS = ("disturbance_rms_m", "disturbance_max_m", "steady_state_error_m", "settling_time_s", "diverged")
 

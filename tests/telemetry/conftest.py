@@ -21,10 +21,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-
-from runtime.commands import Command, CommandBox
-from runtime.telemetry.config import TelemetryConfig, client_config
-from runtime.telemetry.publisher import TelemetryNode
+from wmr.runtime.loop.commands import Command, CommandBox
+from wmr.runtime.telemetry.config import TelemetryConfig, client_config
+from wmr.runtime.telemetry.publisher import TelemetryNode
 
 HARD_TIMEOUT_S = 60.0
 ROOT = Path(__file__).resolve().parents[2]

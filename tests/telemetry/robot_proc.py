@@ -17,11 +17,11 @@ import time
 from pathlib import Path
 from types import FrameType
 
-from runtime.commands import CommandBox
-from runtime.configtools import Section
-from runtime.telemetry.config import parse_telemetry
-from runtime.telemetry.publisher import TelemetryNode
-from runtime.telemetry.schema import state_sample
+from wmr.runtime.config.tools import Section
+from wmr.runtime.loop.commands import CommandBox
+from wmr.runtime.telemetry.config import parse_telemetry
+from wmr.runtime.telemetry.publisher import TelemetryNode
+from wmr.runtime.telemetry.schema import state_sample
 
 
 def main() -> int:

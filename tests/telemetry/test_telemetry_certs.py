@@ -13,12 +13,11 @@ from pathlib import Path
 import pytest
 import yaml
 from conftest import ROOT, FakeLoop, free_port
-
-from runtime.cli import main
-from runtime.commands import CommandBox
-from runtime.config import load_config
-from runtime.telemetry.publisher import TelemetryNode
-from runtime.telemetry.subscriber import TelemetryClientError, open_client, send_command
+from wmr.runtime.cli.main import main
+from wmr.runtime.config.runtime_config import load_config
+from wmr.runtime.loop.commands import CommandBox
+from wmr.runtime.telemetry.publisher import TelemetryNode
+from wmr.runtime.telemetry.subscriber import TelemetryClientError, open_client, send_command
 
 ROBOT_YAML = ROOT / "configs" / "robot.yaml"
 

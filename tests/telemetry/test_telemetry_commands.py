@@ -10,11 +10,10 @@ from typing import Any
 import jsonschema
 import pytest
 from conftest import free_port
-
-from runtime.commands import Command
-from runtime.telemetry.schema import COMMAND_REPLY_SCHEMA, TELEMETRY_SCHEMA
-from runtime.telemetry.subscriber import send_command
-from runtime.telemetry_cli import main as cli
+from wmr.runtime.cli.telemetry import main as cli
+from wmr.runtime.loop.commands import Command
+from wmr.runtime.telemetry.schema import COMMAND_REPLY_SCHEMA, TELEMETRY_SCHEMA
+from wmr.runtime.telemetry.subscriber import send_command
 
 
 def refuse_reset(c: Command) -> tuple[bool, str]:
@@ -115,8 +114,7 @@ def test_link_lost_only_with_link_loss_stop(
 ) -> None:
     import zenoh
     from conftest import wait_until
-
-    from runtime.telemetry.config import client_config
+    from wmr.runtime.telemetry.config import client_config
 
     plain, _l1, ep1 = make_node("r1")
     node, _l2, endpoint = make_node("r2", link_loss_stop=True)
@@ -150,9 +148,9 @@ def test_full_box_refuses_at_once(make_node: Callable[..., Any], client: Callabl
 
 
 def test_a_taken_port_is_a_telemetry_error(make_node: Callable[..., Any]) -> None:
-    from runtime.commands import CommandBox
-    from runtime.telemetry.config import TelemetryConfig
-    from runtime.telemetry.publisher import TelemetryError, TelemetryNode
+    from wmr.runtime.loop.commands import CommandBox
+    from wmr.runtime.telemetry.config import TelemetryConfig
+    from wmr.runtime.telemetry.publisher import TelemetryError, TelemetryNode
 
     _n, _l, endpoint = make_node("r1")
     other = TelemetryNode(TelemetryConfig(enabled=True, listen=(endpoint,)), "r2", CommandBox(), dict)

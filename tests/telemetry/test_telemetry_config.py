@@ -7,9 +7,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-
-from runtime.configtools import ConfigError, Section
-from runtime.telemetry.config import (
+from wmr.runtime.config.tools import ConfigError, Section
+from wmr.runtime.telemetry.config import (
     TelemetryConfig,
     client_config_dict,
     parse_telemetry,

@@ -10,9 +10,8 @@ from typing import Any
 
 import pytest
 import yaml
-
-from runtime.configtools import Section
-from runtime.telemetry.config import (
+from wmr.runtime.config.tools import Section
+from wmr.runtime.telemetry.config import (
     AccessControlConfig,
     TelemetryConfig,
     TlsConfig,
@@ -75,7 +74,7 @@ def test_router_config_in_security_md_is_what_the_code_builds() -> None:
 
 @pytest.mark.parametrize("path", [SECURITY, TELEMETRY], ids=["security", "telemetry"])
 def test_yaml_telemetry_sections_parse(path: Path, tmp_path: Path) -> None:
-    from runtime.telemetry.config import parse_telemetry
+    from wmr.runtime.telemetry.config import parse_telemetry
 
     n = 0
     for text in blocks(path, "yaml"):

@@ -10,10 +10,9 @@ from typing import Any
 
 import jsonschema
 from conftest import wait_until
-
-from runtime.telemetry.publisher import TelemetryNode
-from runtime.telemetry.schema import STATE_SCHEMA, STATUS_SCHEMA, TELEMETRY_SCHEMA, state_sample
-from runtime.telemetry.subscriber import FleetSubscriber, Received
+from wmr.runtime.telemetry.publisher import TelemetryNode
+from wmr.runtime.telemetry.schema import STATE_SCHEMA, STATUS_SCHEMA, TELEMETRY_SCHEMA, state_sample
+from wmr.runtime.telemetry.subscriber import FleetSubscriber, Received
 
 
 class Collected:
@@ -158,9 +157,9 @@ def test_closed_node_offers_nothing_and_never_raises(make_node: Callable[..., An
 
 _FORK_SCRIPT = """
 import os, sys
-from runtime.commands import CommandBox
-from runtime.telemetry.config import TelemetryConfig
-from runtime.telemetry.publisher import TelemetryNode
+from wmr.runtime.loop.commands import CommandBox
+from wmr.runtime.telemetry.config import TelemetryConfig
+from wmr.runtime.telemetry.publisher import TelemetryNode
 node = TelemetryNode(TelemetryConfig(enabled=True, listen=(sys.argv[1],)), "r1", CommandBox(), dict).open()
 pid = os.fork()
 if pid == 0:

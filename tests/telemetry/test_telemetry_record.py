@@ -13,11 +13,10 @@ import jsonschema
 import pytest
 from mcap.reader import make_reader
 from test_telemetry_pubsub import tick_sample
-
-from runtime.telemetry.publisher import TelemetryNode
-from runtime.telemetry.schema import EVENT_SCHEMA, STATE_SCHEMA, STATUS_SCHEMA
-from runtime.telemetry.subscriber import RobotView, format_line
-from runtime.telemetry_cli import main as cli
+from wmr.runtime.cli.telemetry import main as cli
+from wmr.runtime.telemetry.publisher import TelemetryNode
+from wmr.runtime.telemetry.schema import EVENT_SCHEMA, STATE_SCHEMA, STATUS_SCHEMA
+from wmr.runtime.telemetry.subscriber import RobotView, format_line
 
 
 class Feeder:

@@ -13,10 +13,9 @@ import jsonschema
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-
-from drivers.interfaces import DriverHealth
-from runtime.telemetry.publisher import parse_command
-from runtime.telemetry.schema import (
+from wmr.drivers.interfaces import DriverHealth
+from wmr.runtime.telemetry.publisher import parse_command
+from wmr.runtime.telemetry.schema import (
     STATE_SCHEMA,
     TELEMETRY_SCHEMA,
     dumps,
@@ -45,7 +44,7 @@ def validator() -> jsonschema.Draft202012Validator:
 
 def test_docs_schema_is_the_code_schema() -> None:
     assert json.loads(DOC_SCHEMA.read_text(encoding="utf-8")) == TELEMETRY_SCHEMA, (
-        "regenerate: python -c 'import runtime.telemetry.schema as s; s.main()' > docs/telemetry.schema.json"
+        "regenerate: python -c 'import wmr.runtime.telemetry.schema as s; s.main()' > docs/telemetry.schema.json"
     )
     jsonschema.Draft202012Validator.check_schema(TELEMETRY_SCHEMA)
 

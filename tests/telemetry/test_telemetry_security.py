@@ -24,9 +24,8 @@ from typing import Any
 
 import pytest
 from conftest import ROOT, Pki, free_port, wait_until
-
-from runtime.telemetry.subscriber import FleetSubscriber, TelemetryClientError, open_client, send_command
-from runtime.telemetry_cli import main as cli
+from wmr.runtime.cli.telemetry import main as cli
+from wmr.runtime.telemetry.subscriber import FleetSubscriber, TelemetryClientError, open_client, send_command
 
 ACL_LOG = "zenoh::net::routing::interceptor::access_control=trace"
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
@@ -174,10 +173,9 @@ def test_fleet_router_enforces_the_fleet_acl(pki: Pki) -> None:
     """zenohd's part in a fleet (docs/security.md), played by a router session in this process."""
     import zenoh
     from conftest import FakeLoop
-
-    from runtime.commands import CommandBox
-    from runtime.telemetry.config import TelemetryConfig, TlsConfig, router_config_dict
-    from runtime.telemetry.publisher import TelemetryNode
+    from wmr.runtime.loop.commands import CommandBox
+    from wmr.runtime.telemetry.config import TelemetryConfig, TlsConfig, router_config_dict
+    from wmr.runtime.telemetry.publisher import TelemetryNode
 
     endpoint = f"tls/127.0.0.1:{free_port()}"
     rcert, rkey = pki.cert("router")
@@ -245,7 +243,7 @@ def test_fleet_router_enforces_the_fleet_acl(pki: Pki) -> None:
 
 
 def _state(robot: str, tick: int) -> dict[str, Any]:
-    from runtime.telemetry.schema import state_sample
+    from wmr.runtime.telemetry.schema import state_sample
 
     z = 0.0
     return state_sample(

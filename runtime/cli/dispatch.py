@@ -1,0 +1,26 @@
+"""Run one parsed subcommand: the exit-code conventions every ``wmr`` entry point shares."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+
+def run_parser(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
+    """Parse and run a subcommand; usage errors are exit code 2, Ctrl-C 130, a closed pipe 0."""
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:
+        return int(exc.code) if isinstance(exc.code, int) else 2
+    if not hasattr(args, "func"):
+        parser.print_help(sys.stderr)
+        return 2
+    args.owns_process = argv is None  # the command line of this process (`wmr`, python -m), not a caller
+    try:
+        code: int = args.func(args)
+    except KeyboardInterrupt:
+        return 130
+    except BrokenPipeError:
+        return 0
+    return code

@@ -1,0 +1,366 @@
+"""The runtime's configuration: YAML -> one typed, frozen object per component, checked before start.
+
+Top-level sections (docs/configuration.md documents every key):
+robot_id, robot, loop, trajectory, controller, estimator, drivers, sim, safety, systemd.
+Inconsistent settings are rejected here too: an observer unstable at the loop rate, a fake driver
+without a ``sim`` section to feed it, a CAN bus loaded over 80 % at this rate and bitrate, and a
+timeout shorter than two periods of what it watches (``check_stream_timeouts``).
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from wmr.control.estimator import EstimatorSettings
+from wmr.control.params import RobotParams
+from wmr.control.types import SlipProfile, Trajectory
+from wmr.drivers import registry
+from wmr.drivers.errors import DriverConfigError
+from wmr.runtime.config.controller import ControllerConfig, check_observer_rate, parse_controller, parse_robot
+from wmr.runtime.config.driver_settings import build_settings
+from wmr.runtime.config.profiles import parse_slip, parse_trajectory
+from wmr.runtime.config.tools import ConfigError, Section, load_checked
+from wmr.runtime.loop.realtime import RealtimeConfig
+from wmr.runtime.safety import SafetyConfig
+from wmr.runtime.telemetry.config import TelemetryConfig, parse_telemetry
+
+DRIVER_KINDS = ("drives", "position", "imu", "ranges", "obstacle", "touch")
+TOP_LEVEL_KEYS = (
+    "telemetry",
+    "robot_id",
+    "robot",
+    "loop",
+    "trajectory",
+    "controller",
+    "estimator",
+    "drivers",
+    "sim",
+    "safety",
+    "systemd",
+)
+_ROBOT_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
+
+
+@dataclass(frozen=True, slots=True)
+class LoopConfig:
+    rate_hz: float = 500.0
+    dt_clamp_factor: float = 3.0  # measured dt is clamped to [period / factor, period * factor]
+    overrun_warn_interval_s: float = 1.0
+    status_interval_s: float = 0.2
+    startup_timeout_s: float = 3.0  # drivers up and a first position fix before READY
+    autostart: bool = (
+        False  # send the supervisor a start once ready (simulation); the robot waits for an operator
+    )
+    realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
+    lock_dir: str = ""  # where `wmr run` takes its robot and device locks; "" = auto (runtime/loop/locks.py)
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+
+@dataclass(frozen=True, slots=True)
+class DriverConfig:
+    kind: str
+    backend: str
+    settings: Any
+    seed: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class SimConfig:
+    """The simulated robot that fake drivers (or, with devices = "emulated", device emulators) are fed from."""
+
+    slip: SlipProfile
+    plant_params: RobotParams
+    load_torque_nm: tuple[float, float] = (0.0, 0.0)
+    load_ripple_nm: tuple[float, float] = (0.0, 0.0)
+    load_ripple_hz: float = 0.0
+    initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    initial_velocity: tuple[float, float] = (0.0, 0.0)
+    devices: str = "fake"  # "fake": drivers read the plant; "emulated": real drivers talk to emulators
+    rolling_resistance: float = 0.0  # rolling-resistance coefficient Crr of the simulated floor
+    friction_mu: float = 0.0  # floor friction bounding the drives' quick stop (0: not limited)
+
+
+@dataclass(frozen=True, slots=True)
+class SystemdConfig:
+    watchdog: bool = True
+    status_interval_s: float = 1.0
+    max_overrun_streak: int = 50  # consecutive overruns after which the loop counts as unhealthy
+
+
+@dataclass(frozen=True, slots=True)
+class RuntimeConfig:
+    robot_id: str
+    model: RobotParams
+    loop: LoopConfig
+    trajectory: Trajectory
+    trajectory_kind: str
+    controller: ControllerConfig
+    estimator: EstimatorSettings
+    drivers: dict[str, DriverConfig]
+    sim: SimConfig | None
+    safety: SafetyConfig
+    systemd: SystemdConfig
+    source: str
+    telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
+
+    def summary(self) -> dict[str, object]:
+        return {
+            "robot_id": self.robot_id,
+            "source": self.source,
+            "rate_hz": self.loop.rate_hz,
+            "controller": self.controller.kind,
+            "trajectory": self.trajectory_kind,
+            "drivers": {k: d.backend for k, d in self.drivers.items()},
+            "simulated": self.sim is not None,
+        }
+
+
+def default_config_path() -> Path:
+    return Path(str(importlib.resources.files("wmr.configs"))) / "sim.yaml"
+
+
+def load_config(path: Path | None = None) -> RuntimeConfig:
+    return load_checked(path if path is not None else default_config_path(), parse_config)
+
+
+#: A timeout must span this many periods of what it watches: one late or lost sample (or one
+#: late tick) must not trip it. The drives' own heartbeat checks use the same rule.
+MIN_TIMEOUT_PERIODS = 2.0
+STREAM_KINDS = ("drives", "position", "imu", "ranges", "obstacle", "touch")
+
+
+def _sample_rate(kind: str, d: DriverConfig) -> tuple[str, float] | None:
+    """(key, Hz) of a driver's configured sample rate, when the configuration sets one."""
+    for name in ("rate_hz", "configure_rate_hz"):  # fakes; the WitMotion's rate register
+        value = getattr(d.settings, name, None)
+        if isinstance(value, int | float) and not isinstance(value, bool) and value > 0:
+            return f"drivers.{kind}.settings.{name}", float(value)
+    return None
+
+
+def _require_periods(timeout_key: str, timeout_s: float, periods: list[tuple[str, float, str]]) -> None:
+    """``periods``: (key, period in s, how the key's value reads); the longest one is named."""
+    key, period, shown = max(periods, key=lambda p: p[1])
+    if timeout_s < MIN_TIMEOUT_PERIODS * period * (1.0 - 1e-9):
+        raise ConfigError(
+            key,
+            f"{shown} (period {period:g} s) is too slow for {timeout_key} = {timeout_s:g} s "
+            f"(a timeout must span >= {MIN_TIMEOUT_PERIODS:g} periods)",
+        )
+
+
+def check_stream_timeouts(
+    period_s: float, period_key: str, drivers: dict[str, DriverConfig], safety: SafetyConfig
+) -> None:
+    """Every stream timeout spans MIN_TIMEOUT_PERIODS sample periods, a sample being seen no more
+    often than once a loop tick: the supervisor's ``safety.<kind>_timeout_s`` against the sensor's
+    rate and the loop period, and the real drivers' own timeouts likewise."""
+    loop = (
+        period_key,
+        period_s,
+        f"{1.0 / period_s:g} Hz" if period_key.endswith("_hz") else f"{period_s:g} s",
+    )
+    for kind in STREAM_KINDS:
+        d = drivers.get(kind)
+        if d is None:
+            continue
+        periods = [loop]
+        rate = _sample_rate(kind, d)
+        if rate is not None:
+            periods.append((rate[0], 1.0 / rate[1], f"{rate[1]:g} Hz"))
+        timeout = float(getattr(safety, f"{kind}_timeout_s"))
+        _require_periods(f"safety.{kind}_timeout_s", timeout, periods)
+        s = d.settings
+        own = f"drivers.{kind}.settings"
+        if d.backend == "witmotion":
+            _require_periods(f"{own}.stale_timeout_s", s.stale_timeout_s, periods)
+        elif d.backend == "sensorboard":
+            _require_periods(f"{own}.board_timeout_s", s.board_timeout_s, periods)
+        elif d.backend == "cia402":
+            # One TPDO per SYNC, one SYNC per tick; our heartbeat goes out from the tick as well.
+            _require_periods(f"{own}.pdo_timeout_s", s.pdo_timeout_s, periods)
+            hb = (
+                f"{own}.producer_heartbeat_ms",
+                s.producer_heartbeat_ms / 1000.0,
+                f"{s.producer_heartbeat_ms} ms",
+            )
+            _require_periods(f"{own}.heartbeat_timeout_s", s.heartbeat_timeout_s, [*periods, hb])
+            if s.consumer_heartbeat_ms:
+                consumer = s.consumer_heartbeat_ms / 1000.0
+                _require_periods(f"{own}.consumer_heartbeat_ms ({consumer:g} s)", consumer, [*periods, hb])
+
+
+def _parse_loop(sec: Section) -> LoopConfig:
+    rate = sec.get_float("rate_hz", 500.0, min=10.0, max=2000.0, unit="Hz")
+    rt = sec.section("realtime")
+    affinity_raw = rt.get_list("cpu_affinity")
+    affinity: list[int] = []
+    for i, cpu in enumerate(affinity_raw):
+        if isinstance(cpu, bool) or not isinstance(cpu, int) or cpu < 0:
+            raise ConfigError(
+                f"{rt.key_path('cpu_affinity')}[{i}]", f"expected a CPU number >= 0, got {cpu!r}"
+            )
+        affinity.append(cpu)
+    realtime = RealtimeConfig(
+        sched_fifo_priority=rt.get_int("sched_fifo_priority", 0, min=0, max=99),
+        cpu_affinity=tuple(affinity),
+        mlockall=rt.get_bool("mlockall", False),
+        gc_freeze=rt.get_bool("gc_freeze", True),
+        gc_collect_interval_s=rt.get_float("gc_collect_interval_s", 1.0, gt=0.0, unit="s"),
+    )
+    rt.finish()
+    cfg = LoopConfig(
+        rate_hz=rate,
+        dt_clamp_factor=sec.get_float("dt_clamp_factor", 3.0, min=1.0, max=100.0),
+        overrun_warn_interval_s=sec.get_float("overrun_warn_interval_s", 1.0, gt=0.0, unit="s"),
+        status_interval_s=sec.get_float("status_interval_s", 0.2, gt=0.0, unit="s"),
+        startup_timeout_s=sec.get_float("startup_timeout_s", 3.0, gt=0.0, max=120.0, unit="s"),
+        autostart=sec.get_bool("autostart", False),
+        realtime=realtime,
+        lock_dir=sec.get_str("lock_dir", ""),
+    )
+    if cfg.lock_dir and not cfg.lock_dir.startswith("/"):
+        raise ConfigError(
+            sec.key_path("lock_dir"), f"expected an absolute directory, got {cfg.lock_dir[:80]!r}"
+        )
+    sec.finish()
+    return cfg
+
+
+def _parse_drivers(sec: Section) -> dict[str, DriverConfig]:
+    out: dict[str, DriverConfig] = {}
+    for kind in DRIVER_KINDS:
+        if not sec.has(kind):
+            if kind == "drives":
+                raise ConfigError(sec.key_path(kind), "is required (the wheel drives)")
+            sec.raw(kind, None)
+            continue
+        d = sec.section(kind)
+        known = registry.known_backends(kind)
+        backend = d.get_str("backend", choices=known)
+        seed = d.get_int("seed", 0, min=0)
+        try:
+            settings_cls = registry.settings_type(kind, backend)
+        except DriverConfigError as exc:
+            raise ConfigError(d.key_path("backend"), str(exc)) from None
+        settings: object = build_settings(settings_cls, d.section("settings"))
+        if backend == "sensorboard":
+            # Building the driver (no bus opened) checks the signal mapping against the DBC file.
+            try:
+                registry.create(kind, backend, settings)
+            except DriverConfigError as exc:
+                raise ConfigError(d.key_path("settings"), str(exc)) from None
+        d.finish()
+        out[kind] = DriverConfig(kind, backend, settings, seed)
+    sec.finish()
+    return out
+
+
+def _parse_sim(sec: Section, model: RobotParams, base_dir: Path) -> SimConfig:
+    devices = sec.get_str("devices", "fake", choices=("fake", "emulated"))
+    slip = parse_slip(sec.section("slip"), base_dir)
+    plant = sec.section("plant")
+    params = parse_robot(plant.section("params"), model).scaled(
+        plant.get_float("mass_scale", 1.0, gt=0.0, max=10.0),
+        plant.get_float("inertia_scale", 1.0, gt=0.0, max=10.0),
+    )
+    load = plant.get_floats("load_torque_nm", (0.0, 0.0), length=2, unit="N m")
+    ripple = plant.get_floats("load_ripple_nm", (0.0, 0.0), length=2, unit="N m")
+    ripple_hz = plant.get_float("load_ripple_hz", 0.0, min=0.0, max=100.0, unit="Hz")
+    crr = plant.get_float("rolling_resistance", 0.0, min=0.0, lt=1.0)
+    mu = plant.get_float("friction_mu", 0.0, min=0.0, max=2.0)
+    plant.finish()
+    init = sec.section("initial")
+    pose = (init.get_float("x_m", 0.0), init.get_float("y_m", 0.0), init.get_float("phi_rad", 0.0))
+    vel = (init.get_float("v_mps", 0.0), init.get_float("w_radps", 0.0))
+    init.finish()
+    sec.finish()
+    return SimConfig(
+        slip, params, (load[0], load[1]), (ripple[0], ripple[1]), ripple_hz, pose, vel, devices, crr, mu
+    )
+
+
+def _check_can_load(drivers: dict[str, DriverConfig], rate_hz: float) -> None:
+    """Two drives' PDOs plus SYNC every tick must leave headroom on the bus (<= 80 %)."""
+    d = drivers.get("drives")
+    if d is None or d.backend != "cia402":
+        return
+    from wmr.drivers.cia402.protocol import check_bus_load
+
+    try:
+        check_bus_load(rate_hz, d.settings.bitrate, 2, heartbeat_ms=d.settings.producer_heartbeat_ms)
+    except ValueError as exc:
+        raise ConfigError("drivers.drives.settings.bitrate", f"{exc} (loop.rate_hz = {rate_hz:g})") from None
+
+
+def parse_config(data: Any, path: Path) -> RuntimeConfig:
+    top = Section(data, "")
+    top.expect(TOP_LEVEL_KEYS)
+    robot_id = top.get_str("robot_id", "wmr")
+    if not _ROBOT_ID.fullmatch(robot_id):
+        raise ConfigError(
+            "robot_id", f"expected 1-64 letters, digits, '-' or '_' (a zenoh key chunk), got {robot_id!r}"
+        )
+    model = parse_robot(top.section("robot"))
+    loop = _parse_loop(top.section("loop"))
+    traj_sec = top.section("trajectory")
+    trajectory_kind = traj_sec.get_str("kind") if traj_sec.has("kind") else "?"
+    trajectory = parse_trajectory(Section(top.raw("trajectory", {}), "trajectory"), path.parent)
+    controller = parse_controller(top.section("controller"))
+    # At the largest dt the loop may clamp to, not only the nominal period (a stall, an overrun).
+    check_observer_rate(
+        controller, loop.period_s * loop.dt_clamp_factor, "controller.observer.bandwidth_radps"
+    )
+    estimator = build_settings(EstimatorSettings, top.section("estimator"))
+    drivers = _parse_drivers(top.section("drivers"))
+    sim = _parse_sim(top.section("sim"), model, path.parent) if top.has("sim") else None
+    _check_can_load(drivers, loop.rate_hz)
+    fakes = [k for k, d in drivers.items() if d.backend == "fake"]
+    real = [f"{k}={d.backend}" for k, d in drivers.items() if d.backend != "fake"]
+    if sim is not None and real:
+        raise ConfigError(
+            "sim",
+            f"the simulated robot needs every driver on the fake backend (sim.devices switches "
+            f"them to emulated devices); got {', '.join(real)}",
+        )
+    if fakes and sim is None:
+        raise ConfigError(
+            "sim",
+            f"is required: drivers {', '.join(fakes)} use the fake backend, fed from the simulated robot",
+        )
+    safety = build_settings(SafetyConfig, top.section("safety"))
+    sd = top.section("systemd")
+    systemd = SystemdConfig(
+        watchdog=sd.get_bool("watchdog", True),
+        status_interval_s=sd.get_float("status_interval_s", 1.0, gt=0.0, unit="s"),
+        max_overrun_streak=sd.get_int("max_overrun_streak", 50, min=1),
+    )
+    sd.finish()
+    telemetry = parse_telemetry(top.section("telemetry"), loop_rate_hz=loop.rate_hz, base_dir=path.parent)
+    top.finish()
+    check_stream_timeouts(loop.period_s, "loop.rate_hz", drivers, safety)
+    if not math.isfinite(loop.period_s):
+        raise ConfigError("loop.rate_hz", "expected a finite rate")
+    return RuntimeConfig(
+        robot_id,
+        model,
+        loop,
+        trajectory,
+        trajectory_kind,
+        controller,
+        estimator,
+        drivers,
+        sim,
+        safety,
+        systemd,
+        str(path),
+        telemetry,
+    )

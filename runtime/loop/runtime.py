@@ -1,0 +1,592 @@
+"""The loop process: drivers, estimator, controller and limits, run tick by tick at a fixed rate.
+
+The tick pipeline (DESIGN.md), single-threaded, nothing blocking:
+read -> estimate -> reference -> control -> safety gate -> write -> publish.
+dt is measured from the monotonic clock, checked, clamped to [period / f, period * f] and passed in.
+Start-up: open the zenoh node (when configured; one that cannot open stops start-up when required),
+open every driver, wait (ticking, zero torque) until the drives report and a first position fix has
+arrived, initialise the estimator at it, activate the drives, then READY=1.
+Shutdown (SIGTERM/SIGINT, --duration, a fault, an exception from any stage): zero torque, drives
+disabled, drivers closed, every step attempted whatever another raised (runtime/loop/shutdown.py).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import math
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, TextIO
+
+from wmr.control.body_motion import BodyMotionObserver
+from wmr.control.estimator import PoseEstimator
+from wmr.control.metrics import RunningMetrics, TrackingMetrics
+from wmr.control.model import body_rates
+from wmr.control.types import Measurement
+from wmr.drivers import registry
+from wmr.drivers.errors import DriverError, DriverFault
+from wmr.drivers.interfaces import Driver, DriverSet
+from wmr.drivers.sim.world import SimWorld
+from wmr.runtime.config.runtime_config import RuntimeConfig
+from wmr.runtime.loop.clock import monotonic_ns, sleep_until_ns
+
+if TYPE_CHECKING:
+    from wmr.runtime.loop.telemetry_stage import TelemetryStage
+    from wmr.runtime.sim.emulation import EmulatedDevices
+from wmr.runtime.config.controller import build_controller, check_observer_rate
+from wmr.runtime.log import Throttle, log
+from wmr.runtime.loop.commands import CommandBox
+from wmr.runtime.loop.realtime import apply_realtime, freeze_heap, restore_gc
+from wmr.runtime.loop.safety_stage import SafetyStage
+from wmr.runtime.loop.scheduler import FixedRateScheduler
+from wmr.runtime.loop.sdnotify import SdNotifier
+from wmr.runtime.loop.shutdown import Steps, stop_drivers
+from wmr.runtime.loop.timing import STAGES, LoopStats
+
+
+class StartupError(RuntimeError):
+    """The robot could not be brought up (a driver failed to open, no position fix in time)."""
+
+
+@dataclass(slots=True)
+class RunSummary:
+    ticks: int
+    duration_s: float
+    stats: LoopStats
+    metrics: TrackingMetrics | None
+    estimation_rms_m: float | None
+    reason: str
+    realtime: list[tuple[str, str, str]]
+    invalid_commands: int
+    limited_ticks: int
+    safety: dict[str, object] | None = None
+
+
+class Runtime:
+    """One robot's loop process. ``run()`` blocks until stopped; ``request_stop()`` is signal-safe."""
+
+    def __init__(
+        self,
+        cfg: RuntimeConfig,
+        *,
+        notifier: SdNotifier | None = None,
+        status_stream: TextIO | None = None,
+        clock: Callable[[], int] = monotonic_ns,
+        record_metrics: bool = True,
+        sleep_until: Callable[[int], None] = sleep_until_ns,
+    ) -> None:
+        self.cfg = cfg
+        self.notifier = notifier if notifier is not None else SdNotifier.from_env()
+        self.status_stream = status_stream
+        self.clock = clock
+        self.sleep_until = sleep_until
+        self.record_metrics = record_metrics
+        self.stats = LoopStats()
+        self.world: SimWorld | None = None
+        self.emulated: EmulatedDevices | None = None
+        self.commands = CommandBox()
+        self.safety: SafetyStage | None = None
+        self.telemetry: TelemetryStage | None = None
+        self.motion_start_s = 0.0
+        self.drivers: DriverSet | None = None
+        self.estimator = PoseEstimator(cfg.estimator)
+        self.body_motion = BodyMotionObserver()
+        self.controller = build_controller(cfg.controller, cfg.model)
+        self.controller_config = cfg.controller
+        self._last_zeta = (0.0, 0.0)
+        self.trajectory = cfg.trajectory
+        self.stop_reason = ""
+        self._stop = False
+        self.metrics = RunningMetrics()
+        self._est_err2 = 0.0
+        self._est_n = 0
+        self.invalid_commands = 0
+        self.limited_ticks = 0
+        self.hooks: list[
+            Callable[[Runtime, float], None]
+        ] = []  # start of tick: fault injection, scripted events
+        # End of every tick (publish stage): (tick, now_s, tau_r, tau_l, safety state). Recording, telemetry.
+        self.tick_observers: list[Callable[[int, float, float, float, str], None]] = []
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def request_stop(self, reason: str = "stop requested") -> None:
+        if not self._stop:
+            self.stop_reason = reason
+        self._stop = True
+
+    def _build_drivers(self) -> DriverSet:
+        cfg = self.cfg
+        drivers = cfg.drivers
+        if cfg.sim is not None:
+            s = cfg.sim
+            self.world = SimWorld(
+                s.plant_params,
+                s.slip,
+                load_torque_nm=s.load_torque_nm,
+                load_ripple_nm=s.load_ripple_nm,
+                load_ripple_hz=s.load_ripple_hz,
+                rolling_resistance=s.rolling_resistance,
+                friction_mu=s.friction_mu,
+            )
+            self.world.reset(*s.initial_pose, *s.initial_velocity)
+            if s.devices == "emulated":
+                from wmr.runtime.sim.emulation import EmulatedDevices
+
+                self.emulated = EmulatedDevices(self.world, drivers)
+                drivers = self.emulated.start()
+        made: dict[str, Driver] = {}
+        for kind, d in drivers.items():
+            made[kind] = registry.create(kind, d.backend, d.settings, world=self.world, seed=d.seed)
+        return DriverSet(
+            drives=made["drives"],  # type: ignore[arg-type]
+            position=made.get("position"),  # type: ignore[arg-type]
+            imu=made.get("imu"),  # type: ignore[arg-type]
+            ranges=made.get("ranges"),  # type: ignore[arg-type]
+            obstacle=made.get("obstacle"),  # type: ignore[arg-type]
+            touch=made.get("touch"),  # type: ignore[arg-type]
+        )
+
+    def _open_telemetry(self) -> None:
+        """The zenoh node, before any device is touched: a required node that cannot open stops start-up."""
+        from wmr.runtime.loop.telemetry_stage import TelemetryStage
+        from wmr.runtime.telemetry.publisher import TelemetryError
+
+        self.telemetry = TelemetryStage(self.cfg, self.commands, self.stats)
+        try:
+            self.telemetry.open()
+        except TelemetryError as exc:
+            self.telemetry = None
+            raise StartupError(
+                f"{exc} (telemetry.required: this robot does not start without its operators' commands)"
+            ) from None
+        if self.telemetry.node is None:  # not required, and it could not open: the robot runs on without
+            self.telemetry = None
+
+    def _open(self) -> None:
+        try:
+            self.drivers = self._build_drivers()
+            for d in self.drivers.all():
+                d.open()
+        except DriverError as exc:
+            raise StartupError(f"driver start-up failed: {exc}") from exc
+
+    def _refuse_startup_commands(self) -> None:
+        """Commands that arrived while start-up waited are not applied late (a stale start); an e-stop is."""
+        items, estop = self.commands.take()
+        for c in items:
+            if c.name == "estop":
+                self.commands.answer(c.token, True, "e-stop (latched on the first tick)")
+            else:
+                self.commands.answer(c.token, False, "arrived during start-up: send it again")
+        if estop:
+            self.commands.put("estop", source="start-up")
+
+    def _shutdown(self, now_s: float, steps: Steps | None = None) -> None:
+        """Commanded stop: zero torque, drives disabled, everything closed; no step skipped (shutdown.py)."""
+        own = steps if steps is not None else Steps()
+        if self.drivers is not None:
+            stop_drivers(own, self.drivers, now_s)
+        if self.emulated is not None:
+            own.attempt("emulators_stop_failed", "emulators", self.emulated.stop)
+        if steps is None:
+            own.done()
+
+    def _finish(self, now_s: float) -> None:
+        """Whatever ended the run (a fault, a bug, a signal): torque off, drives disabled, devices closed."""
+        steps = Steps()
+        steps.attempt("notify_failed", "sd_notify", self.notifier.stopping)
+        self._shutdown(now_s, steps)
+        if self.telemetry is not None:
+            steps.attempt("telemetry_close_failed", "telemetry", self.telemetry.close)
+        if self.cfg.loop.realtime.gc_freeze:
+            steps.attempt("gc_restore_failed", "gc", restore_gc)
+        steps.done()
+
+    def _await_startup(self, sched: FixedRateScheduler, t0_ns: int) -> float:
+        """Tick with zero torque until the drives report and (if configured) a position fix arrived."""
+        ds = self.drivers
+        assert ds is not None
+        timeout_s = self.cfg.loop.startup_timeout_s
+        while not self._stop:
+            sched.wait()
+            now_s = (self.clock() - t0_ns) / 1e9
+            for d in ds.all():
+                d.poll(now_s)
+            ds.drives.command(0.0, 0.0)
+            ds.drives.write(now_s)
+            wheels = ds.drives.latest()
+            fix = ds.position.take_fix() if ds.position is not None else None
+            if wheels is not None and (ds.position is None or fix is not None):
+                if fix is not None:
+                    self.estimator.update_fix(
+                        fix.t_s, fix.x_m, fix.y_m, fix.yaw_rad
+                    )  # initialises at the fix
+                else:
+                    self.estimator.reset(0.0, 0.0, 0.0, now_s)
+                return now_s
+            if now_s > timeout_s:
+                what = "wheel drive feedback" if wheels is None else "a position fix"
+                raise StartupError(f"no {what} within loop.startup_timeout_s = {timeout_s:g} s")
+        return (self.clock() - t0_ns) / 1e9
+
+    def _enable(self, ds: DriverSet, start_s: float) -> list[tuple[str, str, str]]:
+        """Drives enabled, the supervisor and telemetry wired, real-time settings applied: ready to loop."""
+        cfg = self.cfg
+        for d in ds.all():
+            d.activate()
+        self.controller.reset(0.0, 0.0)
+        self.safety = SafetyStage(
+            cfg.safety,
+            ds,
+            self.controller,
+            self.commands,
+            cfg.model.wheel_radius_m,
+            cfg.model.half_track_m,
+        )
+        self.safety.trajectory = self.trajectory
+        self.safety.on_change = self._apply_change
+        if self.telemetry is not None:
+            self.telemetry.attach(ds, self.safety.status)
+            self.safety.transition_listeners.append(self.telemetry.on_transition)
+        self._refuse_startup_commands()
+        self.motion_start_s = start_s
+        # Last, just before the loop: threads started so far (drivers, emulators, zenoh) keep the default
+        # policy; only the loop thread runs SCHED_FIFO on its CPU.
+        rt_results = apply_realtime(cfg.loop.realtime)
+        for setting, outcome, detail in rt_results:
+            level = "info" if outcome == "applied" else "warn"
+            log(level, "realtime", setting=setting, outcome=outcome, detail=detail)
+        if cfg.loop.realtime.gc_freeze:
+            freeze_heap()
+        return rt_results
+
+    # ------------------------------------------------------------------ the loop
+
+    def run(self, duration_s: float | None = None) -> RunSummary:
+        cfg = self.cfg
+        period_ns = round(1e9 / cfg.loop.rate_hz)
+        period_s = period_ns / 1e9
+        sched = FixedRateScheduler(period_ns, clock=self.clock, sleep_until=self.sleep_until)
+        rt_results: list[tuple[str, str, str]] = []
+        now_s = 0.0
+        t0_ns: int | None = None
+        try:
+            if cfg.telemetry.enabled:  # first: a port taken by another runtime must cost no device a reset
+                self._open_telemetry()
+            self._open()
+            ds = self.drivers
+            assert ds is not None
+            t0_ns = sched.start()
+            self.notifier.status("starting: waiting for drives and a position fix")
+            start_s = self._await_startup(sched, t0_ns)
+            if not self._stop:  # a signal during start-up: the drives are never enabled
+                rt_results = self._enable(ds, start_s)
+                now_s = self._loop(sched, t0_ns, start_s, period_s, duration_s)
+        except DriverError as exc:
+            self.stop_reason = f"driver fault: {exc}"
+            log("error", "driver_fault", error=str(exc))
+            raise
+        except Exception as exc:  # a bug in a stage (controller, hook, telemetry, ...): shut down, then raise
+            self.stop_reason = self.stop_reason or f"internal error: {exc!r}"
+            raise
+        finally:
+            # Whatever happened (a fault, a bug, a signal): torque off, drives disabled, devices closed.
+            if t0_ns is not None:  # now, not the last completed tick's time (a tick may have raised)
+                now_s = max(now_s, (self.clock() - t0_ns) / 1e9)
+            self._finish(now_s)
+        return self._summary(rt_results)
+
+    def _loop(
+        self, sched: FixedRateScheduler, t0_ns: int, start_s: float, period_s: float, duration_s: float | None
+    ) -> float:
+        cfg = self.cfg
+        ds = self.drivers
+        assert ds is not None
+        drives, position, imu = ds.drives, ds.position, ds.imu
+        polled = ds.all()
+        est = self.estimator
+        ctl = self.controller
+        safety = self.safety
+        assert safety is not None
+        safety.autostart = cfg.loop.autostart
+        stats = self.stats
+        st_hist = [stats.stages[name] for name in STAGES]
+        metrics = self.metrics
+        model = cfg.model
+        clamp_lo, clamp_hi = period_s / cfg.loop.dt_clamp_factor, period_s * cfg.loop.dt_clamp_factor
+        overrun_log = Throttle(cfg.loop.overrun_warn_interval_s)
+        status_every = cfg.loop.status_interval_s
+        next_status = 0.0
+        sd_status_every = cfg.systemd.status_interval_s
+        next_sd_status = 0.0
+        notifier = self.notifier
+        watchdog_on = cfg.systemd.watchdog and notifier.watchdog_interval_s is not None
+        gc_every = cfg.loop.realtime.gc_collect_interval_s
+        next_gc = gc_every
+        gc_frozen = cfg.loop.realtime.gc_freeze
+        world = self.world
+        # With emulated devices the emulators advance the plant themselves; the loop only reads it.
+        world_fed_by_loop = world if self.emulated is None else None
+        clock = self.clock
+        ready_sent = False
+        prev_ns = clock()
+        now_s = (prev_ns - t0_ns) / 1e9
+        end_s = start_s + duration_s if duration_s is not None else math.inf
+        period_ns = sched.period_ns
+        hooks = self.hooks
+        tick_observers = self.tick_observers
+        telemetry = self.telemetry
+        use_imu_yaw = cfg.estimator.use_imu_yaw
+        last_imu_yaw_t = -math.inf
+        last_gyro_t = -math.inf
+        body = self.body_motion
+        imu_fresh_s = 0.05  # an accelerometer sample older than this is not integrated
+        while not self._stop:
+            deadline, wake_ns, skipped = sched.wait()
+            t_ns = clock()
+            dt = (t_ns - prev_ns) / 1e9
+            prev_ns = t_ns
+            if dt < clamp_lo or dt > clamp_hi:
+                stats.dt_clamped += 1
+                dt = clamp_lo if dt < clamp_lo else clamp_hi
+            now_s = (t_ns - t0_ns) / 1e9
+            t_traj = now_s - start_s
+            if now_s >= end_s:
+                self.request_stop("duration reached")
+                break
+            stats.wake.record(wake_ns)
+            if skipped:
+                stats.missed_ticks += skipped
+            for hook in hooks:
+                hook(self, now_s)
+            safety.take_commands(now_s)
+            ctl = self.controller  # a gains change between ticks replaces it
+
+            if world_fed_by_loop is not None:
+                # The simulated physics between ticks: timed apart, it is not a cost the robot pays.
+                world_fed_by_loop.advance(now_s)
+                t_w = clock()
+                stats.sim.record(t_w - t_ns)
+                t_ns = t_w
+            # read
+            for d in polled:
+                d.poll(now_s)
+            t1 = clock()
+            # estimate
+            wheels = drives.latest()
+            if wheels is None:
+                raise DriverFault("wheel drives never reported")  # start-up waited for them: cannot happen
+            v, w = body_rates(model, wheels.psi_r_dot, wheels.psi_l_dot)
+            self._last_zeta = (v, w)
+            sample = imu.latest() if imu is not None else None
+            gyro = None
+            if sample is not None and sample.t_s > last_gyro_t:  # only a new sample restarts its hold
+                last_gyro_t = sample.t_s
+                gyro = sample.gyro_z
+            est.predict(now_s, v, w, gyro)
+            if (
+                use_imu_yaw
+                and sample is not None
+                and sample.t_s > last_imu_yaw_t
+                and sample.yaw_rad == sample.yaw_rad
+            ):
+                last_imu_yaw_t = sample.t_s
+                est.update_imu_yaw(sample.t_s, sample.yaw_rad)
+            if position is not None:
+                fix = position.take_fix()
+                if fix is not None:
+                    est.update_fix(fix.t_s, fix.x_m, fix.y_m, fix.yaw_rad)
+            x, y, yaw = est.pose()
+            # The body's velocity at P: the accelerometer integrated, held to the estimator's slip.
+            ys = est.yaw_continuous
+            if sample is not None and now_s - sample.t_s < imu_fresh_s:
+                rate = sample.gyro_z - est.gyro_bias
+                body.update(dt, v, x, y, ys, est.v_slip, est.u_skid, rate, sample.accel_x, sample.accel_y)
+            else:
+                body.update(dt, v, x, y, ys, est.v_slip, est.u_skid, w, math.nan, math.nan)
+            t2 = clock()
+            # reference: the trajectory at the path time tau, time-scaled by the supervisor's speed scale
+            ref, raw_ref = safety.reference(self.trajectory)
+            t3 = clock()
+            # control
+            # The body's motion for the controllers that use it: slip and skid, and the gyro's yaw rate
+            # (bias removed) on the ticks a new sample arrived.
+            yaw_rate = gyro - est.gyro_bias if gyro is not None else math.nan
+            cmd = ctl.update(Measurement(x, y, yaw, v, w, body.v_slip, body.u_skid, yaw_rate), ref, dt)
+            t4 = clock()
+            # safety: the supervisor decides on this tick's inputs and gates this tick's torque
+            if not cmd.valid:
+                self.invalid_commands += 1
+            tracking_error = math.hypot(ref.x_m - x, ref.y_m - y)
+            tau_r, tau_l = safety.decide_and_gate(
+                now_s, dt, wheels, v, w, cmd, tracking_error, est, raw_ref, stats.overrun_streak + skipped
+            )  # deadlines missed in a stall count as overruns: a long stall stops the robot
+            ctl.applied(tau_r, tau_l)
+            t5 = clock()
+            # write
+            drives.command(tau_r, tau_l)
+            drives.write(now_s)
+            t6 = clock()
+            # publish (stats, metrics record, watchdog, status)
+            if self.record_metrics:
+                metrics.add(
+                    t_traj,
+                    tracking_error,
+                    ctl.v_c - v,
+                    ctl.w_c - w,
+                    tau_r,
+                    tau_l,
+                    wheels.psi_r_dot,
+                    wheels.psi_l_dot,
+                )
+                if world is not None:
+                    truth = world.state()
+                    ee = math.hypot(truth.x_p_m - x, truth.y_p_m - y)
+                    self._est_err2 += ee * ee
+                    self._est_n += 1
+            if telemetry is not None:
+                telemetry.tick(
+                    stats.ticks,
+                    now_s,
+                    (x, y, yaw),
+                    ref,
+                    ctl,
+                    v,
+                    w,
+                    (cmd.right_nm, cmd.left_nm),
+                    (tau_r, tau_l),
+                    safety.output,
+                )
+                if telemetry.link_lost():
+                    self.commands.put("stop", source="operator link lost")
+            if tick_observers:
+                state = safety.output.state.value
+                for observe in tick_observers:
+                    observe(stats.ticks, now_s, tau_r, tau_l, state)
+            if not ready_sent:
+                notifier.ready()
+                ready_sent = True
+            healthy = stats.overrun_streak < cfg.systemd.max_overrun_streak and not drives.fault
+            if watchdog_on and healthy and notifier.watchdog_due(now_s):
+                notifier.watchdog()
+            if now_s >= next_sd_status and notifier.enabled:
+                next_sd_status = now_s + sd_status_every
+                notifier.status(self._status_text(t_traj, x, y, yaw, ref.x_m, ref.y_m))
+            if self.status_stream is not None and now_s >= next_status:
+                next_status = now_s + status_every
+                self._print_status(t_traj, x, y, yaw, ref.x_m, ref.y_m)
+            t7 = clock()
+
+            stats.ticks += 1
+            compute = t7 - t_ns
+            stats.tick.record(compute)
+            st_hist[0].record(t1 - t_ns)
+            st_hist[1].record(t2 - t1)
+            st_hist[2].record(t3 - t2)
+            st_hist[3].record(t4 - t3)
+            st_hist[4].record(t5 - t4)
+            st_hist[5].record(t6 - t5)
+            st_hist[6].record(t7 - t6)
+            if t7 > deadline + period_ns:
+                stats.overruns += 1
+                stats.overrun_streak += 1
+                if stats.overrun_streak > stats.max_overrun_streak:
+                    stats.max_overrun_streak = stats.overrun_streak
+                n = overrun_log.ready(now_s)
+                if n:
+                    log(
+                        "warn",
+                        "overrun",
+                        count=n,
+                        total=stats.overruns,
+                        compute_us=compute // 1000,
+                        missed_ticks=stats.missed_ticks,
+                    )
+            else:
+                stats.overrun_streak = 0
+                # A safe point: the tick finished with time to spare; collect young garbage there.
+                if gc_frozen and now_s >= next_gc and deadline + period_ns - t7 > period_ns // 2:
+                    next_gc = now_s + gc_every
+                    gc.collect(0)
+        return now_s
+
+    def _apply_change(self, name: str, args: tuple[tuple[str, str], ...]) -> tuple[bool, list[str]]:
+        """An operator's trajectory or gains change, between ticks (validated like the config file)."""
+        from wmr.runtime.config.tools import ConfigError
+        from wmr.runtime.loop.live_changes import apply_gains, named_trajectory
+
+        safety = self.safety
+        assert safety is not None
+        try:
+            if name == "trajectory":
+                kind = dict(args).get("name", "")
+                self.trajectory = named_trajectory(kind)
+                safety.trajectory = self.trajectory
+                safety.scaler.reset(0.0, 0.0)
+                safety.reanchor(self.estimator.x, self.estimator.y, back_s=0.0, ahead_s=60.0)
+                return True, [f"trajectory {kind}"]
+            new_cfg = apply_gains(self.controller_config, args)
+            # Validated exactly as the config file is: at the largest dt the loop may clamp to.
+            loop = self.cfg.loop
+            check_observer_rate(
+                new_cfg, loop.period_s * loop.dt_clamp_factor, "controller.observer.bandwidth_radps"
+            )
+        except ConfigError as exc:
+            return False, [str(exc)]
+        v, w = self._last_zeta
+        self.controller = build_controller(new_cfg, self.cfg.model)
+        self.controller.reset(v, w)
+        self.controller_config = new_cfg
+        safety.controller = self.controller
+        return True, ["gains " + " ".join(f"{k}={val}" for k, val in args)]
+
+    def transitions_since(self, t_s: float) -> list[tuple[float, str, tuple[str, ...], int]]:
+        """The safety transitions at or after runtime time t_s: (t, state, reasons, tick)."""
+        return self.safety.transitions_since(t_s) if self.safety is not None else []
+
+    # ------------------------------------------------------------------ reporting
+
+    def _status_text(self, t: float, x: float, y: float, yaw: float, xd: float, yd: float) -> str:
+        s = self.stats
+        state = self.safety.output.state.value if self.safety is not None else "-"
+        return (
+            f"t={t:7.2f}s {state:5s} ticks={s.ticks} pose=({x:+.3f},{y:+.3f},{math.degrees(yaw):+6.1f}deg) "
+            f"e={math.hypot(xd - x, yd - y):.3f}m wake_p99={s.wake.percentile_us(99):.0f}us "
+            f"overruns={s.overruns} missed={s.missed_ticks}"
+        )
+
+    def _print_status(self, t: float, x: float, y: float, yaw: float, xd: float, yd: float) -> None:
+        out = self.status_stream
+        assert out is not None
+        try:
+            out.write("\r\x1b[2K" + self._status_text(t, x, y, yaw, xd, yd))
+            out.flush()
+        except (OSError, ValueError):
+            self.status_stream = None
+
+    def _summary(self, rt: list[tuple[str, str, str]]) -> RunSummary:
+        metrics = self.metrics.result() if self.metrics.count >= 2 else None
+        est_rms = math.sqrt(self._est_err2 / self._est_n) if self._est_n else None
+        if self.status_stream is not None:
+            with contextlib.suppress(OSError, ValueError):
+                self.status_stream.write("\n")
+        duration = self.stats.ticks / self.cfg.loop.rate_hz
+        return RunSummary(
+            self.stats.ticks,
+            duration,
+            self.stats,
+            metrics,
+            est_rms,
+            self.stop_reason or "stopped",
+            rt,
+            self.invalid_commands,
+            self.safety.supervisor.limited_ticks if self.safety is not None else 0,
+            self.safety.status() if self.safety is not None else None,
+        )
+
+
+def status_stream_for_terminal() -> TextIO | None:
+    return sys.stderr if sys.stderr.isatty() else None

@@ -1,0 +1,186 @@
+"""The loop's telemetry stage: a state sample every N ticks, safety events as they happen, a cached
+status for the zenoh queryable, and the operator-link check. Nothing here blocks the loop.
+
+It opens before any device is touched. A node that cannot open (port taken, bad certificate) is a
+start-up error when ``telemetry.required`` is true (the robot expects its operators' commands: it must
+not run on deaf, nor a second runtime on the first one's port); when false it is a warning and the
+robot runs on without telemetry or commands.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+from wmr.control.simulation import TrackingController
+from wmr.control.types import Reference
+from wmr.drivers.interfaces import DriverSet
+from wmr.runtime import __version__
+from wmr.runtime.config.runtime_config import RuntimeConfig
+from wmr.runtime.log import log
+from wmr.runtime.loop.commands import CommandBox
+from wmr.runtime.loop.timing import LoopStats
+from wmr.runtime.safety import SafetyOutput, Transition
+from wmr.runtime.telemetry.publisher import TelemetryError, TelemetryNode
+from wmr.runtime.telemetry.schema import state_sample
+
+
+class TelemetryStage:
+    def __init__(
+        self,
+        cfg: RuntimeConfig,
+        box: CommandBox,
+        stats: LoopStats,
+        drivers: DriverSet | None = None,
+        safety_status: Callable[[], dict[str, object]] | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.stats = stats
+        self.drivers = drivers
+        self._safety_status = safety_status
+        self._status: dict[str, Any] = {"config": cfg.summary(), "version": __version__}
+        self._wake_p99 = float("nan")
+        self._compute_p99 = float("nan")
+        self._next_refresh = 0.0
+        self.node: TelemetryNode | None = TelemetryNode(
+            cfg.telemetry, cfg.robot_id, box, status=lambda: self._status
+        )
+        self.every = self.node.every(cfg.loop.rate_hz)
+        self._countdown = 0
+        self._stop_sent = False
+
+    def attach(self, drivers: DriverSet, safety_status: Callable[[], dict[str, object]]) -> None:
+        """The opened drivers and the supervisor's status, once they exist (the status reply shows them)."""
+        self.drivers = drivers
+        self._safety_status = safety_status
+
+    def open(self) -> None:
+        """Open the node; TelemetryError when it cannot and ``telemetry.required``, else a warning."""
+        assert self.node is not None
+        try:
+            self.node.open()
+            log("info", "telemetry_open", robot=self.cfg.robot_id, listen=",".join(self.cfg.telemetry.listen))
+            self.node.offer_event("started", robot=self.cfg.robot_id, version=__version__)
+        except TelemetryError as exc:
+            self.node = None
+            if self.cfg.telemetry.required:
+                raise
+            log(
+                "warn",
+                "telemetry_unavailable",
+                error=str(exc),
+                consequence="running without telemetry or operator commands (telemetry.required is false)",
+            )
+
+    def close(self) -> None:
+        if self.node is not None:
+            self.node.offer_event("stopping")
+            self.node.close()
+            self.node = None
+
+    def on_transition(self, tr: Transition) -> None:
+        if self.node is not None:
+            level = "warn" if tr.to_state.value in ("ESTOP", "FAULT") else "info"
+            self.node.offer_event(
+                "safety_state",
+                level=level,
+                state=tr.to_state.value,
+                previous=tr.from_state.value,
+                reasons=list(tr.reasons),
+                t_s=tr.t_s,
+            )
+
+    def link_lost(self) -> bool:
+        """True once, when link_loss_stop is configured and the operators' link went away."""
+        node = self.node
+        if node is None or not self.cfg.telemetry.link_loss_stop or self._stop_sent:
+            return False
+        if node.link_lost():
+            self._stop_sent = True
+            return True
+        return False
+
+    def tick(
+        self,
+        tick: int,
+        now_s: float,
+        pose: tuple[float, float, float],
+        ref: Reference,
+        ctl: TrackingController,
+        v: float,
+        w: float,
+        cmd: tuple[float, float],
+        tau: tuple[float, float],
+        out: SafetyOutput,
+    ) -> None:
+        node = self.node
+        if node is None:
+            return
+        if now_s >= self._next_refresh:
+            self._refresh(now_s)
+        self._countdown -= 1
+        if self._countdown > 0:
+            return
+        self._countdown = self.every
+        s = self.stats
+        x, y, yaw = pose
+        node.offer_state(
+            state_sample(
+                robot=self.cfg.robot_id,
+                t_s=now_s,
+                tick=tick,
+                x=x,
+                y=y,
+                yaw=yaw,
+                x_d=ref.x_m,
+                y_d=ref.y_m,
+                phi_d=ref.phi_rad,
+                v_d=ref.v_mps,
+                w_d=ref.w_radps,
+                x_e=getattr(ctl, "x_e", 0.0),
+                y_e=getattr(ctl, "y_e", 0.0),
+                phi_e=getattr(ctl, "phi_e", 0.0),
+                v=v,
+                w=w,
+                v_c=ctl.v_c,
+                w_c=ctl.w_c,
+                tau_cmd_r=cmd[0],
+                tau_cmd_l=cmd[1],
+                tau_r=tau[0],
+                tau_l=tau[1],
+                d_v=ctl.d_hat_v,
+                d_w=ctl.d_hat_w,
+                mu_v=ctl.mu_hat_v,
+                mu_w=ctl.mu_hat_w,
+                safety=out.state.value,
+                reasons=out.reasons,
+                wake_p99_us=self._wake_p99,
+                compute_p99_us=self._compute_p99,
+                overruns=s.overruns,
+                missed_ticks=s.missed_ticks,
+                mono_ns=time.monotonic_ns(),
+            )
+        )
+
+    def _refresh(self, now_s: float) -> None:
+        """Once a second: percentiles and the status the queryable answers with (zenoh threads read it)."""
+        self._next_refresh = now_s + 1.0
+        s = self.stats
+        self._wake_p99 = s.wake.percentile_us(99)
+        self._compute_p99 = s.tick.percentile_us(99)
+        self._status = {
+            "config": self.cfg.summary(),
+            "version": __version__,
+            "loop": {
+                "ticks": s.ticks,
+                "overruns": s.overruns,
+                "missed_ticks": s.missed_ticks,
+                "wake_p99_us": self._wake_p99,
+                "compute_p99_us": self._compute_p99,
+            },
+            "safety": self._safety_status() if self._safety_status is not None else None,
+            "drivers": {d.name: d.health.as_dict() for d in self.drivers.all()}
+            if self.drivers is not None
+            else {},
+        }

@@ -1,0 +1,161 @@
+"""Scenarios through the real loop (drivers, estimator, supervisor) in simulated time, as fast as the
+machine goes: the same pipeline as `wmr run` on the simulated robot, with a virtual clock instead of
+the wall clock. Scenarios with scripted events always run here; any other does with ``loop: true`` or
+``wmr sim --loop``.
+
+A simulation opens no network port: the embedded configuration's telemetry (a zenoh listener on
+tcp/127.0.0.1:7447, where a robot on the same machine listens) is off unless asked for with an
+endpoint (``wmr sim --telemetry [ENDPOINT]``); asked for, a node that cannot open is an error.
+
+Besides the runtime's own summary (its metrics are on the estimated pose, as on the robot), every
+tick's simulated truth is traced (``LoopTrace``): the true position of P, the reference the
+controller was given and the applied torque, for the rejection metrics (control/metrics.py).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from wmr.control.types import Reference, Trajectory
+from wmr.drivers.sim.fake.drives import FakeDriveSettings
+from wmr.runtime.config.runtime_config import RuntimeConfig, load_config
+from wmr.runtime.loop.clock import VirtualClock
+from wmr.runtime.loop.realtime import RealtimeConfig
+from wmr.runtime.loop.runtime import RunSummary, Runtime
+from wmr.runtime.loop.sdnotify import SdNotifier
+from wmr.runtime.sim.events import EventOutcome, EventRunner
+from wmr.runtime.sim.scenario import Scenario
+
+#: Trace columns: run time (from motion start), true P (x, y), heading, v, w, reference (x, y), applied
+#: torque, and the plant's own time (it started with the runtime, before motion: the slip's clock).
+TRACE_COLUMNS = ("t", "x", "y", "phi", "v", "w", "x_d", "y_d", "tau_r", "tau_l", "t_plant")
+
+
+def loop_config(scenario: Scenario, kind: str, telemetry: str = "") -> RuntimeConfig:
+    """The embedded sim configuration with the scenario's robot, trajectory, controller, plant and safety.
+
+    The plant's torque limit (``plant.torque_limit_nm``) becomes the fake drives' own clamp, after the
+    supervisor's (``safety.torque_limit_nm``). Telemetry off, unless ``telemetry`` names the endpoint
+    to listen on (then it must open)."""
+    base = load_config()
+    assert base.sim is not None
+    s = scenario.setup
+    if telemetry:
+        tel = dataclasses.replace(base.telemetry, enabled=True, listen=(telemetry,), required=True)
+    else:
+        tel = dataclasses.replace(base.telemetry, enabled=False)
+    drivers = dict(base.drivers)
+    drives = drivers["drives"]
+    if isinstance(drives.settings, FakeDriveSettings):
+        clamp = s.torque_limit_nm if math.isfinite(s.torque_limit_nm) else 0.0  # 0: no clamp
+        drivers["drives"] = dataclasses.replace(
+            drives, settings=dataclasses.replace(drives.settings, torque_limit_nm=clamp)
+        )
+    return dataclasses.replace(
+        base,
+        telemetry=tel,
+        model=scenario.model,
+        trajectory=s.trajectory,
+        trajectory_kind=getattr(s.trajectory, "name", "?"),
+        controller=dataclasses.replace(scenario.controller, kind=kind),
+        drivers=drivers,
+        loop=dataclasses.replace(
+            base.loop, rate_hz=1.0 / s.dt_s, autostart=True, realtime=RealtimeConfig(gc_freeze=False)
+        ),
+        sim=dataclasses.replace(
+            base.sim,
+            slip=s.slip,
+            plant_params=s.plant_params,
+            load_torque_nm=s.load_torque_nm,
+            load_ripple_nm=s.load_ripple_nm,
+            load_ripple_hz=s.load_ripple_hz,
+            initial_pose=s.initial_pose,
+            initial_velocity=s.initial_velocity,
+            devices="fake",
+            rolling_resistance=s.rolling_resistance,
+            friction_mu=s.friction_mu,
+        ),
+        safety=scenario.safety if scenario.safety is not None else base.safety,
+    )
+
+
+class _Tap:
+    """The runtime's trajectory, remembering the last sample it gave: the reference of this tick (the
+    supervisor's re-anchoring searches its own, untapped reference, so it does not overwrite it)."""
+
+    __slots__ = ("inner", "last")
+
+    def __init__(self, inner: Trajectory) -> None:
+        self.inner = inner
+        self.last: Reference | None = None
+
+    @property
+    def name(self) -> str:
+        return self.inner.name
+
+    def sample(self, t_s: float) -> Reference:
+        ref = self.inner.sample(t_s)
+        self.last = ref
+        return ref
+
+
+@dataclass(slots=True)
+class LoopTrace:
+    """The simulated truth of every tick of a loop run (columns as TRACE_COLUMNS)."""
+
+    rows: list[tuple[float, ...]] = field(default_factory=list)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        data = np.array(self.rows, dtype=np.float64).reshape(-1, len(TRACE_COLUMNS))
+        return {name: data[:, i].copy() for i, name in enumerate(TRACE_COLUMNS)}
+
+
+def _trace(rt: Runtime, trace: LoopTrace) -> None:
+    """Trace the truth at the end of every tick (the world was advanced to now_s at its start)."""
+    tap = _Tap(rt.trajectory)
+    rt.trajectory = tap
+    append = trace.rows.append
+
+    def untap_supervisor(rt: Runtime, now_s: float) -> None:  # start of tick, before the reference
+        if rt.safety is not None and rt.safety.trajectory is tap:
+            rt.safety.trajectory = tap.inner
+
+    def observe(tick: int, now_s: float, tau_r: float, tau_l: float, state: str) -> None:
+        world = rt.world
+        if world is None:
+            return
+        ref = tap.last
+        if rt.trajectory is not tap:  # an operator's trajectory change this tick: tap the new one
+            new = rt.trajectory
+            ref = new.sample(rt.safety.scaler.tau) if rt.safety is not None else None  # ~this tick's
+            tap.inner = new
+            rt.trajectory = tap
+        st = world.state()
+        xd, yd = (ref.x_m, ref.y_m) if ref is not None else (math.nan, math.nan)
+        append((
+            now_s - rt.motion_start_s, st.x_p_m, st.y_p_m, st.phi_rad, st.v_mps, st.w_radps, xd, yd,
+            tau_r, tau_l, st.t_s,
+        ))  # fmt: skip
+
+    rt.hooks.append(untap_supervisor)
+    rt.tick_observers.append(observe)
+
+
+def run_in_loop(
+    scenario: Scenario, kind: str, telemetry: str = "", trace: LoopTrace | None = None
+) -> tuple[RunSummary, list[EventOutcome], float]:
+    """One loop run of ``scenario`` with controller ``kind``; ``trace`` (when given) gets its truth."""
+    cfg = loop_config(scenario, kind, telemetry)
+    clock = VirtualClock()
+    rt = Runtime(cfg, notifier=SdNotifier(None), clock=clock, sleep_until=clock.sleep_until)
+    runner = EventRunner(scenario.events, stall=clock.stall)
+    rt.hooks.append(runner)
+    if trace is not None:
+        _trace(rt, trace)
+    t0 = time.perf_counter()
+    summary = rt.run(scenario.setup.duration_s)
+    return summary, runner.outcomes, time.perf_counter() - t0
