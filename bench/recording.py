@@ -45,8 +45,11 @@ from wmr.drivers.transport import TransportFactory
 from wmr.runtime.config.runtime_config import RuntimeConfig
 from wmr.runtime.loop.runtime import Runtime
 from wmr.runtime.loop.sdnotify import SdNotifier
+from wmr.runtime.record.reader import read_recording
 from wmr.runtime.record.recorder import Recorder, RecordingCanBus, RecordingTransportFactory
-from wmr.runtime.record.replay import Recording, Replayer, read_recording, replay_config
+from wmr.runtime.record.recording import Recording
+from wmr.runtime.record.replay import Replayer
+from wmr.runtime.record.replay_config import replay_config
 
 from bench.common import emit_json, machine_description, print_table, python_description, verdict
 from bench.replay import record_emulated

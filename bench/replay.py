@@ -31,7 +31,9 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from wmr.runtime.record.replay import Replayer, read_recording, replay_config
+from wmr.runtime.record.reader import read_recording
+from wmr.runtime.record.replay import Replayer
+from wmr.runtime.record.replay_config import replay_config
 
 from bench.common import emit_json, machine_description, print_table, python_description, verdict
 

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from wmr.runtime.record.replay import ReplayResult
+    from wmr.runtime.record.compare import ReplayResult
 
 DEFAULT_TEST_DATA = Path(__file__).resolve().parents[1] / "tests" / "data" / "emulated-2s.mcap"
 
@@ -86,13 +86,10 @@ def _err(text: str) -> int:
 
 
 def main_replay(args: argparse.Namespace) -> int:
-    from wmr.runtime.record.replay import (
-        RecordingError,
-        ReplayConfigError,
-        Replayer,
-        read_recording,
-        replay_config,
-    )
+    from wmr.runtime.record.reader import read_recording
+    from wmr.runtime.record.recording import RecordingError
+    from wmr.runtime.record.replay import Replayer
+    from wmr.runtime.record.replay_config import ReplayConfigError, replay_config
 
     path: Path = args.file
     if path.is_dir():
@@ -167,7 +164,8 @@ def print_result(r: ReplayResult, out: Any = None) -> None:
 
 def main_export_can(args: argparse.Namespace) -> int:
     from wmr.runtime.record.export import export_can
-    from wmr.runtime.record.replay import RecordingError, read_recording
+    from wmr.runtime.record.reader import read_recording
+    from wmr.runtime.record.recording import RecordingError
 
     try:
         rec = read_recording(args.file)

@@ -446,7 +446,7 @@ def replay_capture_dir(
     from wmr.runtime.config.tools import ConfigError
     from wmr.runtime.loop.runtime import Runtime, StartupError
     from wmr.runtime.loop.sdnotify import SdNotifier
-    from wmr.runtime.record.replay import PACING_SETTINGS
+    from wmr.runtime.record.replay_config import PACING_SETTINGS
     from wmr.runtime.telemetry.config import TelemetryConfig
 
     cap = load_capture(directory)

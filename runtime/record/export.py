@@ -16,7 +16,7 @@ from typing import TextIO
 
 from wmr.drivers.candump import LoggedFrame, format_line
 from wmr.runtime.record import format as rf
-from wmr.runtime.record.replay import Recording, Stream, bus_time_s, item_wall_ns
+from wmr.runtime.record.recording import Recording, Stream, bus_time_s, item_wall_ns
 
 
 def _channel_of(s: Stream) -> str:

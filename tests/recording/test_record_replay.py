@@ -11,7 +11,10 @@ import pytest
 from rec_helpers import KEPT, Recorded
 from wmr.drivers.candump import LoggedFrame, parse_line
 from wmr.runtime.cli.main import main
-from wmr.runtime.record.replay import Recording, Replayer, read_recording, replay_config
+from wmr.runtime.record.reader import read_recording
+from wmr.runtime.record.recording import Recording
+from wmr.runtime.record.replay import Replayer
+from wmr.runtime.record.replay_config import replay_config
 
 
 def _replay_json(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, dict[str, object]]:

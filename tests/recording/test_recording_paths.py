@@ -17,8 +17,10 @@ from wmr.runtime.config.runtime_config import RuntimeConfig, load_config
 from wmr.runtime.loop.runtime import Runtime
 from wmr.runtime.loop.sdnotify import SdNotifier
 from wmr.runtime.record.export import export_can
+from wmr.runtime.record.reader import read_recording
 from wmr.runtime.record.recorder import Recorder, start_recording
-from wmr.runtime.record.replay import ErrorItem, item_wall_ns, read_recording, replay_file
+from wmr.runtime.record.recording import ErrorItem, item_wall_ns
+from wmr.runtime.record.replay import replay_file
 
 
 def _cfg(tmp_path: Path) -> RuntimeConfig:

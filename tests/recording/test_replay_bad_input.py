@@ -23,7 +23,7 @@ import yaml
 from rec_helpers import KEPT, ROOT
 from wmr.runtime.cli.main import main
 from wmr.runtime.record.capture import CAN_LINE_MAX_BYTES, CAN_LOG_MAX_BYTES, SERIAL_BIN_MAX_BYTES
-from wmr.runtime.record.replay import read_recording
+from wmr.runtime.record.reader import read_recording
 
 LIMIT_AS = 500 * 1024 * 1024
 
