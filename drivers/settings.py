@@ -1,28 +1,45 @@
-"""Backend settings: frozen dataclasses whose bounds, units and docs live in field metadata.
+"""Settings declared once: frozen dataclasses whose bounds, units and docs live in field metadata.
 
-Why metadata: the runtime's config layer builds any backend's settings generically from YAML (it
-reads ``describe_settings`` and names the key path in its errors), and every settings class checks
-itself in ``__post_init__`` with ``check_settings``, so a bad value is refused however it was built.
+This is the one declaration mechanism of every configuration section (issue 12): a field states its
+name and type (the annotation), its default, unit, bounds, choices and doc (``setting``) once, and
+every reader works from that: the runtime's config layer builds a section generically from YAML, a
+scenario or a plain dict (``wmr.runtime.config.sections``: it reads ``describe_settings`` and names
+the key path in its errors), the operator's live changes find their keys by ``live``, and a driver's
+settings class checks itself in ``__post_init__`` with ``check_settings``, so a bad value is refused
+however it was built.
 
-Allowed field types: float, int, bool, str, tuple[float, ...] and tuple[tuple[float, ...], ...]
-(lists of points or rectangles). Floats must be finite (use 0 or a flag for "none"), ints are not
-bools, and the bounds of a tuple field apply to each number in it.
+Why here: this module imports nothing but the standard library and ``wmr.drivers.errors``, so both
+``wmr.drivers`` (which never imports ``wmr.runtime``) and ``wmr.runtime`` use it. ``wmr.control``
+imports only itself and numpy, so its settings (gains, estimator, robot parameters) stay plain
+dataclasses that validate themselves; the runtime declares the bounds and units of their keys
+beside them (``wmr.runtime.config.sections.declare``), taking each default from the control class.
+
+Allowed field types: float, int, bool, str, an Enum (read by its values), tuple[float, ...],
+tuple[int, ...] and tuple[tuple[float, ...], ...] (lists of points or rectangles), and, for the
+runtime's nested sections, a dataclass (kind "section"). Floats must be finite (use 0 or a flag for
+"none"), ints are not bools, and the bounds of a tuple field apply to each number in it.
+
+Beyond the bounds, ``setting`` takes what a reader needs: ``length`` (a tuple of exactly so many
+numbers), ``live`` (an operator may change it while the loop runs) and ``parse`` (a key whose syntax
+is none of the kinds: the config layer calls ``parse(section, name, default)`` instead of its own
+reader; the drivers never need it).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import enum
 import functools
 import math
 import reprlib
 import typing
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 from wmr.drivers.errors import DriverConfigError
 
 #: The metadata keys ``setting`` writes (all present on every setting field).
-SETTING_KEYS = ("unit", "min", "max", "gt", "lt", "choices", "doc")
+SETTING_KEYS = ("unit", "min", "max", "gt", "lt", "choices", "doc", "length", "live", "parse")
 
 #: Field kinds, by annotation.
 _KINDS: dict[Any, str] = {
@@ -31,8 +48,19 @@ _KINDS: dict[Any, str] = {
     bool: "bool",
     str: "str",
     tuple[float, ...]: "floats",
+    tuple[float, float]: "floats",
+    tuple[int, ...]: "ints",
     tuple[tuple[float, ...], ...]: "float_rows",
 }
+
+
+def field_kind(hint: Any) -> str | None:
+    """The kind of a field annotation (None: not a settings type)."""
+    if isinstance(hint, type) and issubclass(hint, enum.Enum):
+        return "enum"
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
+        return "section"
+    return _KINDS.get(hint)
 
 
 class SettingError(DriverConfigError):
@@ -61,7 +89,7 @@ class SettingInfo(NamedTuple):
     """One setting field, as the config layer needs it."""
 
     name: str
-    kind: str  # "float", "int", "bool", "str", "floats" or "float_rows"
+    kind: str  # "float", "int", "bool", "str", "enum", "floats", "ints", "float_rows" or "section"
     default: Any
     unit: str
     min: float | None
@@ -70,6 +98,12 @@ class SettingInfo(NamedTuple):
     lt: float | None
     choices: tuple[Any, ...] | None
     doc: str
+    length: int | None = None
+    live: bool = False
+    parse: Callable[..., Any] | None = None
+    type: Any = None  # the annotation (the Enum or the section's dataclass)
+    inline: bool = False  # a section whose keys sit in the enclosing mapping
+    spec: Any = None  # a section's declaration when its class is a plain dataclass
 
 
 def setting(
@@ -82,11 +116,31 @@ def setting(
     lt: float | None = None,
     choices: Sequence[Any] | None = None,
     doc: str = "",
+    length: int | None = None,
+    live: bool = False,
+    parse: Callable[..., Any] | None = None,
 ) -> Any:
     """A dataclass field with its default and its bounds, unit and doc in the metadata."""
     if isinstance(default, list):
         raise TypeError("setting defaults must be immutable: pass a tuple, not a list")
-    meta = {
+    return dataclasses.field(
+        default=default, metadata=_meta(unit, min, max, gt, lt, choices, doc, length, live, parse)
+    )
+
+
+def _meta(
+    unit: str,
+    min: float | None,
+    max: float | None,
+    gt: float | None,
+    lt: float | None,
+    choices: Sequence[Any] | None,
+    doc: str,
+    length: int | None,
+    live: bool,
+    parse: Callable[..., Any] | None,
+) -> dict[str, Any]:
+    return {
         "unit": unit,
         "min": min,
         "max": max,
@@ -94,8 +148,17 @@ def setting(
         "lt": lt,
         "choices": tuple(choices) if choices is not None else None,
         "doc": doc,
+        "length": length,
+        "live": live,
+        "parse": parse,
     }
-    return dataclasses.field(default=default, metadata=meta)
+
+
+def subsection(factory: Callable[[], Any], *, doc: str = "", inline: bool = False, spec: Any = None) -> Any:
+    """A nested section (a dataclass-typed field), default ``factory()``. ``inline``: its keys sit
+    in this section's mapping rather than under the field's name; ``spec``: the declaration to read
+    it by when its class is a plain one (``wmr.runtime.config.sections.declare``)."""
+    return dataclasses.field(default_factory=factory, metadata={"doc": doc, "inline": inline, "spec": spec})
 
 
 @functools.cache
@@ -103,7 +166,7 @@ def _kinds(cls: type) -> dict[str, str]:
     hints = typing.get_type_hints(cls)
     out: dict[str, str] = {}
     for f in dataclasses.fields(cls):
-        kind = _KINDS.get(hints[f.name])
+        kind = field_kind(hints[f.name])
         if kind is None:
             raise TypeError(f"{cls.__name__}.{f.name}: settings fields cannot be {hints[f.name]!r}")
         out[f.name] = kind
@@ -113,14 +176,19 @@ def _kinds(cls: type) -> dict[str, str]:
 def describe_settings(cls: type) -> tuple[SettingInfo, ...]:
     """The fields of a settings class with their kind, default, bounds, unit and doc."""
     kinds = _kinds(cls)
+    hints = typing.get_type_hints(cls)
     out = []
     for f in dataclasses.fields(cls):
         m = f.metadata
+        default: Any = f.default  # dataclasses.MISSING: a required field
+        factory: Any = f.default_factory
+        if default is dataclasses.MISSING and factory is not dataclasses.MISSING:
+            default = factory()
         out.append(
             SettingInfo(
                 f.name,
                 kinds[f.name],
-                f.default,
+                default,
                 m.get("unit", ""),
                 m.get("min"),
                 m.get("max"),
@@ -128,6 +196,12 @@ def describe_settings(cls: type) -> tuple[SettingInfo, ...]:
                 m.get("lt"),
                 m.get("choices"),
                 m.get("doc", ""),
+                m.get("length"),
+                bool(m.get("live", False)),
+                m.get("parse"),
+                hints[f.name],
+                bool(m.get("inline", False)),
+                m.get("spec"),
             )
         )
     return tuple(out)
@@ -168,6 +242,16 @@ def _check_value(name: str, kind: str, value: Any, meta: typing.Mapping[str, Any
         return value
     if kind == "float":
         return _check_float(name, value, meta, unit)
+    if kind in ("enum", "section"):  # the class of a field of these kinds checks itself
+        return value
+    if kind == "ints":
+        if not isinstance(value, (tuple, list)):
+            raise SettingError(name, "a list of integers", value)
+        for i, v in enumerate(value):
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise SettingError(f"{name}[{i}]", "an integer", v)
+            _check_bounds(f"{name}[{i}]", v, meta, unit)
+        return value if isinstance(value, tuple) else tuple(value)
     if kind == "floats":
         if not isinstance(value, (tuple, list)):
             raise SettingError(name, "a list of numbers", value)
