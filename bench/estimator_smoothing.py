@@ -42,6 +42,7 @@ from wmr.runtime.loop.clock import VirtualClock
 from wmr.runtime.loop.realtime import RealtimeConfig
 from wmr.runtime.loop.runtime import Runtime
 from wmr.runtime.loop.sdnotify import SdNotifier
+from wmr.runtime.ports import robot_ports, sim_host
 
 from bench.common import emit_json, machine_description, print_table, verdict
 
@@ -69,7 +70,11 @@ def config(tau_s: float, seed: int) -> RuntimeConfig:
 def run(tau_s: float, seed: int, duration_s: float) -> dict[str, float]:
     cfg = config(tau_s, seed)
     clock = VirtualClock()
-    rt = Runtime(cfg, notifier=SdNotifier(None), clock=clock, sleep_until=clock.sleep_until)
+    host = sim_host(cfg)
+    assert host is not None
+    world = host.world
+    ports = robot_ports(cfg, sim=host, notifier=SdNotifier(None), clock=clock, sleep_until=clock.sleep_until)
+    rt = Runtime(cfg, ports)
     rows: list[tuple[float, ...]] = []
     accepted = [0]
     ref_xy = [(0.0, 0.0)]
@@ -82,8 +87,6 @@ def run(tau_s: float, seed: int, duration_s: float) -> dict[str, float]:
 
     def observe(tick: int, now_s: float, tau_r: float, tau_l: float, state: str) -> None:
         est = rt.estimator
-        world = rt.world
-        assert world is not None
         fixed = est.fixes_accepted != accepted[0]  # a fix (or a re-localisation) entered this tick
         accepted[0] = est.fixes_accepted
         s = est.state()

@@ -46,7 +46,8 @@ from wmr.runtime.config.runtime_config import RuntimeConfig
 from wmr.runtime.loop.runtime import Runtime
 from wmr.runtime.loop.sdnotify import SdNotifier
 from wmr.runtime.record.reader import read_recording
-from wmr.runtime.record.recorder import Recorder, RecordingCanBus, RecordingTransportFactory
+from wmr.runtime.record.record_transport import RecordingCanBus, RecordingTransportFactory
+from wmr.runtime.record.recorder import Recorder
 from wmr.runtime.record.recording import Recording
 from wmr.runtime.record.replay import Replayer
 from wmr.runtime.record.replay_config import replay_config
@@ -80,8 +81,8 @@ class _PacedRecorder(Recorder):
 
     def sleep_until(self, deadline_ns: int) -> None:
         self._slept = deadline_ns
-        self._sleep_deadline = self.to_real(deadline_ns)
-        self._kick.set()
+        self.writer.sleep_deadline = self.to_real(deadline_ns)
+        self.writer.kick.set()
         self._inner_sleep(deadline_ns)
 
 
@@ -181,15 +182,13 @@ class TickHistogram:
 
 
 def run_emulated(seconds: float, out: Path | None) -> dict[str, Any]:
-    from wmr.runtime.config.runtime_config import load_config
+    from wmr.runtime.config.runtime_config import emulated_devices, load_config
     from wmr.runtime.record.recorder import start_recording
     from wmr.runtime.telemetry.config import TelemetryConfig
 
     cfg = load_config()
     assert cfg.sim is not None
-    cfg = dataclasses.replace(
-        cfg, sim=dataclasses.replace(cfg.sim, devices="emulated"), telemetry=TelemetryConfig()
-    )
+    cfg = dataclasses.replace(emulated_devices(cfg), telemetry=TelemetryConfig())
     rt = Runtime(cfg, notifier=SdNotifier(None), status_stream=None)
     recorder = start_recording(out, cfg, rt) if out is not None else None
     if recorder is not None:
@@ -219,7 +218,7 @@ def per_call_cost(tmp: Path, n: int = 200_000) -> dict[str, float]:
     cfg = load_config()
     inner = _Instant()
     rec = Recorder(tmp / "calls.mcap", cfg, buffer_items=8 * n + 10, realtime=True)
-    rec.paused = True  # the writer stays off while timing: the loop side alone
+    rec.writer.paused = True  # the writer stays off while timing: the loop side alone
     wrapped = RecordingCanBus(inner, rec, rec.new_stream("can", "bench", {}))
     rt = Runtime(cfg, notifier=SdNotifier(None), status_stream=None)
     rec.attach(rt)
@@ -248,7 +247,7 @@ def per_call_cost(tmp: Path, n: int = 200_000) -> dict[str, float]:
     finally:
         gc.enable()
     rec.q.clear()
-    rec.paused = False
+    rec.writer.paused = False
     rec.close()
     wrapped.shutdown()
     out = {

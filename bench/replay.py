@@ -43,7 +43,7 @@ KEPT = Path(__file__).resolve().parents[1] / "tests" / "data" / "emulated-2s.mca
 
 def record_emulated(path: Path, seconds: float) -> dict[str, Any]:
     """A fresh recording of the emulated robot (what ``python -m wmr.runtime.cli.replay --make-test-data`` does)."""
-    from wmr.runtime.config.runtime_config import load_config
+    from wmr.runtime.config.runtime_config import emulated_devices, load_config
     from wmr.runtime.loop.runtime import Runtime
     from wmr.runtime.loop.sdnotify import SdNotifier
     from wmr.runtime.record.recorder import start_recording
@@ -51,9 +51,7 @@ def record_emulated(path: Path, seconds: float) -> dict[str, Any]:
 
     cfg = load_config()
     assert cfg.sim is not None
-    cfg = dataclasses.replace(
-        cfg, sim=dataclasses.replace(cfg.sim, devices="emulated"), telemetry=TelemetryConfig()
-    )
+    cfg = dataclasses.replace(emulated_devices(cfg), telemetry=TelemetryConfig())
     rt = Runtime(cfg, notifier=SdNotifier(None), status_stream=None)
     rec = start_recording(path, cfg, rt)
     with rec.transports():

@@ -2,7 +2,7 @@
 
 Usage: ``python -m bench.tick_compute [--seconds S] [--rates 1000,500] [--json]``
 
-What is measured: ``Runtime(cfg, status_stream=None).run(duration_s)`` (runtime/loop/runtime.py) with the
+What is measured: ``Runtime(cfg, robot_ports(cfg)).run(duration_s)`` (runtime/loop/runtime.py) with the
 embedded configs/sim.yaml (every driver a fake fed from the simulated plant, ESO-ASMC on the paper's
 circle), its ``loop.rate_hz`` set by ``dataclasses.replace``. The loop measures itself: ``stats.tick``
 is the time from the wake (the clock read after the scheduler's sleep) to the end of the publish stage,
@@ -32,6 +32,7 @@ from wmr.runtime.config.runtime_config import load_config
 from wmr.runtime.loop.runtime import Runtime
 from wmr.runtime.loop.sdnotify import SdNotifier
 from wmr.runtime.loop.timing import STAGES
+from wmr.runtime.ports import robot_ports
 
 from bench.common import emit_json, machine_description, print_table, python_description, verdict
 
@@ -44,7 +45,7 @@ def measure(rate_hz: float, seconds: float) -> dict[str, Any]:
     """One run of the runtime at ``rate_hz`` for ``seconds``: tick and per-stage compute figures."""
     cfg = load_config()
     cfg = replace(cfg, loop=replace(cfg.loop, rate_hz=rate_hz))
-    rt = Runtime(cfg, notifier=SdNotifier(None), status_stream=None)
+    rt = Runtime(cfg, robot_ports(cfg, notifier=SdNotifier(None)))
     summary = rt.run(seconds)
     st = summary.stats
     tick = st.tick.summary()

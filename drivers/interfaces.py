@@ -212,3 +212,19 @@ class DriverSet:
             if d is not None:
                 out.append(d)
         return out + self.extra
+
+
+class SimulatedPlant(Protocol):
+    """The simulated robot behind fake or emulated devices, as the loop may see it (wmr.drivers.sim.host).
+
+    ``fed_by_loop``: the loop advances it between ticks (fakes); False when device emulators advance it
+    on their own clock, as real devices do not wait for the controller. ``true_position`` is P's true
+    position, for the estimator's error in the run summary.
+    """
+
+    @property
+    def fed_by_loop(self) -> bool: ...
+
+    def advance(self, t_s: float) -> None: ...
+
+    def true_position(self) -> tuple[float, float]: ...

@@ -1,11 +1,15 @@
-"""Backends by name: (kind, backend) -> driver class and settings class, imported only when asked for.
+"""Backends by name: (kind, backend) -> driver and settings, imported only when asked for.
 
 Why lazy: a real backend pulls in python-can, pyserial or zenoh; a robot that uses only some of them,
 and every tool that just lists backends, must not import (or even have) the others.
 
-Construction convention: backends in ``WORLD_BACKENDS`` (fakes, emulator-fed drivers) are built as
-``Cls(settings, world, seed=seed)`` and need a SimWorld; the others as ``Cls(settings)``.
-To add a backend, add a row to BACKENDS (and to WORLD_BACKENDS if it reads the simulated world).
+Construction convention, by where a backend's device lives:
+- real devices: ``Cls(settings, transports=...)``, their buses and ports opened through the given
+  ``TransportFactory`` (the real devices by default; recording and replay pass their own);
+- ``fake`` (``SIM_BACKENDS``): ``Cls(settings, world, seed=seed)``, reading the simulated world;
+- ``emulated`` (``EMULATED_BACKENDS``): ``make(settings, host, transports)``, a factory that starts the
+  device's emulator on the simulated robot (a ``SimHost``) and returns the real driver connected to it.
+To add a backend, add a row to BACKENDS.
 """
 
 from __future__ import annotations
@@ -23,8 +27,10 @@ from wmr.drivers.interfaces import (
     TouchSensor,
     WheelDrives,
 )
+from wmr.drivers.transport import TransportFactory, get_transport_factory
 
 if TYPE_CHECKING:
+    from wmr.drivers.sim.host import SimHost
     from wmr.drivers.sim.world import SimWorld
 
 #: The device kinds and the interface a backend of that kind implements.
@@ -85,10 +91,39 @@ BACKENDS: dict[tuple[str, str], tuple[str, str]] = {
         "wmr.drivers.sensorboard.driver:SensorBoardTouch",
         "wmr.drivers.sensorboard.driver:SensorBoardSettings",
     ),
+    # The real drivers against device emulators on the simulated robot.
+    ("drives", "emulated"): (
+        "wmr.drivers.sim.emulated:emulated_drives",
+        "wmr.drivers.sim.emulated:EmulatedDrivesSettings",
+    ),
+    ("position", "emulated"): (
+        "wmr.drivers.sim.emulated:emulated_stargazer",
+        "wmr.drivers.sim.emulated:EmulatedStarGazerSettings",
+    ),
+    ("imu", "emulated"): (
+        "wmr.drivers.sim.emulated:emulated_imu",
+        "wmr.drivers.sim.emulated:EmulatedImuSettings",
+    ),
+    ("ranges", "emulated"): (
+        "wmr.drivers.sim.emulated:emulated_ranges",
+        "wmr.drivers.sim.emulated:EmulatedBoardSettings",
+    ),
+    ("obstacle", "emulated"): (
+        "wmr.drivers.sim.emulated:emulated_obstacle",
+        "wmr.drivers.sim.emulated:EmulatedBoardSettings",
+    ),
+    ("touch", "emulated"): (
+        "wmr.drivers.sim.emulated:emulated_touch",
+        "wmr.drivers.sim.emulated:EmulatedBoardSettings",
+    ),
 }
 
-#: Backends built with the simulated world.
+#: Backends that read the simulated world directly (fakes).
 WORLD_BACKENDS: frozenset[tuple[str, str]] = frozenset(k for k in BACKENDS if k[1] == "fake")
+#: Backends whose device is an emulator on the simulated robot.
+EMULATED_BACKENDS: frozenset[tuple[str, str]] = frozenset(k for k in BACKENDS if k[1] == "emulated")
+#: Every backend that needs the simulated robot.
+SIM_BACKENDS: frozenset[tuple[str, str]] = WORLD_BACKENDS | EMULATED_BACKENDS
 
 
 def known_kinds() -> list[str]:
@@ -126,23 +161,38 @@ def settings_type(kind: str, backend: str) -> type:
     return cls
 
 
-def create(kind: str, backend: str, settings: Any, *, world: SimWorld | None = None, seed: int = 0) -> Driver:
-    """Build a driver of a kind from its backend name and settings (an instance of settings_type)."""
+def create(
+    kind: str,
+    backend: str,
+    settings: Any,
+    *,
+    world: SimWorld | None = None,
+    seed: int = 0,
+    transports: TransportFactory | None = None,
+    sim: SimHost | None = None,
+) -> Driver:
+    """Build a driver of a kind from its backend name and settings (an instance of settings_type).
+
+    ``transports``: where real drivers open their buses and ports (the real devices when None).
+    ``sim``: the simulated robot for fake and emulated backends (``world`` alone serves fakes).
+    """
     driver_ref, _ = _entry(kind, backend)
     expected = settings_type(kind, backend)
     if not isinstance(settings, expected):
         raise DriverConfigError(
             f"{kind} backend {backend!r} needs {expected.__name__} settings, got {type(settings).__name__}"
         )
-    cls = _load(driver_ref)
-    if (kind, backend) in WORLD_BACKENDS:
-        if world is None:
-            raise DriverConfigError(
-                f"{kind} backend {backend!r} runs on the simulated world: give it a SimWorld"
-            )
-        driver = cls(settings, world, seed=seed)
+    make = _load(driver_ref)
+    key = (kind, backend)
+    if key in SIM_BACKENDS and sim is None and (world is None or key in EMULATED_BACKENDS):
+        what = "a SimWorld" if key in WORLD_BACKENDS else "a SimHost"
+        raise DriverConfigError(f"{kind} backend {backend!r} runs on the simulated world: give it {what}")
+    if key in WORLD_BACKENDS:
+        driver = make(settings, sim.world if sim is not None else world, seed=seed)
+    elif key in EMULATED_BACKENDS:
+        driver = make(settings, sim, transports if transports is not None else get_transport_factory())
     else:
-        driver = cls(settings)
+        driver = make(settings, transports=transports)
     if not isinstance(driver, INTERFACES[kind]):
         raise DriverConfigError(f"{driver_ref} does not implement {INTERFACES[kind].__name__}")
     return cast(Driver, driver)

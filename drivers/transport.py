@@ -20,9 +20,10 @@ from __future__ import annotations
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
-import can
+if TYPE_CHECKING:
+    import can
 
 
 class SerialLike(Protocol):
@@ -46,6 +47,8 @@ class TransportFactory:
     """Opens the real devices. Subclasses wrap or replace what is opened."""
 
     def open_can_bus(self, interface: str, channel: str, *, owner: str = "", **kwargs: Any) -> can.BusABC:
+        import can  # python-can only where a bus is opened
+
         bus: can.BusABC = can.Bus(interface=interface, channel=channel, **kwargs)
         return bus
 

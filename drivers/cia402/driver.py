@@ -34,12 +34,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import can
-from wmr.drivers import transport
 from wmr.drivers.cia402 import protocol as p
 from wmr.drivers.cia402.protocol import PowerState as PS
 from wmr.drivers.cia402.settings import Cia402Settings
 from wmr.drivers.errors import DriverError, DriverFault, DriverOpenError, DriverTimeout
 from wmr.drivers.interfaces import DriverHealth, WheelState
+from wmr.drivers.transport import TransportFactory, get_transport_factory
 
 _CYCLE_S = 0.01  # blocking phases: how long one RPDO/SYNC cycle waits for both TPDO1
 
@@ -72,9 +72,11 @@ class _Node:
 class Cia402Drives:
     """The right and left wheel drives on one CAN bus (WheelDrives)."""
 
-    def __init__(self, settings: Cia402Settings) -> None:
+    def __init__(self, settings: Cia402Settings, *, transports: TransportFactory | None = None) -> None:
         s = self.settings = settings
         self.name = "cia402"
+        # Where the bus or port comes from: given by the caller (recording, replay), else the real devices.
+        self._transports = transports if transports is not None else get_transport_factory()
         self.health = DriverHealth()
         self.foreign_frames = 0  # frames of other nodes (ignored)
         self.rejected_commands = 0  # non-finite torques, sent as 0
@@ -161,7 +163,7 @@ class Cia402Drives:
         if s.interface == "socketcan":  # kernel filters; elsewhere python-can would filter in
             kwargs["can_filters"] = self._filters()  # software and recv(0) would stop the drain early
         try:
-            self._bus = transport.open_can_bus(
+            self._bus = self._transports.open_can_bus(
                 s.interface, s.channel, owner=self.name, receive_own_messages=False, **kwargs
             )
         except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:

@@ -31,7 +31,6 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import can
-from wmr.drivers import transport
 from wmr.drivers.errors import DriverConfigError, DriverError, DriverOpenError
 from wmr.drivers.interfaces import DriverHealth, ObstacleState, RangeReading, RangeSensorGeometry, TouchState
 from wmr.drivers.sensorboard.dbc import (
@@ -45,7 +44,8 @@ from wmr.drivers.sensorboard.dbc import (
     resolve_dbc_path,
 )
 from wmr.drivers.settings import SettingError, check_rows, check_settings, setting
-from wmr.drivers.sim.fake.ranges import DEFAULT_RING
+from wmr.drivers.transport import TransportFactory, get_transport_factory
+from wmr.drivers.ultrasonic_ring import DEFAULT_RING
 
 #: Defaults that match the shipped configs/sensors.dbc.
 DEFAULT_RANGE_SIGNALS = ",".join(f"ULTRASONIC_{1 + i // 4}.US_RANGE_{i}" for i in range(8))
@@ -196,7 +196,8 @@ class _BoardLink:
     _links: ClassVar[dict[LinkKey, _BoardLink]] = {}
     _links_lock: ClassVar[threading.Lock] = threading.Lock()
 
-    def __init__(self, key: LinkKey, bus: can.BusABC) -> None:
+    def __init__(self, key: LinkKey, bus: can.BusABC, transports: TransportFactory) -> None:
+        self.transports = transports  # the factory that opened the bus: links are shared within one
         self.key = key
         self.bus = bus
         self.frames = 0  # frames read from the bus
@@ -207,13 +208,20 @@ class _BoardLink:
 
     @classmethod
     def attach(
-        cls, settings: SensorBoardSettings, decoder: BoardDecoder, ids: tuple[int, ...], health: DriverHealth
+        cls,
+        settings: SensorBoardSettings,
+        decoder: BoardDecoder,
+        ids: tuple[int, ...],
+        health: DriverHealth,
+        transports: TransportFactory,
     ) -> tuple[_BoardLink, _Subscription]:
         key = (settings.interface, settings.channel, resolve_dbc_path(settings.dbc_path))
         with cls._links_lock:
             link = cls._links.get(key)
+            if link is not None and link.transports is not transports:
+                link = None  # another robot's link (its own transports) on the same channel name
             if link is None:
-                link = cls(key, _open_bus(settings, decoder))
+                link = cls(key, _open_bus(settings, decoder, transports), transports)
                 cls._links[key] = link
             sub = _Subscription(
                 frozenset((i, decoder.is_extended(i)) for i in ids), health, settings.max_frames_per_poll
@@ -283,7 +291,9 @@ class _BoardLink:
             sub.health.last_error = text
 
 
-def _open_bus(settings: SensorBoardSettings, decoder: BoardDecoder) -> can.BusABC:
+def _open_bus(
+    settings: SensorBoardSettings, decoder: BoardDecoder, transports: TransportFactory
+) -> can.BusABC:
     """The bus with filters for the DBC's frame ids, in the kernel or the adapter where it can.
 
     Where python-can filters in software instead (``virtual``, some adapters), ``recv(timeout=0)``
@@ -293,7 +303,7 @@ def _open_bus(settings: SensorBoardSettings, decoder: BoardDecoder) -> can.BusAB
     interfaces (socketcan, kvaser, vector) say their filters are applied below Python.
     """
     try:
-        bus = transport.open_can_bus(
+        bus = transports.open_can_bus(
             settings.interface, settings.channel, owner="sensorboard", can_filters=can_filters(decoder.db)
         )
         if not getattr(bus, "_is_filtered", False):
@@ -319,13 +329,15 @@ class _SensorBoardDriver:
 
     role: ClassVar[Role]
 
-    def __init__(self, settings: SensorBoardSettings) -> None:
+    def __init__(self, settings: SensorBoardSettings, *, transports: TransportFactory | None = None) -> None:
         if not isinstance(settings, SensorBoardSettings):
             raise DriverConfigError(
                 f"{type(self).__name__} needs SensorBoardSettings, got {type(settings).__name__}"
             )
         self.name = f"sensorboard_{self.role}"
         self.settings = settings
+        # Where the bus or port comes from: given by the caller (recording, replay), else the real devices.
+        self._transports = transports if transports is not None else get_transport_factory()
         self.health = DriverHealth()
         self._decoder = BoardDecoder(load_database(settings.dbc_path), settings.mapping())
         self._ids = self._decoder.frame_ids_for(self.role)
@@ -357,7 +369,9 @@ class _SensorBoardDriver:
     def open(self) -> None:
         if self._sub is not None:
             return
-        self._link, self._sub = _BoardLink.attach(self.settings, self._decoder, self._ids, self.health)
+        self._link, self._sub = _BoardLink.attach(
+            self.settings, self._decoder, self._ids, self.health, self._transports
+        )
 
     def activate(self) -> None:
         if self._sub is None:
@@ -471,8 +485,8 @@ class SensorBoardRanges(_SensorBoardDriver):
 
     role = "ranges"
 
-    def __init__(self, settings: SensorBoardSettings) -> None:
-        super().__init__(settings)
+    def __init__(self, settings: SensorBoardSettings, *, transports: TransportFactory | None = None) -> None:
+        super().__init__(settings, transports=transports)
         self._geometry = settings.sensor_geometry()
         self._max_range = tuple(g.max_range_m for g in self._geometry)
         self._readings: list[RangeReading | None] = [None] * len(self._geometry)
@@ -520,8 +534,8 @@ class SensorBoardObstacle(_SensorBoardDriver):
 
     role = "obstacle"
 
-    def __init__(self, settings: SensorBoardSettings) -> None:
-        super().__init__(settings)
+    def __init__(self, settings: SensorBoardSettings, *, transports: TransportFactory | None = None) -> None:
+        super().__init__(settings, transports=transports)
         if not settings.obstacle_detected_signal:
             raise DriverConfigError("obstacle_detected_signal: the obstacle driver needs a detected signal")
         self._geometry = settings.obstacle_geometry()
@@ -558,8 +572,8 @@ class SensorBoardTouch(_SensorBoardDriver):
 
     role = "touch"
 
-    def __init__(self, settings: SensorBoardSettings) -> None:
-        super().__init__(settings)
+    def __init__(self, settings: SensorBoardSettings, *, transports: TransportFactory | None = None) -> None:
+        super().__init__(settings, transports=transports)
         self._names = parse_signal_list(settings.touch_signals)
         if not self._names:
             raise DriverConfigError("touch_signals: the touch driver needs at least one signal")

@@ -20,7 +20,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Generic, TypeVar
 
-from wmr.control.params import PAPER_ROBOT, RobotParams
+from wmr.control.params import PAPER_PLANT, PlantParams
 from wmr.control.plant import Plant, PlantState
 from wmr.control.types import SlipProfile
 from wmr.drivers.errors import DriverError
@@ -46,14 +46,9 @@ class SimWorld:
 
     def __init__(
         self,
-        params: RobotParams = PAPER_ROBOT,
+        plant_params: PlantParams = PAPER_PLANT,
         slip: SlipProfile | None = None,
         *,
-        load_torque_nm: tuple[float, float] = (0.0, 0.0),
-        load_ripple_nm: tuple[float, float] = (0.0, 0.0),
-        load_ripple_hz: float = 0.0,
-        rolling_resistance: float = 0.0,
-        friction_mu: float = 0.0,
         max_substep_s: float = 0.001,
         obstacles: Iterable[Obstacle] = (),
         robot_radius_m: float = 0.35,
@@ -64,23 +59,12 @@ class SimWorld:
             raise ValueError(f"max_advance_s must be finite and > 0, got {max_advance_s!r}")
         if not (math.isfinite(robot_radius_m) and robot_radius_m >= 0.0):
             raise ValueError(f"robot_radius_m must be finite and >= 0, got {robot_radius_m!r}")
-        self.plant = (
-            plant
-            if plant is not None
-            else Plant(
-                params,
-                slip,
-                load_torque_nm=load_torque_nm,
-                load_ripple_nm=load_ripple_nm,
-                load_ripple_hz=load_ripple_hz,
-                rolling_resistance=rolling_resistance,
-                max_substep_s=max_substep_s,
-            )
-        )
+        self.plant = plant if plant is not None else Plant(plant_params, slip, max_substep_s=max_substep_s)
         self.obstacles: list[Obstacle] = list(obstacles)
         self.robot_radius_m = robot_radius_m
         # The most brake torque the floor transmits per wheel, mu m g r / 2 (inf: not limited).
         p = self.plant.params
+        friction_mu = plant_params.friction_mu
         self.traction_torque_nm = (
             friction_mu * p.mass_kg * 9.80665 * p.wheel_radius_m / 2.0 if friction_mu > 0.0 else math.inf
         )
@@ -303,7 +287,7 @@ def _disk_in_cone(dx: float, dy: float, radius: float, c: float, s: float, half:
     """Distance from the apex to the nearest point of a disk (centre d from the apex) inside a cone of
     axis (c, s) and half-angle ``half`` < pi/2; inf if they do not meet."""
     dist = math.hypot(dx, dy)
-    if dist <= radius:
+    if dist <= radius * (1.0 + 1e-12):  # the apex in the disk, or on its circle up to rounding: touching
         return 0.0
     along = dx * c + dy * s
     across = abs(dy * c - dx * s)  # the cone is symmetric: work on the + side
@@ -315,10 +299,12 @@ def _disk_in_cone(dx: float, dy: float, radius: float, c: float, s: float, half:
     for u_across in (sh, -sh):
         t0 = along * ch + across * u_across
         h = abs(along * u_across - across * ch)
-        if h <= radius and t0 >= 0.0:
-            t = t0 - math.sqrt(radius * radius - h * h)
-            if t >= 0.0:
-                best = min(best, t)
+        if h <= radius:
+            half_chord = math.sqrt(radius * radius - h * h)
+            # The apex is outside the disk, so both crossings lie on the same side of it; where it is on
+            # the circle itself rounding may put the near one a hair behind it: that is distance 0.
+            if t0 + half_chord >= 0.0:
+                best = min(best, max(t0 - half_chord, 0.0))
     return best
 
 

@@ -29,7 +29,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import serial
-from wmr.drivers import transport
 from wmr.drivers.errors import DriverError, DriverFault, DriverOpenError, DriverTimeout
 from wmr.drivers.interfaces import DriverHealth, PositionFix
 from wmr.drivers.settings import check_settings, setting
@@ -50,7 +49,7 @@ from wmr.drivers.stargazer.protocol import (
     to_fix,
     write_param,
 )
-from wmr.drivers.transport import SerialLike
+from wmr.drivers.transport import SerialLike, TransportFactory, get_transport_factory
 
 log = logging.getLogger(__name__)
 
@@ -125,9 +124,11 @@ class StarGazerSettings:
 class StarGazerSensor:
     """A StarGazer on a serial port, as a PositionSensor."""
 
-    def __init__(self, settings: StarGazerSettings) -> None:
+    def __init__(self, settings: StarGazerSettings, *, transports: TransportFactory | None = None) -> None:
         self.name = "stargazer"
         self.settings = settings
+        # Where the bus or port comes from: given by the caller (recording, replay), else the real devices.
+        self._transports = transports if transports is not None else get_transport_factory()
         self.health = DriverHealth()
         self.version = ""  # the sensor's Version answer ("" if it gave none)
         self.last_map_id: int | None = None  # the last ~*MAPID| seen
@@ -171,7 +172,7 @@ class StarGazerSensor:
             return
         cfg = self.settings
         try:
-            self._ser = transport.open_serial(
+            self._ser = self._transports.open_serial(
                 cfg.port, cfg.baudrate, owner=self.name, bytesize=serial.EIGHTBITS,
                 parity=serial.PARITY_NONE, stopbits=serial.STOPBITS_ONE, timeout=0,
                 write_timeout=0.5, xonxoff=False, rtscts=False, dsrdtr=False,

@@ -24,10 +24,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import serial
-from wmr.drivers import transport
 from wmr.drivers.errors import DriverError, DriverOpenError, DriverTimeout
 from wmr.drivers.interfaces import DriverHealth, ImuSample
 from wmr.drivers.settings import SettingError, check_settings, setting
+from wmr.drivers.transport import TransportFactory, get_transport_factory
 from wmr.drivers.witmotion import protocol as wp
 
 #: The rates ``configure_rate_hz`` may ask for (0 = leave the device's rate).
@@ -180,9 +180,17 @@ _NAN3 = (math.nan, math.nan, math.nan)
 class WitMotionImu:
     """A WitMotion WT901-family IMU on a serial port (implements ``wmr.drivers.interfaces.Imu``)."""
 
-    def __init__(self, settings: WitMotionSettings, *, name: str = "witmotion_imu") -> None:
+    def __init__(
+        self,
+        settings: WitMotionSettings,
+        *,
+        name: str = "witmotion_imu",
+        transports: TransportFactory | None = None,
+    ) -> None:
         self.name = name
         self.settings = settings
+        # Where the bus or port comes from: given by the caller (recording, replay), else the real devices.
+        self._transports = transports if transports is not None else get_transport_factory()
         self.health = DriverHealth()
         self.decoder = wp.WitMotionDecoder()
         self.mounting = Mounting(settings.z_sign, settings.yaw_offset_rad)
@@ -349,7 +357,7 @@ class WitMotionImu:
     def _open_port(self) -> Any:
         cfg = self.settings
         try:
-            return transport.open_serial(
+            return self._transports.open_serial(
                 cfg.port, cfg.baudrate, owner=self.name, timeout=0, write_timeout=1.0, exclusive=True
             )
         except (*_SERIAL_ERRORS, ValueError) as exc:

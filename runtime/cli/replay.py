@@ -192,7 +192,7 @@ def make_test_data(out: Path, duration_s: float) -> int:
     """Record the emulated robot (configs/sim.yaml, sim.devices: emulated) for ``duration_s`` of motion."""
     import dataclasses
 
-    from wmr.runtime.config.runtime_config import load_config
+    from wmr.runtime.config.runtime_config import emulated_devices, load_config
     from wmr.runtime.loop.runtime import Runtime
     from wmr.runtime.loop.sdnotify import SdNotifier
     from wmr.runtime.record.recorder import start_recording
@@ -201,9 +201,7 @@ def make_test_data(out: Path, duration_s: float) -> int:
     cfg = load_config()
     assert cfg.sim is not None
     # Telemetry off: nothing of it reaches the outputs, and a test machine needs no open port.
-    cfg = dataclasses.replace(
-        cfg, sim=dataclasses.replace(cfg.sim, devices="emulated"), telemetry=TelemetryConfig()
-    )
+    cfg = dataclasses.replace(emulated_devices(cfg), telemetry=TelemetryConfig())
     out.parent.mkdir(parents=True, exist_ok=True)
     rt = Runtime(cfg, notifier=SdNotifier(None), status_stream=None)
     rec = start_recording(out, cfg, rt)

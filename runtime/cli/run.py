@@ -16,6 +16,7 @@ from wmr.runtime.log import log
 from wmr.runtime.loop.locks import LockError, lock_runtime
 from wmr.runtime.loop.runtime import RunSummary, Runtime, StartupError, status_stream_for_terminal
 from wmr.runtime.loop.stop_signals import StopSignals
+from wmr.runtime.ports import robot_ports
 
 
 def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -147,7 +148,7 @@ def _run(args: argparse.Namespace, signals: StopSignals) -> int:
 
 def _run_locked(args: argparse.Namespace, cfg: RuntimeConfig, signals: StopSignals) -> int:
     status = None if (args.no_status or args.json) else status_stream_for_terminal()
-    runtime = Runtime(cfg, status_stream=status)
+    runtime = Runtime(cfg, robot_ports(cfg, status_stream=status))
     recorder = None
     if args.record is not None:
         from wmr.runtime.record.recorder import start_recording

@@ -9,6 +9,7 @@ timeout shorter than two periods of what it watches (``check_stream_timeouts``).
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.resources
 import math
 import re
@@ -17,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from wmr.control.estimator import EstimatorSettings
-from wmr.control.params import RobotParams
+from wmr.control.params import PlantParams, RobotParams
 from wmr.control.types import SlipProfile, Trajectory
 from wmr.drivers import registry
 from wmr.drivers.errors import DriverConfigError
@@ -77,15 +78,10 @@ class SimConfig:
     """The simulated robot that fake drivers (or, with devices = "emulated", device emulators) are fed from."""
 
     slip: SlipProfile
-    plant_params: RobotParams
-    load_torque_nm: tuple[float, float] = (0.0, 0.0)
-    load_ripple_nm: tuple[float, float] = (0.0, 0.0)
-    load_ripple_hz: float = 0.0
+    plant: PlantParams  # sim.plant: the true robot, its load and its floor
     initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     initial_velocity: tuple[float, float] = (0.0, 0.0)
     devices: str = "fake"  # "fake": drivers read the plant; "emulated": real drivers talk to emulators
-    rolling_resistance: float = 0.0  # rolling-resistance coefficient Crr of the simulated floor
-    friction_mu: float = 0.0  # floor friction bounding the drives' quick stop (0: not limited)
 
 
 @dataclass(frozen=True, slots=True)
@@ -283,9 +279,27 @@ def _parse_sim(sec: Section, model: RobotParams, base_dir: Path) -> SimConfig:
     vel = (init.get_float("v_mps", 0.0), init.get_float("w_radps", 0.0))
     init.finish()
     sec.finish()
-    return SimConfig(
-        slip, params, (load[0], load[1]), (ripple[0], ripple[1]), ripple_hz, pose, vel, devices, crr, mu
+    physics = PlantParams(params, (load[0], load[1]), (ripple[0], ripple[1]), ripple_hz, crr, mu)
+    return SimConfig(slip, physics, pose, vel, devices)
+
+
+def emulated_devices(cfg: RuntimeConfig) -> RuntimeConfig:
+    """``cfg`` with ``sim.devices: emulated`` (a config with a sim section): what the file would have said."""
+    if cfg.sim is None:
+        raise ValueError("emulated devices need the simulated robot (a sim section)")
+    return dataclasses.replace(
+        cfg, sim=dataclasses.replace(cfg.sim, devices="emulated"), drivers=_emulated(cfg.drivers)
     )
+
+
+def _emulated(drivers: dict[str, DriverConfig]) -> dict[str, DriverConfig]:
+    """``sim.devices: emulated``: every fake device becomes its emulated backend (the real driver
+    against a device emulator), with that backend's default settings."""
+    out = dict(drivers)
+    for kind, d in drivers.items():
+        if d.backend == "fake":
+            out[kind] = DriverConfig(kind, "emulated", registry.settings_type(kind, "emulated")(), d.seed)
+    return out
 
 
 def _check_can_load(drivers: dict[str, DriverConfig], rate_hz: float) -> None:
@@ -323,8 +337,8 @@ def parse_config(data: Any, path: Path) -> RuntimeConfig:
     drivers = _parse_drivers(top.section("drivers"))
     sim = _parse_sim(top.section("sim"), model, path.parent) if top.has("sim") else None
     _check_can_load(drivers, loop.rate_hz)
-    fakes = [k for k, d in drivers.items() if d.backend == "fake"]
-    real = [f"{k}={d.backend}" for k, d in drivers.items() if d.backend != "fake"]
+    fakes = [k for k, d in drivers.items() if d.backend in ("fake", "emulated")]
+    real = [f"{k}={d.backend}" for k, d in drivers.items() if d.backend not in ("fake", "emulated")]
     if sim is not None and real:
         raise ConfigError(
             "sim",
@@ -336,6 +350,8 @@ def parse_config(data: Any, path: Path) -> RuntimeConfig:
             "sim",
             f"is required: drivers {', '.join(fakes)} use the fake backend, fed from the simulated robot",
         )
+    if sim is not None and sim.devices == "emulated":
+        drivers = _emulated(drivers)
     safety = build_settings(SafetyConfig, top.section("safety"))
     sd = top.section("systemd")
     systemd = SystemdConfig(

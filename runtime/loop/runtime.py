@@ -16,28 +16,24 @@ import contextlib
 import gc
 import math
 import sys
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 from wmr.control.body_motion import BodyMotionObserver
 from wmr.control.estimator import PoseEstimator
 from wmr.control.metrics import RunningMetrics, TrackingMetrics
 from wmr.control.model import body_rates
 from wmr.control.types import Measurement
-from wmr.drivers import registry
 from wmr.drivers.errors import DriverError, DriverFault
-from wmr.drivers.interfaces import Driver, DriverSet
-from wmr.drivers.sim.world import SimWorld
+from wmr.drivers.interfaces import DriverSet, SimulatedPlant
 from wmr.runtime.config.runtime_config import RuntimeConfig
-from wmr.runtime.loop.clock import monotonic_ns, sleep_until_ns
 
 if TYPE_CHECKING:
+    from wmr.drivers.devices import Devices
     from wmr.runtime.loop.telemetry_stage import TelemetryStage
-    from wmr.runtime.sim.emulation import EmulatedDevices
 from wmr.runtime.config.controller import build_controller, check_observer_rate
 from wmr.runtime.log import Throttle, log
-from wmr.runtime.loop.commands import CommandBox
+from wmr.runtime.loop.ports import Ports
 from wmr.runtime.loop.realtime import apply_realtime, freeze_heap, restore_gc
 from wmr.runtime.loop.safety_stage import SafetyStage
 from wmr.runtime.loop.scheduler import FixedRateScheduler
@@ -70,23 +66,26 @@ class Runtime:
     def __init__(
         self,
         cfg: RuntimeConfig,
+        ports: Ports | None = None,
         *,
-        notifier: SdNotifier | None = None,
-        status_stream: TextIO | None = None,
-        clock: Callable[[], int] = monotonic_ns,
         record_metrics: bool = True,
-        sleep_until: Callable[[int], None] = sleep_until_ns,
+        **legacy: Any,
     ) -> None:
+        if ports is None:  # transitional: callers not yet building their ports (removed in this issue)
+            from wmr.runtime.ports import robot_ports
+
+            ports = robot_ports(cfg, **legacy)
         self.cfg = cfg
-        self.notifier = notifier if notifier is not None else SdNotifier.from_env()
-        self.status_stream = status_stream
-        self.clock = clock
-        self.sleep_until = sleep_until
+        self.ports = ports
+        self.notifier = ports.notifier if ports.notifier is not None else SdNotifier.from_env()
+        self.status_stream = ports.status_stream
+        self.clock = ports.clock
+        self.sleep_until = ports.sleep_until
         self.record_metrics = record_metrics
         self.stats = LoopStats()
-        self.world: SimWorld | None = None
-        self.emulated: EmulatedDevices | None = None
-        self.commands = CommandBox()
+        self.devices: Devices | None = None
+        self.plant: SimulatedPlant | None = None  # the simulated robot behind fake/emulated devices
+        self.commands = ports.commands
         self.safety: SafetyStage | None = None
         self.telemetry: TelemetryStage | None = None
         self.motion_start_s = 0.0
@@ -104,11 +103,8 @@ class Runtime:
         self._est_n = 0
         self.invalid_commands = 0
         self.limited_ticks = 0
-        self.hooks: list[
-            Callable[[Runtime, float], None]
-        ] = []  # start of tick: fault injection, scripted events
-        # End of every tick (publish stage): (tick, now_s, tau_r, tau_l, safety state). Recording, telemetry.
-        self.tick_observers: list[Callable[[int, float, float, float, str], None]] = []
+        self.hooks = ports.tick_hooks  # start of tick: fault injection, scripted events
+        self.tick_observers = ports.tick_observers  # end of tick: recording, replay
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -116,38 +112,6 @@ class Runtime:
         if not self._stop:
             self.stop_reason = reason
         self._stop = True
-
-    def _build_drivers(self) -> DriverSet:
-        cfg = self.cfg
-        drivers = cfg.drivers
-        if cfg.sim is not None:
-            s = cfg.sim
-            self.world = SimWorld(
-                s.plant_params,
-                s.slip,
-                load_torque_nm=s.load_torque_nm,
-                load_ripple_nm=s.load_ripple_nm,
-                load_ripple_hz=s.load_ripple_hz,
-                rolling_resistance=s.rolling_resistance,
-                friction_mu=s.friction_mu,
-            )
-            self.world.reset(*s.initial_pose, *s.initial_velocity)
-            if s.devices == "emulated":
-                from wmr.runtime.sim.emulation import EmulatedDevices
-
-                self.emulated = EmulatedDevices(self.world, drivers)
-                drivers = self.emulated.start()
-        made: dict[str, Driver] = {}
-        for kind, d in drivers.items():
-            made[kind] = registry.create(kind, d.backend, d.settings, world=self.world, seed=d.seed)
-        return DriverSet(
-            drives=made["drives"],  # type: ignore[arg-type]
-            position=made.get("position"),  # type: ignore[arg-type]
-            imu=made.get("imu"),  # type: ignore[arg-type]
-            ranges=made.get("ranges"),  # type: ignore[arg-type]
-            obstacle=made.get("obstacle"),  # type: ignore[arg-type]
-            touch=made.get("touch"),  # type: ignore[arg-type]
-        )
 
     def _open_telemetry(self) -> None:
         """The zenoh node, before any device is touched: a required node that cannot open stops start-up."""
@@ -167,7 +131,9 @@ class Runtime:
 
     def _open(self) -> None:
         try:
-            self.drivers = self._build_drivers()
+            self.devices = self.ports.devices()
+            self.drivers = self.devices.drivers
+            self.plant = self.devices.plant
             for d in self.drivers.all():
                 d.open()
         except DriverError as exc:
@@ -189,8 +155,8 @@ class Runtime:
         own = steps if steps is not None else Steps()
         if self.drivers is not None:
             stop_drivers(own, self.drivers, now_s)
-        if self.emulated is not None:
-            own.attempt("emulators_stop_failed", "emulators", self.emulated.stop)
+        if self.devices is not None:
+            own.attempt("emulators_stop_failed", "emulators", self.devices.stop)
         if steps is None:
             own.done()
 
@@ -327,9 +293,9 @@ class Runtime:
         gc_every = cfg.loop.realtime.gc_collect_interval_s
         next_gc = gc_every
         gc_frozen = cfg.loop.realtime.gc_freeze
-        world = self.world
+        plant = self.plant
         # With emulated devices the emulators advance the plant themselves; the loop only reads it.
-        world_fed_by_loop = world if self.emulated is None else None
+        world_fed_by_loop = plant if plant is not None and plant.fed_by_loop else None
         clock = self.clock
         ready_sent = False
         prev_ns = clock()
@@ -415,7 +381,7 @@ class Runtime:
             # The body's motion for the controllers that use it: slip and skid, and the gyro's yaw rate
             # (bias removed) on the ticks a new sample arrived.
             yaw_rate = gyro - est.gyro_bias if gyro is not None else math.nan
-            cmd = ctl.update(Measurement(x, y, yaw, v, w, body.v_slip, body.u_skid, yaw_rate), ref, dt)
+            cmd, _ = ctl.update(Measurement(x, y, yaw, v, w, body.v_slip, body.u_skid, yaw_rate), ref, dt)
             t4 = clock()
             # safety: the supervisor decides on this tick's inputs and gates this tick's torque
             if not cmd.valid:
@@ -425,6 +391,7 @@ class Runtime:
                 now_s, dt, wheels, v, w, cmd, tracking_error, est, raw_ref, stats.overrun_streak + skipped
             )  # deadlines missed in a stall count as overruns: a long stall stops the robot
             ctl.applied(tau_r, tau_l)
+            status = ctl.status  # as the tick ends: a re-engagement in decide_and_gate resets ctl
             t5 = clock()
             # write
             drives.command(tau_r, tau_l)
@@ -435,16 +402,16 @@ class Runtime:
                 metrics.add(
                     t_traj,
                     tracking_error,
-                    ctl.v_c - v,
-                    ctl.w_c - w,
+                    status.v_c - v,
+                    status.w_c - w,
                     tau_r,
                     tau_l,
                     wheels.psi_r_dot,
                     wheels.psi_l_dot,
                 )
-                if world is not None:
-                    truth = world.state()
-                    ee = math.hypot(truth.x_p_m - x, truth.y_p_m - y)
+                if plant is not None:
+                    true_x, true_y = plant.true_position()
+                    ee = math.hypot(true_x - x, true_y - y)
                     self._est_err2 += ee * ee
                     self._est_n += 1
             if telemetry is not None:
@@ -453,7 +420,7 @@ class Runtime:
                     now_s,
                     (x, y, yaw),
                     ref,
-                    ctl,
+                    status,
                     v,
                     w,
                     (cmd.right_nm, cmd.left_nm),

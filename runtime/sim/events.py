@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 from wmr.runtime.config.tools import ConfigError, Section
 
 if TYPE_CHECKING:
+    from wmr.drivers.sim.world import SimWorld
     from wmr.runtime.loop.runtime import Runtime
 
 EVENT_KINDS = ("obstacle", "touch", "silence", "garbage", "emcy", "heartbeat_loss", "stall", "command")
@@ -197,6 +198,7 @@ class EventRunner:
 
     events: tuple[Event, ...]
     stall: Callable[[float], None]
+    world: SimWorld  # the simulated robot the events act on (wmr.runtime.ports.sim_host)
     outcomes: list[EventOutcome] = field(default_factory=list)
     _next: int = 0
     _moving: list[tuple[int, float, float, float]] = field(
@@ -206,8 +208,7 @@ class EventRunner:
 
     def __call__(self, rt: Runtime, now_s: float) -> None:
         t = now_s - rt.motion_start_s
-        world = rt.world
-        assert world is not None, "scripted events need the simulated robot"
+        world = self.world
         truth = world.state()
         while self._next < len(self.events) and self.events[self._next].at_s <= t:
             ev = self.events[self._next]
@@ -228,8 +229,8 @@ class EventRunner:
     def _fire(self, rt: Runtime, ev: Event, out: EventOutcome, now_s: float) -> None:
         from wmr.drivers.sim.world import Obstacle
 
-        world = rt.world
-        assert world is not None and rt.drivers is not None
+        world = self.world
+        assert rt.drivers is not None
         truth = world.state()
         t = ev.at_s
         if ev.kind == "obstacle":
@@ -289,16 +290,14 @@ class EventRunner:
     def _move_obstacles(self, rt: Runtime, t: float) -> None:
         from wmr.drivers.sim.world import Obstacle
 
-        world = rt.world
-        assert world is not None
+        world = self.world
         dt = rt.cfg.loop.period_s
         for idx, ux, uy, speed in self._moving:
             o = world.obstacles[idx]
             world.obstacles[idx] = Obstacle(o.x_m + ux * speed * dt, o.y_m + uy * speed * dt, o.radius_m)
 
     def _measure(self, rt: Runtime, t: float) -> None:
-        world = rt.world
-        assert world is not None
+        world = self.world
         truth = world.state()
         speed = abs(truth.forward_mps)
         for out in self.outcomes:

@@ -22,11 +22,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from wmr.control.types import Reference, Trajectory
 from wmr.drivers.sim.fake.drives import FakeDriveSettings
+from wmr.drivers.sim.world import SimWorld
 from wmr.runtime.config.runtime_config import RuntimeConfig, load_config
 from wmr.runtime.loop.clock import VirtualClock
 from wmr.runtime.loop.realtime import RealtimeConfig
 from wmr.runtime.loop.runtime import RunSummary, Runtime
 from wmr.runtime.loop.sdnotify import SdNotifier
+from wmr.runtime.ports import robot_ports, sim_host
 from wmr.runtime.sim.events import EventOutcome, EventRunner
 from wmr.runtime.sim.scenario import Scenario
 
@@ -69,15 +71,10 @@ def loop_config(scenario: Scenario, kind: str, telemetry: str = "") -> RuntimeCo
         sim=dataclasses.replace(
             base.sim,
             slip=s.slip,
-            plant_params=s.plant_params,
-            load_torque_nm=s.load_torque_nm,
-            load_ripple_nm=s.load_ripple_nm,
-            load_ripple_hz=s.load_ripple_hz,
+            plant=s.plant_params,
             initial_pose=s.initial_pose,
             initial_velocity=s.initial_velocity,
             devices="fake",
-            rolling_resistance=s.rolling_resistance,
-            friction_mu=s.friction_mu,
         ),
         safety=scenario.safety if scenario.safety is not None else base.safety,
     )
@@ -114,7 +111,7 @@ class LoopTrace:
         return {name: data[:, i].copy() for i, name in enumerate(TRACE_COLUMNS)}
 
 
-def _trace(rt: Runtime, trace: LoopTrace) -> None:
+def _trace(rt: Runtime, world: SimWorld, trace: LoopTrace) -> None:
     """Trace the truth at the end of every tick (the world was advanced to now_s at its start)."""
     tap = _Tap(rt.trajectory)
     rt.trajectory = tap
@@ -125,9 +122,6 @@ def _trace(rt: Runtime, trace: LoopTrace) -> None:
             rt.safety.trajectory = tap.inner
 
     def observe(tick: int, now_s: float, tau_r: float, tau_l: float, state: str) -> None:
-        world = rt.world
-        if world is None:
-            return
         ref = tap.last
         if rt.trajectory is not tap:  # an operator's trajectory change this tick: tap the new one
             new = rt.trajectory
@@ -151,11 +145,20 @@ def run_in_loop(
     """One loop run of ``scenario`` with controller ``kind``; ``trace`` (when given) gets its truth."""
     cfg = loop_config(scenario, kind, telemetry)
     clock = VirtualClock()
-    rt = Runtime(cfg, notifier=SdNotifier(None), clock=clock, sleep_until=clock.sleep_until)
-    runner = EventRunner(scenario.events, stall=clock.stall)
-    rt.hooks.append(runner)
+    host = sim_host(cfg)
+    assert host is not None, "a scenario runs the simulated robot"
+    runner = EventRunner(scenario.events, stall=clock.stall, world=host.world)
+    ports = robot_ports(
+        cfg,
+        sim=host,
+        notifier=SdNotifier(None),
+        clock=clock,
+        sleep_until=clock.sleep_until,
+        tick_hooks=[runner],
+    )
+    rt = Runtime(cfg, ports)
     if trace is not None:
-        _trace(rt, trace)
+        _trace(rt, host.world, trace)
     t0 = time.perf_counter()
     summary = rt.run(scenario.setup.duration_s)
     return summary, runner.outcomes, time.perf_counter() - t0

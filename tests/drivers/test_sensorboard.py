@@ -27,8 +27,8 @@ from wmr.drivers.sensorboard.driver import (
 )
 from wmr.drivers.settings import SettingError
 from wmr.drivers.sim.emulators.sensorboard import SensorBoardEmulator
-from wmr.drivers.sim.fake.ranges import DEFAULT_RING
 from wmr.drivers.sim.world import Obstacle, SimWorld
+from wmr.drivers.ultrasonic_ring import DEFAULT_RING
 
 US1, US2, OBS, TOUCH, STATUS = 0x310, 0x311, 0x320, 0x330, 0x3F0
 BOARD_IDS = (US1, US2, OBS, TOUCH, STATUS)

@@ -2,19 +2,22 @@
 
 from __future__ import annotations
 
-import dataclasses
 import threading
 
-from wmr.runtime.config.runtime_config import load_config
+from wmr.runtime.config.runtime_config import emulated_devices, load_config
 from wmr.runtime.loop.runtime import Runtime
+from wmr.runtime.ports import robot_ports, sim_host
 
 
 def test_real_drivers_drive_the_emulated_robot() -> None:
     cfg = load_config()
     assert cfg.sim is not None
-    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, devices="emulated"))
+    cfg = emulated_devices(cfg)
     threads_before = threading.active_count()
-    rt = Runtime(cfg)
+    host = sim_host(cfg)
+    assert host is not None
+    world = host.world
+    rt = Runtime(cfg, robot_ports(cfg, sim=host))
     s = rt.run(duration_s=4.0)
     assert rt.drivers is not None
     names = {d.name for d in rt.drivers.all()}
@@ -24,7 +27,7 @@ def test_real_drivers_drive_the_emulated_robot() -> None:
     assert s.metrics is not None
     assert s.metrics.final_error_m < s.metrics.max_error_m  # it is converging onto the circle
     assert s.estimation_rms_m is not None and s.estimation_rms_m < 0.05
-    assert rt.world is not None and rt.world.torque == (0.0, 0.0)  # stopped through the CiA 402 drive
+    assert world.torque == (0.0, 0.0)  # stopped through the CiA 402 drive
     for d in rt.drivers.all():
         assert d.health.messages > 0, d.name
     assert threading.active_count() <= threads_before  # every emulator thread was stopped
@@ -37,26 +40,29 @@ def test_an_operator_estop_is_a_quick_stop_by_the_emulated_drives_and_a_reset_re
 
     cfg = load_config()
     assert cfg.sim is not None
-    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, devices="emulated"))
-    rt = Runtime(cfg)
+    cfg = emulated_devices(cfg)
+    host = sim_host(cfg)
+    assert host is not None
+    world = host.world
+    rt = Runtime(cfg, robot_ports(cfg, sim=host))
     seen: dict[str, object] = {}
 
     def script(r: Runtime, now_s: float) -> None:
         t = now_s - r.motion_start_s
-        assert r.world is not None and r.emulated is not None
+        assert r.plant is not None and not r.plant.fed_by_loop  # the emulators advance the world
         if t >= 1.5 and "estop" not in seen:
-            seen["estop"] = r.world.state().forward_mps
+            seen["estop"] = world.state().forward_mps
             r.commands.put("estop", source="test")
         if t >= 2.5 and "stood" not in seen:
-            emu = r.emulated.emulators["drives"]
-            seen["stood"] = abs(r.world.state().forward_mps)
+            emu = host.emulators["drives"]
+            seen["stood"] = abs(world.state().forward_mps)
             seen["states"] = (emu.power_state(1), emu.power_state(2))  # type: ignore[attr-defined]
             r.commands.put("reset", source="test")
         if t >= 2.7 and "start" not in seen:
             seen["start"] = True
             r.commands.put("start", source="test")
         if t >= 3.8 and "moving" not in seen and r.safety is not None:
-            seen["moving"] = (r.safety.output.state.value, abs(r.world.state().forward_mps))
+            seen["moving"] = (r.safety.output.state.value, abs(world.state().forward_mps))
 
     rt.hooks.append(script)
     rt.run(duration_s=4.0)

@@ -12,6 +12,7 @@ from wmr.runtime.cli.sim import run_one
 from wmr.runtime.loop.clock import VirtualClock
 from wmr.runtime.loop.runtime import Runtime
 from wmr.runtime.loop.sdnotify import SdNotifier
+from wmr.runtime.ports import robot_ports, sim_host
 from wmr.runtime.sim.events import Event, EventRunner
 from wmr.runtime.sim.scenario import load_scenario
 from wmr.runtime.sim.scenario_loop import loop_config
@@ -71,11 +72,15 @@ def _run(
     scenario = dataclasses.replace(load_scenario("event-touch"), events=events)
     cfg = loop_config(scenario, "eso-asmc")
     clock = VirtualClock()
-    rt = Runtime(cfg, notifier=SdNotifier(None), clock=clock, sleep_until=clock.sleep_until)
-    runner = EventRunner(events, stall=clock.stall)
+    host = sim_host(cfg)
+    assert host is not None
+    runner = EventRunner(events, stall=clock.stall, world=host.world)
+    rt = Runtime(
+        cfg, robot_ports(cfg, sim=host, notifier=SdNotifier(None), clock=clock, sleep_until=clock.sleep_until)
+    )
     torques: list[tuple[float, float]] = []
     rt.hooks.append(runner)
-    rt.hooks.append(lambda r, now: torques.append(r.world.torque if r.world is not None else (0.0, 0.0)))
+    rt.hooks.append(lambda r, now: torques.append(host.world.torque))
     rt.run(duration)
     return rt, runner, torques
 

@@ -16,11 +16,13 @@ from typing import Any
 import pytest
 import yaml
 from wmr.control.estimator import PoseEstimator
+from wmr.drivers.sim.world import SimWorld
 from wmr.runtime.cli.main import main
 from wmr.runtime.config.runtime_config import RuntimeConfig, load_config
 from wmr.runtime.loop.clock import VirtualClock
 from wmr.runtime.loop.runtime import Runtime
 from wmr.runtime.loop.sdnotify import SdNotifier
+from wmr.runtime.ports import robot_ports, sim_host
 
 ROOT = Path(__file__).resolve().parents[2]
 FAULT_AT_S = 0.5
@@ -70,7 +72,11 @@ class DriveJournal:
 
 def _runtime() -> tuple[Runtime, dict[str, DriveJournal]]:
     clock = VirtualClock()
-    rt = Runtime(_cfg(), notifier=SdNotifier(None), clock=clock, sleep_until=clock.sleep_until)
+    cfg = _cfg()
+    host = sim_host(cfg)
+    assert host is not None
+    ports = robot_ports(cfg, sim=host, notifier=SdNotifier(None), clock=clock, sleep_until=clock.sleep_until)
+    rt = Runtime(cfg, ports)
     journals: dict[str, DriveJournal] = {}
 
     def start_journal(r: Runtime, now_s: float) -> None:
@@ -96,7 +102,8 @@ def _assert_safe_shutdown(rt: Runtime, journal: DriveJournal) -> None:
         i for i, c in enumerate(calls) if c[0] == "close"
     )
     assert not rt.drivers.drives.enabled
-    assert rt.world is not None and rt.world.torque == (0.0, 0.0)
+    world = getattr(rt.plant, "world", None)  # the SimHost behind the fakes (made by the ports)
+    assert isinstance(world, SimWorld) and world.torque == (0.0, 0.0)
     assert all(not getattr(d, "opened", False) for d in rt.drivers.all())
 
 
@@ -158,7 +165,11 @@ def test_a_step_of_the_shutdown_that_raises_does_not_skip_the_others(
     with pytest.raises(Boom):
         rt.run(duration_s=3.0)
     assert rt.drivers is not None
-    assert not rt.drivers.drives.enabled and rt.world is not None and rt.world.torque == (0.0, 0.0)
+    assert (
+        not rt.drivers.drives.enabled
+        and isinstance(w := getattr(rt.plant, "world", None), SimWorld)
+        and w.torque == (0.0, 0.0)
+    )
     assert all(not getattr(d, "opened", False) for d in rt.drivers.all())
     assert "event=deactivate_failed" in capsys.readouterr().err
 
@@ -197,12 +208,11 @@ def test_wmr_run_reports_a_crash_in_one_line_and_exits_1(
     path.write_text(yaml.safe_dump(cfg), encoding="utf-8")
     runtimes: list[Runtime] = []
     journals: list[DriveJournal] = []
-    build = Runtime._build_drivers
+    open_devices = Runtime._open
 
-    def build_and_keep(self: Runtime) -> Any:
+    def open_and_keep(self: Runtime) -> None:
         runtimes.append(self)
-        ds = build(self)
-        return ds
+        open_devices(self)
 
     predict = PoseEstimator.predict
     calls = {"n": 0}
@@ -215,7 +225,7 @@ def test_wmr_run_reports_a_crash_in_one_line_and_exits_1(
             raise ZeroDivisionError("injected into the estimator")
         return predict(self, *args)
 
-    monkeypatch.setattr(Runtime, "_build_drivers", build_and_keep)
+    monkeypatch.setattr(Runtime, "_open", open_and_keep)
     monkeypatch.setattr(PoseEstimator, "predict", predict_then_fail)
     code = main(["run", "--config", str(path), "--duration", "5", "--no-status"])
     out, err = capsys.readouterr()

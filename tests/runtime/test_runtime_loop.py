@@ -7,11 +7,14 @@ import socket
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
+from wmr.drivers.sim.world import SimWorld
 from wmr.runtime.config.runtime_config import RuntimeConfig, load_config
 from wmr.runtime.loop.runtime import Runtime, StartupError
 from wmr.runtime.loop.sdnotify import SdNotifier
+from wmr.runtime.ports import robot_ports, sim_host
 
 
 def sim_config(**loop_changes: object) -> RuntimeConfig:
@@ -21,9 +24,16 @@ def sim_config(**loop_changes: object) -> RuntimeConfig:
     return cfg
 
 
+def sim_runtime(cfg: RuntimeConfig, **ports: Any) -> tuple[Runtime, SimWorld]:
+    """A Runtime on the simulated robot of ``cfg``, and that robot's world (made here, not by the loop)."""
+    host = sim_host(cfg)
+    assert host is not None
+    return Runtime(cfg, robot_ports(cfg, sim=host, **ports)), host.world
+
+
 def test_tick_count_within_one_and_summary() -> None:
     cfg = sim_config(rate_hz=500.0)
-    rt = Runtime(cfg)
+    rt, _ = sim_runtime(cfg)
     s = rt.run(duration_s=2.0)
     assert s.reason == "duration reached"
     # Every deadline is either run or counted as skipped: 2 s at 500 Hz = 1000 (+-1).
@@ -35,12 +45,11 @@ def test_tick_count_within_one_and_summary() -> None:
 
 
 def test_commanded_stop_leaves_torque_zero_and_drives_disabled() -> None:
-    rt = Runtime(sim_config())
+    rt, world = sim_runtime(sim_config())
     seen: list[tuple[float, float]] = []
 
     def stop_at_half_second(r: Runtime, now_s: float) -> None:
-        assert r.world is not None
-        seen.append(r.world.torque)
+        seen.append(world.torque)
         if now_s > 0.8:
             r.request_stop("test stop")
 
@@ -48,13 +57,13 @@ def test_commanded_stop_leaves_torque_zero_and_drives_disabled() -> None:
     s = rt.run()
     assert s.reason == "test stop"
     assert any(abs(t[0]) > 0.1 for t in seen)  # it was driving
-    assert rt.world is not None and rt.world.torque == (0.0, 0.0)
+    assert world.torque == (0.0, 0.0)
     assert rt.drivers is not None and not rt.drivers.drives.enabled
 
 
 def test_overrun_skips_missed_ticks_and_counts_them() -> None:
     cfg = sim_config(rate_hz=500.0)
-    rt = Runtime(cfg)
+    rt, _ = sim_runtime(cfg)
     stalled = []
 
     def stall_once(r: Runtime, now_s: float) -> None:
@@ -74,12 +83,12 @@ def test_estimator_within_2cm_under_paper_slip() -> None:
     """Fake StarGazer 10 Hz, 50 ms late, 1 cm noise; IMU 200 Hz with bias; encoders every tick. The
     filter itself within 2 cm RMS; what the controller sees (the output, its fix corrections smoothed
     over 0.1 s: docs/estimation.md) lags it during the start-up skid, within 2.5 cm."""
-    rt = Runtime(sim_config(rate_hz=500.0))
+    rt, world = sim_runtime(sim_config(rate_hz=500.0))
     err2: list[float] = []
 
     def filter_error(r: Runtime, now_s: float) -> None:
-        if r.world is not None and r.estimator.initialised:
-            truth = r.world.state()
+        if r.estimator.initialised:
+            truth = world.state()
             x, y, _ = r.estimator.filter_pose()
             err2.append((truth.x_p_m - x) ** 2 + (truth.y_p_m - y) ** 2)
 
@@ -97,10 +106,10 @@ def test_startup_without_position_fix_fails_cleanly() -> None:
     cfg = dataclasses.replace(
         cfg, drivers={**cfg.drivers, "position": dataclasses.replace(position, settings=blind)}
     )
-    rt = Runtime(cfg)
+    rt, world = sim_runtime(cfg)
     with pytest.raises(StartupError, match="no a position fix|position fix"):
         rt.run(duration_s=1.0)
-    assert rt.world is not None and rt.world.torque == (0.0, 0.0)
+    assert world.torque == (0.0, 0.0)
 
 
 class NotifyListener:
@@ -146,7 +155,7 @@ class NotifyListener:
 def test_sd_notify_ready_watchdog_status_stopping(tmp_path: Path) -> None:
     listener = NotifyListener(tmp_path)
     notifier = SdNotifier.from_env(listener.env())
-    rt = Runtime(sim_config(), notifier=notifier)
+    rt, _ = sim_runtime(sim_config(), notifier=notifier)
     rt.run(duration_s=1.0)
     msgs = listener.close()
     assert notifier.send_failures == 0
@@ -163,7 +172,7 @@ def test_no_watchdog_while_loop_is_unhealthy(tmp_path: Path) -> None:
     listener = NotifyListener(tmp_path)
     cfg = sim_config(rate_hz=500.0)
     cfg = dataclasses.replace(cfg, systemd=dataclasses.replace(cfg.systemd, max_overrun_streak=5))
-    rt = Runtime(cfg, notifier=SdNotifier.from_env(listener.env()))
+    rt, _ = sim_runtime(cfg, notifier=SdNotifier.from_env(listener.env()))
     kicks_before: list[int] = []
 
     def overload(r: Runtime, now_s: float) -> None:

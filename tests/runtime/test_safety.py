@@ -14,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from wmr.control.types import Reference
 from wmr.drivers.interfaces import ObstacleState, RangeReading, RangeSensorGeometry, TouchState, WheelState
-from wmr.drivers.sim.fake.ranges import DEFAULT_RING
+from wmr.drivers.ultrasonic_ring import DEFAULT_RING
 from wmr.runtime.safety import (
     CAUSE_KINDS,
     SafetyConfig,

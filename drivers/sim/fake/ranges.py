@@ -15,21 +15,7 @@ from dataclasses import dataclass
 from wmr.drivers.interfaces import ObstacleState, RangeReading, RangeSensorGeometry, TouchState
 from wmr.drivers.settings import SettingError, check_rows, check_settings, setting
 from wmr.drivers.sim.world import FakeDriver, Schedule, SimWorld
-
-_RING_RADIUS_M = 0.35
-_RING_FOV_RAD = math.radians(30.0)
-_RING_RANGE_M = 3.0
-#: A ring of 8 sensors around a 0.35 m radius body, facing outwards: (x, y, yaw, fov, max range).
-DEFAULT_RING: tuple[tuple[float, ...], ...] = tuple(
-    (
-        round(_RING_RADIUS_M * math.cos(k * math.pi / 4.0), 12),
-        round(_RING_RADIUS_M * math.sin(k * math.pi / 4.0), 12),
-        k * math.pi / 4.0 if k <= 4 else (k - 8) * math.pi / 4.0,
-        _RING_FOV_RAD,
-        _RING_RANGE_M,
-    )
-    for k in range(8)
-)
+from wmr.drivers.ultrasonic_ring import DEFAULT_RING, RING_RADIUS_M
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,7 +79,7 @@ class FakeRangeSensors(FakeDriver):
 class FakeObstacleSettings:
     """Settings of the fake obstacle detector (a single forward-facing cone)."""
 
-    x_m: float = setting(_RING_RADIUS_M, unit="m", doc="position on the body (P's frame), forward")
+    x_m: float = setting(RING_RADIUS_M, unit="m", doc="position on the body (P's frame), forward")
     y_m: float = setting(0.0, unit="m", doc="position on the body, left")
     yaw_rad: float = setting(0.0, unit="rad", doc="direction it faces on the body")
     fov_rad: float = setting(math.radians(30.0), unit="rad", gt=0.0, lt=math.pi, doc="field of view")

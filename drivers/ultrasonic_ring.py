@@ -1,0 +1,24 @@
+"""The default ultrasonic ring: the geometry a robot's range sensors have unless its config says otherwise.
+
+Shared by the real sensor-board driver and the simulated ring (drivers/sim/fake/ranges.py), so the two
+describe the same robot; neither owns it.
+"""
+
+from __future__ import annotations
+
+import math
+
+RING_RADIUS_M = 0.35
+_RING_FOV_RAD = math.radians(30.0)
+_RING_RANGE_M = 3.0
+#: A ring of 8 sensors around a 0.35 m radius body, facing outwards: (x, y, yaw, fov, max range).
+DEFAULT_RING: tuple[tuple[float, ...], ...] = tuple(
+    (
+        round(RING_RADIUS_M * math.cos(k * math.pi / 4.0), 12),
+        round(RING_RADIUS_M * math.sin(k * math.pi / 4.0), 12),
+        k * math.pi / 4.0 if k <= 4 else (k - 8) * math.pi / 4.0,
+        _RING_FOV_RAD,
+        _RING_RANGE_M,
+    )
+    for k in range(8)
+)
