@@ -20,6 +20,8 @@ gap markers, the summary) are JSON with a JSON schema.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import struct
 from dataclasses import dataclass
 from typing import Any
@@ -179,6 +181,46 @@ def phase_seg(phase: int, tick: int) -> int:
 def seg_text(seg: int) -> str:
     phase, tick = seg_phase(seg)
     return "start-up" if phase == 0 else (f"tick {tick}" if phase == 1 else f"after tick {tick}")
+
+
+# ---------------------------------------------------------------------------------------- json values
+
+
+def enc_float(x: float) -> float | str:
+    """JSON for a float: finite ones as numbers (Python's repr round-trips exactly), the rest as text."""
+    if math.isfinite(x):
+        return x
+    return "nan" if x != x else ("inf" if x > 0 else "-inf")
+
+
+def jsonable(value: Any) -> Any:
+    """Settings and kwargs as JSON (tuples become lists, non-finite floats text, unknown objects repr)."""
+    if isinstance(value, bool | int | str) or value is None:
+        return value
+    if isinstance(value, float):
+        return enc_float(value)
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [jsonable(v) for v in value]
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return jsonable(dataclasses.asdict(value))
+    return repr(value)
+
+
+def error_spec(exc: BaseException) -> dict[str, Any]:
+    """An exception as JSON, enough to raise an equivalent one in a replay
+    (runtime/record/recording.py ``make_error``)."""
+    args = [a if isinstance(a, str | int | float | bool) or a is None else repr(a) for a in exc.args]
+    spec: dict[str, Any] = {"type": type(exc).__name__, "module": type(exc).__module__, "args": args}
+    spec["text"] = str(exc)
+    code = getattr(exc, "error_code", None)
+    if isinstance(code, int):
+        spec["error_code"] = code
+    eno = getattr(exc, "errno", None)
+    if isinstance(eno, int):
+        spec["errno"] = eno
+    return spec
 
 
 # ---------------------------------------------------------------------------------------- ros1 codec

@@ -46,11 +46,18 @@ class _StallingRecorder(Recorder):
 
     stalled = False
 
-    def _add_message(self, channel: int, log_time: int, data: bytes) -> None:
-        if not self.stalled and self._ticks > 150:
-            self.stalled = True
-            time.sleep(0.4)
-        super()._add_message(channel, log_time, data)
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        writer = self.writer
+        add = writer.add_message
+
+        def add_message(channel: int, log_time: int, data: bytes) -> None:
+            if not self.stalled and writer.ticks > 150:
+                self.stalled = True
+                time.sleep(0.4)
+            add(channel, log_time, data)
+
+        writer.add_message = add_message  # type: ignore[method-assign]
 
 
 def test_a_writer_that_falls_behind_drops_counts_and_marks_the_gap(
