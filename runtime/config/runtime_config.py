@@ -22,9 +22,10 @@ from wmr.control.params import PlantParams, RobotParams
 from wmr.control.types import SlipProfile, Trajectory
 from wmr.drivers import registry
 from wmr.drivers.errors import DriverConfigError
+from wmr.drivers.settings import setting, subsection
 from wmr.runtime.config.controller import ControllerConfig, check_observer_rate, parse_controller, parse_robot
-from wmr.runtime.config.driver_settings import build_settings
 from wmr.runtime.config.profiles import parse_slip, parse_trajectory
+from wmr.runtime.config.sections import build, build_settings
 from wmr.runtime.config.tools import ConfigError, Section, load_checked
 from wmr.runtime.loop.realtime import RealtimeConfig
 from wmr.runtime.safety import SafetyConfig
@@ -47,18 +48,35 @@ TOP_LEVEL_KEYS = (
 _ROBOT_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
 
+def _absolute_dir(sec: Section, name: str, default: str) -> str:
+    value = sec.get_str(name, default)
+    if value and not value.startswith("/"):
+        raise ConfigError(sec.key_path(name), f"expected an absolute directory, got {value[:80]!r}")
+    return value
+
+
 @dataclass(frozen=True, slots=True)
 class LoopConfig:
-    rate_hz: float = 500.0
-    dt_clamp_factor: float = 3.0  # measured dt is clamped to [period / factor, period * factor]
-    overrun_warn_interval_s: float = 1.0
-    status_interval_s: float = 0.2
-    startup_timeout_s: float = 3.0  # drivers up and a first position fix before READY
-    autostart: bool = (
-        False  # send the supervisor a start once ready (simulation); the robot waits for an operator
+    """``loop`` (declared once: wmr.runtime.config.sections reads it in this order)."""
+
+    rate_hz: float = setting(500.0, unit="Hz", min=10.0, max=2000.0)
+    realtime: RealtimeConfig = subsection(RealtimeConfig)
+    dt_clamp_factor: float = setting(
+        3.0, min=1.0, max=100.0, doc="measured dt is clamped to [period / factor, period * factor]"
     )
-    realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
-    lock_dir: str = ""  # where `wmr run` takes its robot and device locks; "" = auto (runtime/loop/locks.py)
+    overrun_warn_interval_s: float = setting(1.0, unit="s", gt=0.0)
+    status_interval_s: float = setting(0.2, unit="s", gt=0.0)
+    startup_timeout_s: float = setting(
+        3.0, unit="s", gt=0.0, max=120.0, doc="drivers up and a first position fix before READY"
+    )
+    autostart: bool = setting(
+        False, doc="send the supervisor a start once ready (simulation); the robot waits for an operator"
+    )
+    lock_dir: str = setting(
+        "",
+        parse=_absolute_dir,
+        doc='where `wmr run` takes its robot and device locks; "" = auto (runtime/loop/locks.py)',
+    )
 
     @property
     def period_s(self) -> float:
@@ -86,9 +104,11 @@ class SimConfig:
 
 @dataclass(frozen=True, slots=True)
 class SystemdConfig:
-    watchdog: bool = True
-    status_interval_s: float = 1.0
-    max_overrun_streak: int = 50  # consecutive overruns after which the loop counts as unhealthy
+    watchdog: bool = setting(True)
+    status_interval_s: float = setting(1.0, unit="s", gt=0.0)
+    max_overrun_streak: int = setting(
+        50, min=1, doc="consecutive overruns after which the loop counts as unhealthy"
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -194,43 +214,6 @@ def check_stream_timeouts(
                 _require_periods(f"{own}.consumer_heartbeat_ms ({consumer:g} s)", consumer, [*periods, hb])
 
 
-def _parse_loop(sec: Section) -> LoopConfig:
-    rate = sec.get_float("rate_hz", 500.0, min=10.0, max=2000.0, unit="Hz")
-    rt = sec.section("realtime")
-    affinity_raw = rt.get_list("cpu_affinity")
-    affinity: list[int] = []
-    for i, cpu in enumerate(affinity_raw):
-        if isinstance(cpu, bool) or not isinstance(cpu, int) or cpu < 0:
-            raise ConfigError(
-                f"{rt.key_path('cpu_affinity')}[{i}]", f"expected a CPU number >= 0, got {cpu!r}"
-            )
-        affinity.append(cpu)
-    realtime = RealtimeConfig(
-        sched_fifo_priority=rt.get_int("sched_fifo_priority", 0, min=0, max=99),
-        cpu_affinity=tuple(affinity),
-        mlockall=rt.get_bool("mlockall", False),
-        gc_freeze=rt.get_bool("gc_freeze", True),
-        gc_collect_interval_s=rt.get_float("gc_collect_interval_s", 1.0, gt=0.0, unit="s"),
-    )
-    rt.finish()
-    cfg = LoopConfig(
-        rate_hz=rate,
-        dt_clamp_factor=sec.get_float("dt_clamp_factor", 3.0, min=1.0, max=100.0),
-        overrun_warn_interval_s=sec.get_float("overrun_warn_interval_s", 1.0, gt=0.0, unit="s"),
-        status_interval_s=sec.get_float("status_interval_s", 0.2, gt=0.0, unit="s"),
-        startup_timeout_s=sec.get_float("startup_timeout_s", 3.0, gt=0.0, max=120.0, unit="s"),
-        autostart=sec.get_bool("autostart", False),
-        realtime=realtime,
-        lock_dir=sec.get_str("lock_dir", ""),
-    )
-    if cfg.lock_dir and not cfg.lock_dir.startswith("/"):
-        raise ConfigError(
-            sec.key_path("lock_dir"), f"expected an absolute directory, got {cfg.lock_dir[:80]!r}"
-        )
-    sec.finish()
-    return cfg
-
-
 def _parse_drivers(sec: Section) -> dict[str, DriverConfig]:
     out: dict[str, DriverConfig] = {}
     for kind in DRIVER_KINDS:
@@ -324,7 +307,7 @@ def parse_config(data: Any, path: Path) -> RuntimeConfig:
             "robot_id", f"expected 1-64 letters, digits, '-' or '_' (a zenoh key chunk), got {robot_id!r}"
         )
     model = parse_robot(top.section("robot"))
-    loop = _parse_loop(top.section("loop"))
+    loop = build(LoopConfig, top.section("loop"))
     traj_sec = top.section("trajectory")
     trajectory_kind = traj_sec.get_str("kind") if traj_sec.has("kind") else "?"
     trajectory = parse_trajectory(Section(top.raw("trajectory", {}), "trajectory"), path.parent)
@@ -353,13 +336,7 @@ def parse_config(data: Any, path: Path) -> RuntimeConfig:
     if sim is not None and sim.devices == "emulated":
         drivers = _emulated(drivers)
     safety = build_settings(SafetyConfig, top.section("safety"))
-    sd = top.section("systemd")
-    systemd = SystemdConfig(
-        watchdog=sd.get_bool("watchdog", True),
-        status_interval_s=sd.get_float("status_interval_s", 1.0, gt=0.0, unit="s"),
-        max_overrun_streak=sd.get_int("max_overrun_streak", 50, min=1),
-    )
-    sd.finish()
+    systemd = build(SystemdConfig, top.section("systemd"))
     telemetry = parse_telemetry(top.section("telemetry"), loop_rate_hz=loop.rate_hz, base_dir=path.parent)
     top.finish()
     check_stream_timeouts(loop.period_s, "loop.rate_hz", drivers, safety)

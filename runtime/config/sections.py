@@ -23,7 +23,7 @@ import dataclasses
 import functools
 import typing
 from collections.abc import Callable, Mapping
-from typing import Any, TypeVar
+from typing import Any, Generic, TypeVar
 
 from wmr.drivers.errors import DriverError
 from wmr.drivers.settings import SettingError, SettingInfo, describe_settings, field_kind
@@ -33,10 +33,10 @@ T = TypeVar("T")
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
-class Spec:
+class Spec(Generic[T]):
     """A section's declaration: its class, its keys in reading order, the instance giving defaults."""
 
-    cls: type
+    cls: type[T]
     keys: tuple[SettingInfo, ...]
     base: Any = None  # declare(): the defaults (built by dataclasses.replace); None: cls(**values)
 
@@ -55,7 +55,7 @@ class Key:
     length: int | None = None
     live: bool = False
     parse: Callable[..., Any] | None = None
-    spec: Spec | None = None  # a nested section's declaration
+    spec: Spec[Any] | None = None  # a nested section's declaration
 
 
 def key(**bounds: Any) -> Key:
@@ -65,10 +65,10 @@ def key(**bounds: Any) -> Key:
     return Key(**bounds)
 
 
-def declare(cls: type, base: Any = None, **keys: Key) -> Spec:
+def declare(cls: type[T], base: T | None = None, **keys: Key) -> Spec[T]:
     """The declaration of a plain dataclass: the named keys, in this order, defaults from ``base``
     (default ``cls()``); its fields not named keep ``base``'s value."""
-    base = cls() if base is None else base
+    defaults = cls() if base is None else base
     hints = typing.get_type_hints(cls)
     infos = []
     for name, k in keys.items():
@@ -76,18 +76,21 @@ def declare(cls: type, base: Any = None, **keys: Key) -> Spec:
         if kind is None:
             raise TypeError(f"{cls.__name__}.{name}: settings fields cannot be {hints[name]!r}")
         bounds = {f.name: getattr(k, f.name) for f in dataclasses.fields(Key)}
-        infos.append(SettingInfo(name, kind, getattr(base, name), type=hints[name], **bounds))
-    return Spec(cls, tuple(infos), base)
+        infos.append(SettingInfo(name, kind, getattr(defaults, name), type=hints[name], **bounds))
+    return Spec(cls, tuple(infos), defaults)
 
 
 @functools.cache
-def _spec_of_class(cls: type) -> Spec:
+def _spec_of_class(cls: type) -> Spec[Any]:
     return Spec(cls, describe_settings(cls))
 
 
-def spec_of(what: type | Spec) -> Spec:
+def spec_of(what: type[T] | Spec[T]) -> Spec[T]:
     """The declaration of a metadata-declared (or plain, unbounded) dataclass, or ``what`` itself."""
-    return what if isinstance(what, Spec) else _spec_of_class(what)
+    if isinstance(what, Spec):
+        return what
+    spec: Spec[T] = _spec_of_class(typing.cast(type, what))
+    return spec
 
 
 def read_key(sec: Section, info: SettingInfo, default: Any = dataclasses.MISSING) -> Any:
@@ -151,11 +154,11 @@ def _too_big(item: int | float) -> bool:
     return isinstance(item, int) and item.bit_length() > MAX_INT_BITS
 
 
-def _sub_spec(info: SettingInfo) -> Spec:
+def _sub_spec(info: SettingInfo) -> Spec[Any]:
     return info.spec if isinstance(info.spec, Spec) else spec_of(info.type)
 
 
-def build(what: type[T] | Spec, sec: Section, base: Any = None, *, finish: bool = True) -> T:
+def build(what: type[T] | Spec[T], sec: Section, base: Any = None, *, finish: bool = True) -> T:
     """The section ``sec`` as an instance of the declared class; unknown keys and bad values are
     ConfigErrors naming the key path. ``base``: an instance giving the defaults (nested sections'
     defaults are its attributes); ``finish=False`` leaves the unknown-key check to the caller."""
@@ -177,12 +180,12 @@ def build(what: type[T] | Spec, sec: Section, base: Any = None, *, finish: bool 
     if finish:
         sec.finish()
     try:
-        out = dataclasses.replace(base, **values) if spec.base is not None else spec.cls(**values)
+        out: T = dataclasses.replace(base, **values) if spec.base is not None else spec.cls(**values)
     except SettingError as exc:
         raise ConfigError(sec.key_path(exc.field), f"expected {exc.expected}, got {show(exc.got)}") from None
     except (ValueError, TypeError, DriverError) as exc:
         raise ConfigError(sec.path, str(exc)) from None
-    return typing.cast(T, out)
+    return out
 
 
 def build_settings(cls: type[T], sec: Section) -> T:
@@ -190,14 +193,14 @@ def build_settings(cls: type[T], sec: Section) -> T:
     return build(cls, sec)
 
 
-def section_from_dict(what: type[T] | Spec, data: Mapping[str, Any] | None, path: str = "") -> T:
+def section_from_dict(what: type[T] | Spec[T], data: Mapping[str, Any] | None, path: str = "") -> T:
     """A section (or a driver's settings) from a plain dict, e.g. a recording's JSON, checked exactly
     like the configuration file; ConfigError names ``path`` + the key. ``what``: the settings class
     (``registry.settings_type(kind, backend)``, ``LoopConfig``, ...) or a ``declare`` spec."""
     return build(what, Section(data, path))
 
 
-def section_to_dict(obj: Any, what: type | Spec | None = None) -> dict[str, Any]:
+def section_to_dict(obj: Any, what: type | Spec[Any] | None = None) -> dict[str, Any]:
     """The plain mapping ``build`` reads back into ``obj`` (enums by value, nested sections nested)."""
     spec = spec_of(type(obj) if what is None else what)
     out: dict[str, Any] = {}
@@ -216,7 +219,7 @@ def section_to_dict(obj: Any, what: type | Spec | None = None) -> dict[str, Any]
     return out
 
 
-def live_keys(what: type | Spec) -> dict[str, tuple[str, SettingInfo]]:
+def live_keys(what: type | Spec[Any]) -> dict[str, tuple[str, SettingInfo]]:
     """Keys an operator may change while the loop runs: name -> (its subsection, its declaration)."""
     out: dict[str, tuple[str, SettingInfo]] = {}
     for info in spec_of(what).keys:

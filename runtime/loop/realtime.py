@@ -11,18 +11,39 @@ import ctypes.util
 import gc
 import os
 from dataclasses import dataclass
+from typing import Any
+
+from wmr.drivers.settings import setting
+from wmr.runtime.config.tools import ConfigError, Section
 
 MCL_CURRENT = 1
 MCL_FUTURE = 2
 
 
+def _cpu_numbers(sec: Section, name: str, _default: Any) -> tuple[int, ...]:
+    out: list[int] = []
+    for i, cpu in enumerate(sec.get_list(name)):
+        if isinstance(cpu, bool) or not isinstance(cpu, int) or cpu < 0:
+            raise ConfigError(f"{sec.key_path(name)}[{i}]", f"expected a CPU number >= 0, got {cpu!r}")
+        out.append(cpu)
+    return tuple(out)
+
+
 @dataclass(frozen=True, slots=True)
 class RealtimeConfig:
-    sched_fifo_priority: int = 0  # 0 = leave the scheduler alone; 1..99 = SCHED_FIFO at that priority
-    cpu_affinity: tuple[int, ...] = ()  # empty = any CPU
-    mlockall: bool = False
-    gc_freeze: bool = True  # gc.freeze() after start-up and automatic collection off on the hot path
-    gc_collect_interval_s: float = 1.0  # generation-0 collection at a safe point, at most this often
+    """``loop.realtime`` (declared once: wmr.runtime.config.sections reads it in this order)."""
+
+    cpu_affinity: tuple[int, ...] = setting((), parse=_cpu_numbers, doc="CPUs to run on; empty = any CPU")
+    sched_fifo_priority: int = setting(
+        0, min=0, max=99, doc="0 = leave the scheduler alone; 1..99 = SCHED_FIFO at that priority"
+    )
+    mlockall: bool = setting(False)
+    gc_freeze: bool = setting(
+        True, doc="gc.freeze() after start-up and automatic collection off on the hot path"
+    )
+    gc_collect_interval_s: float = setting(
+        1.0, unit="s", gt=0.0, doc="generation-0 collection at a safe point, at most this often"
+    )
 
 
 def apply_realtime(cfg: RealtimeConfig) -> list[tuple[str, str, str]]:
