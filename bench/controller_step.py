@@ -37,11 +37,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 from wmr.control.asmc import AsmcController, AsmcGains
+from wmr.control.controller import ZERO_STATUS, ControllerStatus, ControlStep, TrackingController
 from wmr.control.eso import LinearEso
 from wmr.control.model import reduced_inertia, reduced_input
 from wmr.control.params import PAPER_ROBOT, KinematicGains, RobotParams
 from wmr.control.pi import PiController
-from wmr.control.simulation import SimSetup, TrackingController, simulate
+from wmr.control.simulation import SimSetup, simulate
 from wmr.control.slip import PaperSlip
 from wmr.control.slip_asmc import SlipAsmcController
 from wmr.control.trajectories import PAPER_CIRCLE, PAPER_LINE
@@ -73,8 +74,8 @@ class NumpyEsoAsmc:
     """The ESO-ASMC law of control/asmc.py (sign switching, no integral limit), written with numpy arrays."""
 
     name = "eso-asmc-numpy"
-    # Diagnostics of the TrackingController protocol (not used by the benchmark).
-    v_c = w_c = d_hat_v = d_hat_w = mu_hat_v = mu_hat_w = 0.0
+    # The TrackingController protocol's status (not used by the benchmark): always zeros.
+    status: ControllerStatus = ZERO_STATUS
 
     def __init__(
         self,
@@ -123,7 +124,7 @@ class NumpyEsoAsmc:
         self.gain = np.array([1.0 - p * p, (1.0 - p) ** 2 / dt])
         self._dt = dt
 
-    def update(self, m: Measurement, ref: Reference, dt_s: float) -> WheelTorques:
+    def update(self, m: Measurement, ref: Reference, dt_s: float) -> ControlStep:
         q = np.array([m.x_m, m.y_m, m.phi_rad])
         zeta = np.array([m.v_mps, m.w_radps])
         q_d = np.array([ref.x_m, ref.y_m, ref.phi_rad])
@@ -138,7 +139,7 @@ class NumpyEsoAsmc:
             and np.isfinite(zeta_d).all()
             and np.isfinite(zeta_d_dot).all()
         ):
-            return ZERO_TORQUE_INVALID
+            return ZERO_TORQUE_INVALID, ZERO_STATUS
         if dt_s != self._dt:
             self._discretise(dt_s)
         if self.started:
@@ -174,11 +175,11 @@ class NumpyEsoAsmc:
         a = zeta_c_dot - f + self.lam * e + mu * np.sign(s_vec) - d_hat
         tau = self.t_bar_inv @ (self.m_bar @ a)
         if not np.isfinite(tau).all():
-            return ZERO_TORQUE_INVALID
+            return ZERO_TORQUE_INVALID, ZERO_STATUS
         self.z = z
         self.started = True
         self.integral, self.mu_hat, self.f_prev, self.tau_prev = integral, mu, f, tau
-        return WheelTorques(float(tau[0]), float(tau[1]), True)
+        return WheelTorques(float(tau[0]), float(tau[1]), True), ZERO_STATUS
 
 
 def eso_asmc() -> AsmcController:
@@ -247,7 +248,7 @@ def time_controller(
     try:
         for i, (m, r, tr, tl) in enumerate(inputs):
             t0 = pc()
-            tq = upd(m, r, dt)
+            tq, _ = upd(m, r, dt)
             t1 = pc()
             told(tr, tl)
             durations[i] = t1 - t0

@@ -21,9 +21,10 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from wmr.control.asmc import AsmcController
+from wmr.control.controller import TrackingController
 from wmr.control.eso import LinearEso
 from wmr.control.pi import PiController
-from wmr.control.simulation import SimSetup, TrackingController, simulate
+from wmr.control.simulation import SimSetup, simulate
 from wmr.control.slip import PaperSlip
 from wmr.control.trajectories import PAPER_CIRCLE, PAPER_LINE
 from wmr.control.types import Trajectory

@@ -9,6 +9,9 @@ The paper's adaptive law only grows; the projection bounds it (PAPER-NOTES item 
 paper), a saturation with boundary layer phi, or tanh(s / phi) (item 6). The ESO is fed the torque
 actually applied (``applied``), not the one commanded, so it does not wind up while a drive is held
 (item 7). Non-finite input never enters the state: the step is refused with an invalid zero command.
+
+The held disturbance estimates and the adaptive gains live in the last ControllerStatus
+(control/controller.py): the step reads them from it and returns the new one.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 
+from wmr.control.controller import ZERO_STATUS, ControllerStatus, ControlStep, fast_new
 from wmr.control.eso import Eso, ObserverUnstable
 from wmr.control.kinematic import KinematicLaw, KinematicOutput
 from wmr.control.params import PAPER_ROBOT, KinematicGains, RobotParams
@@ -110,17 +114,9 @@ class AsmcController:
         g = self.gains
         self.int_v = 0.0
         self.int_w = 0.0
-        self.mu_hat_v = g.mu_v
-        self.mu_hat_w = g.mu_w
         self.s_v = 0.0
         self.s_w = 0.0
-        self.d_hat_v = 0.0
-        self.d_hat_w = 0.0
-        self.v_c = 0.0
-        self.w_c = 0.0
-        self.x_e = 0.0
-        self.y_e = 0.0
-        self.phi_e = 0.0
+        self._status = ZERO_STATUS._replace(mu_hat_v=g.mu_v, mu_hat_w=g.mu_w)
         self._started = False
         self._f_v = 0.0
         self._f_w = 0.0
@@ -130,6 +126,11 @@ class AsmcController:
             self.observers[0].reset(v_mps)
             self.observers[1].reset(w_radps)
 
+    @property
+    def status(self) -> ControllerStatus:
+        """The status as of the last update or reset (D_hat and mu_hat held there between steps)."""
+        return self._status
+
     def applied(self, tau_r_nm: float, tau_l_nm: float) -> None:
         """Tell the controller the torque that was really applied (after limits and safety)."""
         if math.isfinite(tau_r_nm) and math.isfinite(tau_l_nm):
@@ -137,14 +138,16 @@ class AsmcController:
             self._held = tau_r_nm != cmd[0] or tau_l_nm != cmd[1]
             self._applied = (tau_r_nm, tau_l_nm)
 
-    def update(self, m: Measurement, ref: Reference, dt_s: float) -> WheelTorques:
+    def update(self, m: Measurement, ref: Reference, dt_s: float) -> ControlStep:
         if not step_inputs_finite(m, ref, dt_s):
-            return ZERO_TORQUE_INVALID
+            return ZERO_TORQUE_INVALID, self._status
         return self._dynamic(m.v_mps, m.w_radps, self.law.compute(m, ref), dt_s)
 
-    def _dynamic(self, v: float, w: float, k: KinematicOutput, dt_s: float) -> WheelTorques:
+    def _dynamic(self, v: float, w: float, k: KinematicOutput, dt_s: float) -> ControlStep:
         """The sliding-mode stage on zeta = (v, w) towards zeta_c of ``k`` (with the ESO if any)."""
         g = self.gains
+        prev = self._status
+        _, _, _, _, _, d_v, d_w, mu_v0, mu_w0 = prev  # the held D_hat and mu_hat (one unpack: cheap)
         obs = self.observers
         if obs is not None:
             if self._started:
@@ -155,17 +158,15 @@ class AsmcController:
                 except ObserverUnstable:
                     # An observer that cannot step at this dt (a clamped dt after a stall, a live
                     # change): no usable torque; the supervisor picks the fail-safe. Never raise.
-                    return ZERO_TORQUE_INVALID
-                self.d_hat_v, self.d_hat_w = d_v, d_w
+                    return ZERO_TORQUE_INVALID, prev
             else:
                 obs[0].reset(v)
                 obs[1].reset(w)
         self._started = True
 
-        self.v_c, self.w_c = k.v_c, k.w_c
-        self.x_e, self.y_e, self.phi_e = k.x_e, k.y_e, k.phi_e
-        e_v = k.v_c - v
-        e_w = k.w_c - w
+        v_c, w_c, v_c_dot, w_c_dot, x_e, y_e, phi_e = k  # one unpack, not seven field reads
+        e_v = v_c - v
+        e_w = w_c - w
         if g.anti_windup and self._held:
             int_v, int_w = self.int_v, self.int_w
         else:
@@ -177,11 +178,11 @@ class AsmcController:
             int_w = min(lim, max(-lim, int_w))
         s_v = e_v + g.lambda_v * int_v
         s_w = e_w + g.lambda_w * int_w
-        mu_v = self.mu_hat_v + g.eta * abs(s_v) * dt_s
-        mu_w = self.mu_hat_w + g.eta * abs(s_w) * dt_s
+        mu_v = mu_v0 + g.eta * abs(s_v) * dt_s
+        mu_w = mu_w0 + g.eta * abs(s_w) * dt_s
         if g.leakage_per_s > 0.0:
-            mu_v -= g.leakage_per_s * (self.mu_hat_v - g.mu_v) * dt_s
-            mu_w -= g.leakage_per_s * (self.mu_hat_w - g.mu_w) * dt_s
+            mu_v -= g.leakage_per_s * (mu_v0 - g.mu_v) * dt_s
+            mu_w -= g.leakage_per_s * (mu_w0 - g.mu_w) * dt_s
         mu_v = min(g.mu_max, max(g.mu_min, mu_v))
         mu_w = min(g.mu_max, max(g.mu_min, mu_w))
 
@@ -199,17 +200,20 @@ class AsmcController:
         md = self._md
         f_v = md * w * w / self._m11
         f_w = -md * v * w / self._m22
-        a_v = k.v_c_dot - f_v + g.lambda_v * e_v + mu_v * sw_v - self.d_hat_v
-        a_w = k.w_c_dot - f_w + g.lambda_w * e_w + mu_w * sw_w - self.d_hat_w
+        a_v = v_c_dot - f_v + g.lambda_v * e_v + mu_v * sw_v - d_v
+        a_w = w_c_dot - f_w + g.lambda_w * e_w + mu_w * sw_w - d_w
         force = self._m11 * a_v
         moment_b = self._m22 * a_w / self._b
         tau_r = self._half_r * (force + moment_b)
         tau_l = self._half_r * (force - moment_b)
         if not (math.isfinite(tau_r) and math.isfinite(tau_l)):
-            return ZERO_TORQUE_INVALID
+            # The observer's and the kinematic law's outputs stand; the adaptive gain is not taken.
+            self._status = ControllerStatus(v_c, w_c, x_e, y_e, phi_e, d_v, d_w, mu_v0, mu_w0)
+            return ZERO_TORQUE_INVALID, self._status
         self.int_v, self.int_w = int_v, int_w
         self.s_v, self.s_w = s_v, s_w
-        self.mu_hat_v, self.mu_hat_w = mu_v, mu_w
+        status = fast_new(ControllerStatus, (v_c, w_c, x_e, y_e, phi_e, d_v, d_w, mu_v, mu_w))
+        self._status = status
         self._f_v, self._f_w = f_v, f_w
         self._applied = (tau_r, tau_l)  # until told otherwise
-        return WheelTorques(tau_r, tau_l, True)
+        return fast_new(WheelTorques, (tau_r, tau_l, True)), status

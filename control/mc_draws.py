@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 from wmr.control.batch_plant import Array
+from wmr.control.params import PAPER_ROBOT, PlantParams
 from wmr.control.trajectories import PAPER_CIRCLE, PAPER_LINE, FigureEight
 from wmr.control.types import SlipSample, Trajectory
 
@@ -81,6 +82,17 @@ class McDraws:
             if isinstance(getattr(self, f.name), np.ndarray)
         }
         return replace(self, **cut, first_run=self.first_run + start)
+
+    def plant_params(self, i: int) -> PlantParams:
+        """Run i's plant as one scalar value (for wmr.control.plant.Plant): the nominal robot scaled,
+        its load, ripple and rolling resistance (the batch plant takes the same draws as arrays)."""
+        return PlantParams(
+            PAPER_ROBOT.scaled(float(self.mass_scale[i]), float(self.inertia_scale[i])),
+            (float(self.load_r[i]), float(self.load_l[i])),
+            (float(self.ripple_nm[i]), float(self.ripple_nm[i])),
+            float(self.ripple_hz[i]),
+            float(self.rolling[i]),
+        )
 
     def run_slip(self, i: int) -> DrawnSlip:
         """Run i's slip as a scalar SlipProfile (for wmr.control.plant.Plant)."""

@@ -41,12 +41,13 @@ from wmr.control.batch_controllers import (
     kinematic_law,
 )
 from wmr.control.batch_plant import Array, BatchPlant
+from wmr.control.controller import TrackingController
 from wmr.control.eso import LinearEso
 from wmr.control.mc_draws import BatchSlip, McDraws, noise_ticks, reference_table, run_noise
 from wmr.control.metrics import DIVERGENCE_MIN_M
 from wmr.control.params import PAPER_ROBOT, KinematicGains
 from wmr.control.pi import PiController, PiGains
-from wmr.control.simulation import BODY_MOTION_LAG_S, SimSetup, TrackingController
+from wmr.control.simulation import BODY_MOTION_LAG_S, SimSetup
 from wmr.control.slip_asmc import SlipAsmcController, SlipCompensation
 from wmr.control.types import Measurement, Reference
 
@@ -135,11 +136,7 @@ def run_setup(draws: McDraws, i: int, dt_s: float, twin: bool = False) -> SimSet
         dt_s,
         (x0, y0, p0),
         (v0, w0),
-        PAPER_ROBOT.scaled(float(draws.mass_scale[i]), float(draws.inertia_scale[i])),
-        (float(draws.load_r[i]), float(draws.load_l[i])),
-        (float(draws.ripple_nm[i]), float(draws.ripple_nm[i])),
-        float(draws.ripple_hz[i]),
-        float(draws.rolling[i]),
+        draws.plant_params(i),
         torque_limit_nm=TORQUE_LIMIT_NM,
     )
 
@@ -437,7 +434,7 @@ def scalar_run(
             est_u + n[6],
             st.yaw_rate_radps + n[7],
         )
-        cmd = ctl.update(meas, ref, dt_s)
+        cmd, _ = ctl.update(meas, ref, dt_s)
         tr = min(lim, max(-lim, cmd.right_nm))
         tl = min(lim, max(-lim, cmd.left_nm))
         ctl.applied(tr, tl)

@@ -73,3 +73,49 @@ class KinematicGains:
             v = getattr(self, f.name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"kinematic gain {f.name} must be finite and > 0, got {v!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class PlantParams:
+    """The simulated robot's physics: the true robot and what its load and floor do to it. SI units.
+
+    One value, validated here once, from the configuration or scenario file to the plant
+    (control/plant.py), the simulated world (drivers/sim) and the pure simulation
+    (control/simulation.py), so that none of them copies (or checks) the bundle field by field.
+
+    ``robot``: the true robot (the controller's model may differ); ``load_torque_nm``: a constant torque
+    on each wheel (right, left: a slope, a drag); ``load_ripple_nm``: a sinusoidal one on top, at
+    ``load_ripple_hz``; ``rolling_resistance``: the floor's coefficient Crr, in [0, 1);
+    ``friction_mu``: the floor's friction, which bounds what the drives' quick stop can brake (0: not
+    limited; the plant itself does not model traction, its skid and slip are the slip profile's).
+    """
+
+    robot: RobotParams = PAPER_ROBOT
+    load_torque_nm: tuple[float, float] = (0.0, 0.0)
+    load_ripple_nm: tuple[float, float] = (0.0, 0.0)
+    load_ripple_hz: float = 0.0
+    rolling_resistance: float = 0.0
+    friction_mu: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (len(self.load_torque_nm) == 2 and all(math.isfinite(x) for x in self.load_torque_nm)):
+            raise ValueError(f"load_torque_nm must be 2 finite numbers, got {self.load_torque_nm!r}")
+        if not (
+            len(self.load_ripple_nm) == 2
+            and all(math.isfinite(x) for x in self.load_ripple_nm)
+            and math.isfinite(self.load_ripple_hz)
+            and self.load_ripple_hz >= 0.0
+        ):
+            raise ValueError("load_ripple_nm and load_ripple_hz must be finite, load_ripple_hz >= 0")
+        if not (math.isfinite(self.rolling_resistance) and 0.0 <= self.rolling_resistance < 1.0):
+            raise ValueError(f"rolling_resistance must be in [0, 1), got {self.rolling_resistance!r}")
+        if not (math.isfinite(self.friction_mu) and self.friction_mu >= 0.0):
+            raise ValueError(f"friction_mu must be finite and >= 0, got {self.friction_mu!r}")
+
+    def unloaded(self, robot: RobotParams) -> PlantParams:
+        """``robot`` on the same floor without load, ripple or rolling resistance (a run's twin)."""
+        return PlantParams(robot, friction_mu=self.friction_mu)
+
+
+#: Table 1's robot, unloaded, on a floor that does not limit braking.
+PAPER_PLANT = PlantParams()

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from wmr.control.controller import ZERO_STATUS, ControllerStatus, ControlStep, fast_new
 from wmr.control.kinematic import KinematicLaw
 from wmr.control.params import PAPER_ROBOT, KinematicGains, RobotParams
 from wmr.control.types import ZERO_TORQUE_INVALID, Measurement, Reference, WheelTorques, step_inputs_finite
@@ -46,11 +47,6 @@ class PiController:
     """Per-wheel PI on the wheel-rate error; the set-points come from the kinematic law."""
 
     name = "pi"
-    # No observer, no adaptive gain: reported as zeros so every controller has the same diagnostics.
-    d_hat_v = 0.0
-    d_hat_w = 0.0
-    mu_hat_v = 0.0
-    mu_hat_w = 0.0
 
     def __init__(
         self,
@@ -68,24 +64,25 @@ class PiController:
     def reset(self, v_mps: float = 0.0, w_radps: float = 0.0) -> None:
         self.int_r = 0.0
         self.int_l = 0.0
-        self.v_c = 0.0
-        self.w_c = 0.0
-        self.x_e = 0.0
-        self.y_e = 0.0
-        self.phi_e = 0.0
+        self._status = ZERO_STATUS
+
+    @property
+    def status(self) -> ControllerStatus:
+        """The status as of the last update or reset (no observer, no adaptive gain: zeros for them)."""
+        return self._status
 
     def applied(self, tau_r_nm: float, tau_l_nm: float) -> None:
         """Nothing to do: the PI loop has no model of the applied torque (anti-windup uses its own limit)."""
 
-    def update(self, m: Measurement, ref: Reference, dt_s: float) -> WheelTorques:
+    def update(self, m: Measurement, ref: Reference, dt_s: float) -> ControlStep:
         if not step_inputs_finite(m, ref, dt_s):
-            return ZERO_TORQUE_INVALID
-        k = self.law.compute(m, ref)
-        self.v_c, self.w_c = k.v_c, k.w_c
-        self.x_e, self.y_e, self.phi_e = k.x_e, k.y_e, k.phi_e
+            return ZERO_TORQUE_INVALID, self._status
+        v_c, w_c, _, _, x_e, y_e, phi_e = self.law.compute(m, ref)  # one unpack, not nine field reads
+        status = fast_new(ControllerStatus, (v_c, w_c, x_e, y_e, phi_e, 0.0, 0.0, 0.0, 0.0))
+        self._status = status
         r, b = self._r, self._b
-        err_r = (k.v_c + b * k.w_c) / r - (m.v_mps + b * m.w_radps) / r
-        err_l = (k.v_c - b * k.w_c) / r - (m.v_mps - b * m.w_radps) / r
+        err_r = (v_c + b * w_c) / r - (m.v_mps + b * m.w_radps) / r
+        err_l = (v_c - b * w_c) / r - (m.v_mps - b * m.w_radps) / r
         g = self.gains
         lim = g.torque_limit_nm
         out = []
@@ -97,4 +94,4 @@ class PiController:
                 trial = integ
             out.append((tau, trial))
         (tau_r, self.int_r), (tau_l, self.int_l) = out
-        return WheelTorques(tau_r, tau_l, True)
+        return fast_new(WheelTorques, (tau_r, tau_l, True)), status

@@ -11,7 +11,9 @@ with J^T (docs/model.md, "Plant"):
                               - I_w b/r (th_r_dot - th_l_dot)
 
 with phi_dot = w - delta_w. Wheel torques are held constant over a step (zero-order hold, as a drive
-applies them); ``load_torque_nm`` adds a matched disturbance (rolling resistance, a slope) on each wheel.
+applies them). The robot, its load and its floor come as one PlantParams (control/params.py):
+``load_torque_nm`` adds a matched disturbance (a slope, a drag) on each wheel, ``load_ripple_nm`` a
+sinusoidal one, ``rolling_resistance`` a drag against each wheel's rotation.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from wmr.control.params import PAPER_ROBOT, RobotParams
+from wmr.control.params import PAPER_PLANT, PlantParams
 from wmr.control.types import SlipProfile, SlipSample
 
 _NO_SLIP_SAMPLE = SlipSample(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
@@ -57,37 +59,24 @@ class Plant:
 
     def __init__(
         self,
-        params: RobotParams = PAPER_ROBOT,
+        plant_params: PlantParams = PAPER_PLANT,
         slip: SlipProfile | None = None,
         *,
-        load_torque_nm: tuple[float, float] = (0.0, 0.0),
-        load_ripple_nm: tuple[float, float] = (0.0, 0.0),
-        load_ripple_hz: float = 0.0,
-        rolling_resistance: float = 0.0,
         max_substep_s: float = 0.001,
     ) -> None:
         if not (max_substep_s > 0.0 and math.isfinite(max_substep_s)):
             raise ValueError(f"max_substep_s must be finite and > 0, got {max_substep_s!r}")
-        if not all(math.isfinite(x) for x in load_torque_nm):
-            raise ValueError("load_torque_nm must be finite")
-        self.params = params
+        self.plant_params = plant_params
+        p = plant_params.robot
+        self.params = p
         self.slip: SlipProfile = slip if slip is not None else _NoSlip()
-        if not (
-            all(math.isfinite(x) for x in load_ripple_nm)
-            and math.isfinite(load_ripple_hz)
-            and load_ripple_hz >= 0.0
-        ):
-            raise ValueError("load_ripple_nm and load_ripple_hz must be finite, load_ripple_hz >= 0")
-        if not (math.isfinite(rolling_resistance) and 0.0 <= rolling_resistance < 1.0):
-            raise ValueError(f"rolling_resistance must be in [0, 1), got {rolling_resistance!r}")
-        self.load_torque_nm = load_torque_nm
+        self.load_torque_nm = plant_params.load_torque_nm
         # Rolling resistance: a drag torque m g Crr r / 2 per wheel against its rotation, smoothed
         # through zero (tanh over 0.05 rad/s) so the integration stays smooth at standstill.
-        self._rr_nm = rolling_resistance * params.mass_kg * 9.80665 * params.wheel_radius_m / 2.0
-        self.load_ripple_nm = load_ripple_nm
-        self._ripple_w = 2.0 * math.pi * load_ripple_hz
+        self._rr_nm = plant_params.rolling_resistance * p.mass_kg * 9.80665 * p.wheel_radius_m / 2.0
+        self.load_ripple_nm = plant_params.load_ripple_nm
+        self._ripple_w = 2.0 * math.pi * plant_params.load_ripple_hz
         self.max_substep_s = max_substep_s
-        p = params
         self._inv_m11 = 1.0 / p.m11
         self._inv_m22 = 1.0 / p.m22
         self._md = p.mass_kg * p.centroid_offset_m

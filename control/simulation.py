@@ -19,37 +19,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from operator import attrgetter
-from typing import Protocol
 
 import numpy as np
+from wmr.control.controller import TrackingController
 from wmr.control.metrics import Array, TrackingMetrics, compute_metrics
-from wmr.control.params import PAPER_ROBOT, RobotParams
+from wmr.control.params import PAPER_PLANT, PlantParams, RobotParams
 from wmr.control.plant import Plant
 from wmr.control.slip import NoSlip
-from wmr.control.types import Measurement, Reference, SlipProfile, Trajectory, WheelTorques
+from wmr.control.types import Measurement, SlipProfile, Trajectory
 
 #: Time constant of the estimated slip and skid in the pure simulation: the EKF's tracking lag on its
 #: slip states (docs/estimation.md), so a controller fed with them is not judged on an oracle.
 BODY_MOTION_LAG_S = 0.2
-
-
-class TrackingController(Protocol):
-    """What the loop needs of a controller; the diagnostics feed telemetry, plots and metrics."""
-
-    name: str
-    v_c: float
-    w_c: float
-    d_hat_v: float
-    d_hat_w: float
-    mu_hat_v: float
-    mu_hat_w: float
-
-    def reset(self, v_mps: float = 0.0, w_radps: float = 0.0) -> None: ...
-
-    def applied(self, tau_r_nm: float, tau_l_nm: float) -> None: ...
-
-    def update(self, m: Measurement, ref: Reference, dt_s: float) -> WheelTorques: ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -60,12 +41,7 @@ class SimSetup:
     dt_s: float = 0.001
     initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)  # P: x, y, phi
     initial_velocity: tuple[float, float] = (0.0, 0.0)  # zeta: v, w
-    plant_params: RobotParams = PAPER_ROBOT
-    load_torque_nm: tuple[float, float] = (0.0, 0.0)
-    load_ripple_nm: tuple[float, float] = (0.0, 0.0)
-    load_ripple_hz: float = 0.0
-    rolling_resistance: float = 0.0
-    friction_mu: float = 0.0  # bounds the drives' quick stop in the loop (runtime/events); 0: not limited
+    plant_params: PlantParams = PAPER_PLANT  # friction_mu bounds the drives' quick stop in the loop only
     torque_limit_nm: float = math.inf
     max_substep_s: float = 0.001
 
@@ -79,15 +55,7 @@ class SimSetup:
 
     def plant(self) -> Plant:
         """The simulated robot of this setup, placed at its initial pose and velocity."""
-        plant = Plant(
-            self.plant_params,
-            self.slip,
-            load_torque_nm=self.load_torque_nm,
-            load_ripple_nm=self.load_ripple_nm,
-            load_ripple_hz=self.load_ripple_hz,
-            rolling_resistance=self.rolling_resistance,
-            max_substep_s=self.max_substep_s,
-        )
+        plant = Plant(self.plant_params, self.slip, max_substep_s=self.max_substep_s)
         plant.reset(*self.initial_pose, *self.initial_velocity)
         return plant
 
@@ -145,8 +113,6 @@ def simulate(setup: SimSetup, controller: TrackingController) -> SimResult:
     append = rows.append
     sample = setup.trajectory.sample
     invalid = 0
-    # Diagnostics every controller exposes (PI reports zeros for the ESO and adaptive-gain signals).
-    diagnostics = attrgetter("v_c", "w_c", "d_hat_v", "d_hat_w", "mu_hat_v", "mu_hat_w")
     lag = -math.expm1(-dt / BODY_MOTION_LAG_S)  # exact first-order step: 1 - e^(-dt / T)
     slip_v = skid_u = 0.0
     nonfinite_torque = 0
@@ -158,7 +124,7 @@ def simulate(setup: SimSetup, controller: TrackingController) -> SimResult:
         meas = Measurement(
             st.x_p_m, st.y_p_m, st.phi_rad, st.v_mps, st.w_radps, slip_v, skid_u, st.yaw_rate_radps
         )
-        cmd = controller.update(meas, ref, dt)
+        cmd, status = controller.update(meas, ref, dt)
         if not cmd.valid:
             invalid += 1
         if not isfinite(cmd.right_nm + cmd.left_nm):
@@ -166,7 +132,8 @@ def simulate(setup: SimSetup, controller: TrackingController) -> SimResult:
         tr = min(lim, max(-lim, cmd.right_nm))
         tl = min(lim, max(-lim, cmd.left_nm))
         controller.applied(tr, tl)
-        v_c, w_c, d_v, d_w, mu_v, mu_w = diagnostics(controller)
+        # The status of this step (PI reports zeros for the ESO and adaptive-gain signals).
+        v_c, w_c, _, _, _, d_v, d_w, mu_v, mu_w = status
         append((
             st.t_s, st.x_p_m, st.y_p_m, st.phi_rad, ref.x_m, ref.y_m, ref.phi_rad, st.v_mps, st.w_radps,
             ref.v_mps, ref.w_radps, v_c, w_c, st.forward_mps, st.yaw_rate_radps, tr, tl, st.psi_r_dot,
@@ -206,12 +173,4 @@ def simulate(setup: SimSetup, controller: TrackingController) -> SimResult:
 def twin_setup(setup: SimSetup, model: RobotParams) -> SimSetup:
     """The run's twin: the same start, reference, period and torque limit, with no slip, no load (torque,
     ripple, rolling resistance) and the plant equal to the controller's ``model``."""
-    return replace(
-        setup,
-        slip=NoSlip(),
-        plant_params=model,
-        load_torque_nm=(0.0, 0.0),
-        load_ripple_nm=(0.0, 0.0),
-        load_ripple_hz=0.0,
-        rolling_resistance=0.0,
-    )
+    return replace(setup, slip=NoSlip(), plant_params=setup.plant_params.unloaded(model))

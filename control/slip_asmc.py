@@ -36,10 +36,11 @@ import math
 from dataclasses import dataclass, fields
 
 from wmr.control.asmc import AsmcController, AsmcGains
+from wmr.control.controller import ControlStep
 from wmr.control.eso import Eso
 from wmr.control.kinematic import KinematicOutput, wrap_angle
 from wmr.control.params import PAPER_ROBOT, KinematicGains, RobotParams
-from wmr.control.types import ZERO_TORQUE_INVALID, Measurement, Reference, WheelTorques, step_inputs_finite
+from wmr.control.types import ZERO_TORQUE_INVALID, Measurement, Reference, step_inputs_finite
 
 _HALF_PI = 0.5 * math.pi
 
@@ -120,9 +121,9 @@ class SlipAsmcController(AsmcController):
         self._offset_valid = False
         self._parked = False
 
-    def update(self, m: Measurement, ref: Reference, dt_s: float) -> WheelTorques:
+    def update(self, m: Measurement, ref: Reference, dt_s: float) -> ControlStep:
         if not step_inputs_finite(m, ref, dt_s):
-            return ZERO_TORQUE_INVALID
+            return ZERO_TORQUE_INVALID, self._status
         c = self.compensation
         v, w = m.v_mps, m.w_radps
         # The body's motion: slip, skid and the gyro's yaw rate (a missing input keeps the last value).

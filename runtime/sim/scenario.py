@@ -13,7 +13,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from wmr.control.params import PAPER_ROBOT, RobotParams
+from wmr.control.params import PAPER_ROBOT, PlantParams, RobotParams
 from wmr.control.simulation import SimSetup
 from wmr.runtime.config.controller import ControllerConfig, check_observer_rate, parse_controller, parse_robot
 from wmr.runtime.config.driver_settings import build_settings
@@ -127,7 +127,7 @@ def parse_scenario(data: Any, path: Path) -> Scenario:
     plant_sec = top.section("plant")
     mass_scale = plant_sec.get_float("mass_scale", 1.0, gt=0.0, max=10.0)
     inertia_scale = plant_sec.get_float("inertia_scale", 1.0, gt=0.0, max=10.0)
-    plant_params = parse_robot(plant_sec.section("params"), model).scaled(mass_scale, inertia_scale)
+    robot = parse_robot(plant_sec.section("params"), model).scaled(mass_scale, inertia_scale)
     load = plant_sec.get_floats("load_torque_nm", (0.0, 0.0), length=2, unit="N m")
     ripple = plant_sec.get_floats("load_ripple_nm", (0.0, 0.0), length=2, unit="N m")
     ripple_hz = plant_sec.get_float("load_ripple_hz", 0.0, min=0.0, max=100.0, unit="Hz")
@@ -173,12 +173,7 @@ def parse_scenario(data: Any, path: Path) -> Scenario:
         dt_s=dt,
         initial_pose=pose,
         initial_velocity=velocity,
-        plant_params=plant_params,
-        load_torque_nm=(load[0], load[1]),
-        load_ripple_nm=(ripple[0], ripple[1]),
-        load_ripple_hz=ripple_hz,
-        rolling_resistance=crr,
-        friction_mu=mu,
+        plant_params=PlantParams(robot, (load[0], load[1]), (ripple[0], ripple[1]), ripple_hz, crr, mu),
         torque_limit_nm=torque_limit,
         max_substep_s=substep,
     )

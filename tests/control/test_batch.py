@@ -88,12 +88,12 @@ def test_batch_plant_substeps_match_plant() -> None:
         out[:] = bs.sample(t)
 
     setups = [run_setup(draws, i, 0.005) for i in range(2)]
-    p = setups[0].plant_params
+    p = setups[0].plant_params.robot
     batch = BatchPlant(
         (2,),
         p,
-        mass_kg=np.array([s.plant_params.mass_kg for s in setups]),
-        inertia_kgm2=np.array([s.plant_params.inertia_kgm2 for s in setups]),
+        mass_kg=np.array([s.plant_params.robot.mass_kg for s in setups]),
+        inertia_kgm2=np.array([s.plant_params.robot.inertia_kgm2 for s in setups]),
         slip=slip,
         slip_shape=(2,),
         load_torque_nm=(draws.load_r, draws.load_l),
@@ -103,8 +103,7 @@ def test_batch_plant_substeps_match_plant() -> None:
     )
     plants = []
     for s in setups:
-        pl = Plant(s.plant_params, s.slip, load_torque_nm=s.load_torque_nm, load_ripple_nm=s.load_ripple_nm,
-                   load_ripple_hz=s.load_ripple_hz, rolling_resistance=s.rolling_resistance)  # fmt: skip
+        pl = Plant(s.plant_params, s.slip)
         pl.reset(0.1, -0.2, 0.3, 0.5, -0.4)
         plants.append(pl)
     batch.reset(0.1, -0.2, 0.3, 0.5, -0.4)

@@ -72,7 +72,7 @@ def _scalar_lane(
             s.lateral_mps,
             s.yaw_rate_radps,
         )
-        cmd = ctl.update(m, ref, DT)
+        cmd, _ = ctl.update(m, ref, DT)
         assert cmd.valid
         tr, tl = (min(limit, max(-limit, x)) for x in (cmd.right_nm, cmd.left_nm))
         ctl.applied(tr, tl)

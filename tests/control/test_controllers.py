@@ -200,19 +200,11 @@ def snapshot(c: Any) -> dict[str, float]:
     names = (
         "int_v",
         "int_w",
-        "mu_hat_v",
-        "mu_hat_w",
         "s_v",
         "s_w",
-        "d_hat_v",
-        "d_hat_w",
         "int_r",
         "int_l",
-        "v_c",
-        "w_c",
-        "x_e",
-        "y_e",
-        "phi_e",
+        "_status",
         "_started",
         "_applied",
         "_f_v",
@@ -230,7 +222,7 @@ def warm_up(c: Any, steps: int = 50) -> None:
     dt = 0.01
     for k in range(steps):
         t = k * dt
-        cmd = c.update(Measurement(0.1 * t, -0.05 * t, 0.02 * t, 0.3 + 0.1 * t, 0.2), traj.sample(t), dt)
+        cmd, _ = c.update(Measurement(0.1 * t, -0.05 * t, 0.02 * t, 0.3 + 0.1 * t, 0.2), traj.sample(t), dt)
         assert cmd.valid
         c.applied(0.5 * cmd.right_nm, 0.5 * cmd.left_nm)
 
@@ -262,24 +254,25 @@ def test_invalid_input_refused_and_state_unchanged(idx: int) -> None:
     is_pi = isinstance(c, PiController)
     for m, ref, dt in _bad_inputs(check_ref_rates=not is_pi):
         before = snapshot(c)
-        cmd = c.update(m, ref, dt)
+        cmd, status = c.update(m, ref, dt)
         assert cmd.valid is False
         assert (cmd.right_nm, cmd.left_nm) == (0.0, 0.0)
         assert snapshot(c) == before, (m, ref, dt)
+        assert status == c.status == before["_status"]  # a refused step reports the status it had
     # And the next good step is exactly what it would have been without the refused ones.
     assert c.update(GOOD_M, GOOD_REF, 0.01) == twin.update(GOOD_M, GOOD_REF, 0.01)
 
 
 @pytest.mark.parametrize("field", ["v_dot", "w_dot"])
 def test_pi_refuses_non_finite_reference_rates(field: str) -> None:
-    cmd = PiController(P).update(GOOD_M, GOOD_REF._replace(**{field: math.nan}), 0.01)
+    cmd, _ = PiController(P).update(GOOD_M, GOOD_REF._replace(**{field: math.nan}), 0.01)
     assert cmd.valid is False
 
 
 def test_asmc_non_finite_reference_rates_refused() -> None:
     c = AsmcController(P)
     for field in ("v_dot", "w_dot"):
-        assert c.update(GOOD_M, GOOD_REF._replace(**{field: math.nan}), 0.01).valid is False
+        assert c.update(GOOD_M, GOOD_REF._replace(**{field: math.nan}), 0.01)[0].valid is False
 
 
 # --- adaptation, switching, reset, applied --------------------------------------------------------
@@ -293,11 +286,11 @@ def test_mu_hat_projected_under_persistent_error(with_eso: bool) -> None:
     ref = Reference(10.0, -8.0, 2.0, 1.0, 0.5, 0.0, 0.0)
     seen_v, seen_w = [], []
     for _ in range(3000):
-        cmd = c.update(m, ref, 0.01)
+        cmd, _ = c.update(m, ref, 0.01)
         assert cmd.valid
         c.applied(cmd.right_nm, cmd.left_nm)
-        seen_v.append(c.mu_hat_v)
-        seen_w.append(c.mu_hat_w)
+        seen_v.append(c.status.mu_hat_v)
+        seen_w.append(c.status.mu_hat_w)
     assert min(seen_v) >= g.mu_min and max(seen_v) <= g.mu_max
     assert min(seen_w) >= g.mu_min and max(seen_w) <= g.mu_max
     assert seen_v[-1] == g.mu_max and seen_w[-1] == g.mu_max  # it did grow to the bound and stopped
@@ -309,7 +302,7 @@ def test_mu_hat_growth_rate() -> None:
     g = AsmcGains(eta=0.5)
     c = AsmcController(P, gains=g)
     c.update(Measurement(0.0, 0.0, 0.0, 0.0, 0.0), Reference(1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), 0.01)
-    assert c.mu_hat_v == pytest.approx(g.mu_v + g.eta * abs(c.s_v) * 0.01)
+    assert c.status.mu_hat_v == pytest.approx(g.mu_v + g.eta * abs(c.s_v) * 0.01)
 
 
 @pytest.fixture(scope="module")
@@ -343,7 +336,7 @@ def test_switching_function_shapes() -> None:
     for sw in Switching:
         g = AsmcGains(switching=sw, boundary_layer=0.05, eta=0.0)
         c = AsmcController(P, gains=g)
-        cmd = c.update(m, ref, dt)
+        cmd, _ = c.update(m, ref, dt)
         a_v, _ = model.acceleration_from_torque(P, cmd.right_nm, cmd.left_nm)
         s = c.s_v
         assert s == pytest.approx(0.02, rel=1e-5)
@@ -358,14 +351,16 @@ def test_switching_function_shapes() -> None:
 def test_reset_restarts_state(kind: str) -> None:
     c = eso_asmc(kind=kind)
     warm_up(c)
-    assert c.int_v != 0.0 and c.d_hat_v != 0.0 and c.mu_hat_v > c.gains.mu_v
+    assert c.int_v != 0.0 and c.status.d_hat_v != 0.0 and c.status.mu_hat_v > c.gains.mu_v
     assert c.observers is not None
     assert c.observers[0].z2 != 0.0
     c.reset(0.3, -0.2)
     assert (c.observers[0].z1, c.observers[0].z2) == (0.3, 0.0)
     assert (c.observers[1].z1, c.observers[1].z2) == (-0.2, 0.0)
-    assert (c.int_v, c.int_w, c.d_hat_v, c.d_hat_w, c.s_v, c.s_w) == (0.0,) * 6
-    assert (c.mu_hat_v, c.mu_hat_w) == (c.gains.mu_v, c.gains.mu_w)
+    st = c.status
+    assert (c.int_v, c.int_w, st.d_hat_v, st.d_hat_w, c.s_v, c.s_w) == (0.0,) * 6
+    assert (st.mu_hat_v, st.mu_hat_w) == (c.gains.mu_v, c.gains.mu_w)
+    assert (st.v_c, st.w_c, st.x_e, st.y_e, st.phi_e) == (0.0,) * 5
     # After reset it behaves as a fresh controller.
     fresh = eso_asmc(kind=kind)
     fresh.reset(0.3, -0.2)
@@ -387,12 +382,12 @@ def _run_accelerating_robot(c: AsmcController, tell_zero: bool, a_true: float, s
     ref = Reference(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     for k in range(steps):
         v = a_true * k * dt
-        cmd = c.update(Measurement(0.5 * a_true * (k * dt) ** 2, 0.0, 0.0, v, 0.0), ref, dt)
+        cmd, _ = c.update(Measurement(0.5 * a_true * (k * dt) ** 2, 0.0, 0.0, v, 0.0), ref, dt)
         assert cmd.valid
         if tell_zero:
             c.applied(0.0, 0.0)
             c.applied(math.nan, 1.0)  # ignored: non-finite
-    return c.d_hat_v
+    return c.status.d_hat_v
 
 
 def test_applied_torque_is_what_the_eso_sees() -> None:
@@ -422,7 +417,7 @@ def test_pi_torque_limit_and_anti_windup() -> None:
     m = Measurement(0.0, 0.0, 0.0, 0.0, 0.0)
     ref = Reference(5.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
     for _ in range(200):
-        cmd = c.update(m, ref, 0.01)
+        cmd, _ = c.update(m, ref, 0.01)
         assert abs(cmd.right_nm) <= 3.0 and abs(cmd.left_nm) <= 3.0
     assert cmd.right_nm == pytest.approx(3.0)
     # Saturated from the first step: conditional integration never let the integrator wind up.

@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 from wmr.control.asmc import AsmcController
 from wmr.control.estimator import EstimatorSettings, PoseEstimator, wrap_angle
-from wmr.control.params import PAPER_ROBOT
+from wmr.control.params import PAPER_ROBOT, PlantParams
 from wmr.control.plant import Plant
 from wmr.control.slip import PaperSlip, StepSlip
 from wmr.control.trajectories import PAPER_CIRCLE, Line
@@ -54,7 +54,7 @@ class Run:
 
 
 def closed_loop(traj: Trajectory, slip: SlipProfile, duration_s: float, seed: int = 1) -> Run:
-    plant = Plant(PAPER_ROBOT, slip)
+    plant = Plant(PlantParams(PAPER_ROBOT), slip)
     plant.reset(0.0, 0.0, 0.0)
     ctl = AsmcController()
     ctl.reset()
@@ -63,7 +63,7 @@ def closed_loop(traj: Trajectory, slip: SlipProfile, duration_s: float, seed: in
     for k in range(n + 1):
         st = plant.state()
         m = Measurement(st.x_p_m, st.y_p_m, st.phi_rad, st.v_mps, st.w_radps)
-        cmd = ctl.update(m, traj.sample(st.t_s), DT)
+        cmd, _ = ctl.update(m, traj.sample(st.t_s), DT)
         ctl.applied(cmd.right_nm, cmd.left_nm)
         rows.append((st.t_s, st.x_p_m, st.y_p_m, st.phi_rad, st.psi_r_rad, st.psi_l_rad,
                      st.v_mps, st.w_radps, st.forward_mps, st.lateral_mps, st.yaw_rate_radps))  # fmt: skip

@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from wmr.control import model
-from wmr.control.params import PAPER_ROBOT, RobotParams
+from wmr.control.params import PAPER_ROBOT, PlantParams, RobotParams
 from wmr.control.plant import Plant
 from wmr.control.slip import PaperSlip
 from wmr.control.types import NO_SLIP, SlipSample
@@ -241,7 +241,7 @@ def test_lumped_disturbance_explains_plant_acceleration(
     p = PAPER_ROBOT
     slip = PaperSlip()
     h = 1e-6
-    plant = Plant(p, slip)
+    plant = Plant(PlantParams(p), slip)
     plant.reset(0.0, 0.0, phi, v, w, t_s=t0)
     plant.step(tr, tl, h)
     st1 = plant.state()

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from wmr.control import model
-from wmr.control.params import PAPER_ROBOT
+from wmr.control.params import PAPER_PLANT, PAPER_ROBOT, PlantParams
 from wmr.control.plant import Plant
 from wmr.control.slip import SinusoidSlip
 from wmr.control.types import SlipSample
@@ -42,7 +42,7 @@ def _state_vector(plant: Plant) -> np.ndarray:
 
 
 def test_kinetic_energy_conserved_unforced_no_slip() -> None:
-    plant = Plant(P)
+    plant = Plant(PAPER_PLANT)
     plant.reset(0.3, -0.2, 0.4, 1.0, 0.7)
     e0 = plant.kinetic_energy()
     assert e0 == pytest.approx(0.5 * (P.m11 * 1.0 + P.m22 * 0.49), rel=1e-12)
@@ -58,7 +58,7 @@ def test_kinetic_energy_conserved_unforced_no_slip() -> None:
 
 
 def test_kinetic_energy_matches_matrix_form() -> None:
-    plant = Plant(P)
+    plant = Plant(PAPER_PLANT)
     plant.reset(0.0, 0.0, 1.0, -0.4, 1.3)
     zeta = np.array([-0.4, 1.3])
     assert plant.kinetic_energy() == pytest.approx(0.5 * zeta @ model.reduced_inertia(P) @ zeta, rel=1e-12)
@@ -68,7 +68,7 @@ def test_kinetic_energy_matches_matrix_form() -> None:
 
 
 def test_reset_places_p_and_centroid() -> None:
-    plant = Plant(P)
+    plant = Plant(PAPER_PLANT)
     plant.reset(1.0, 2.0, math.pi / 2, 0.5, -0.25)
     s = plant.state()
     assert (s.x_p_m, s.y_p_m, s.phi_rad) == pytest.approx((1.0, 2.0, math.pi / 2))
@@ -80,7 +80,7 @@ def test_reset_places_p_and_centroid() -> None:
 
 @pytest.mark.parametrize("phi", [0.0, 0.7, -2.5])
 def test_pure_translation_moves_p_by_v_t(phi: float) -> None:
-    plant = Plant(P)
+    plant = Plant(PAPER_PLANT)
     plant.reset(0.5, -1.0, phi, 1.2, 0.0)
     plant.step(0.0, 0.0, 2.0)
     s = plant.state()
@@ -94,7 +94,7 @@ def test_pure_translation_moves_p_by_v_t(phi: float) -> None:
 def test_pure_rotation_keeps_p_fixed() -> None:
     """Spin in place at w: the torque that cancels the drift f(zeta) holds v = 0, and P does not move."""
     w = 0.8
-    plant = Plant(P)
+    plant = Plant(PAPER_PLANT)
     plant.reset(0.2, 0.3, 0.1, 0.0, w)
     f_v, f_w = model.drift(P, 0.0, w)
     assert f_v > 0.0 and f_w == 0.0  # the centrifugal term alone would push the robot forward
@@ -110,7 +110,7 @@ def test_pure_rotation_keeps_p_fixed() -> None:
 def test_unforced_spin_drifts_forward() -> None:
     """Without the cancelling torque the same spin accelerates the robot forward at m d w^2 / M11."""
     w = 0.8
-    plant = Plant(P)
+    plant = Plant(PAPER_PLANT)
     plant.reset(0.0, 0.0, 0.0, 0.0, w)
     h = 1e-4
     plant.step(0.0, 0.0, h)
@@ -127,7 +127,7 @@ def test_unforced_spin_drifts_forward() -> None:
 )
 def test_p_moves_as_unicycle_without_slip(phi: float, v: float, w: float, tr: float, tl: float) -> None:
     """x_p_dot = v cos phi, y_p_dot = v sin phi, phi_dot = w (checked over a short step at midpoint values)."""
-    plant = Plant(P)
+    plant = Plant(PAPER_PLANT)
     plant.reset(0.0, 0.0, phi, v, w)
     s0 = plant.state()
     h = 1e-3
@@ -158,7 +158,7 @@ def test_p_moves_as_unicycle_without_slip(phi: float, v: float, w: float, tr: fl
 )
 def test_zeta_dot_matches_reduced_dynamics(phi: float, v: float, w: float, tr: float, tl: float) -> None:
     """M_bar zeta_dot + V_bar zeta = T_bar tau, with the numpy matrices of wmr.control.model."""
-    plant = Plant(P)
+    plant = Plant(PAPER_PLANT)
     plant.reset(0.0, 0.0, phi, v, w)
     h = 1e-6
     plant.step(tr, tl, h)
@@ -176,7 +176,7 @@ def test_zeta_dot_matches_reduced_dynamics(phi: float, v: float, w: float, tr: f
 
 def test_wheel_slip_reduces_body_speed_but_not_encoder_speed() -> None:
     theta = 1.0
-    plant = Plant(P, ConstantSlip(theta_r=theta, theta_l=theta))
+    plant = Plant(PAPER_PLANT, ConstantSlip(theta_r=theta, theta_l=theta))
     plant.reset(0.0, 0.0, 0.0, 0.8, 0.0)
     s0 = plant.state()
     dv, dw = model.slip_velocity(P, theta, theta)
@@ -194,7 +194,7 @@ def test_wheel_slip_reduces_body_speed_but_not_encoder_speed() -> None:
 
 
 def test_differential_slip_reduces_yaw_rate() -> None:
-    plant = Plant(P, ConstantSlip(theta_r=0.5, theta_l=-0.5))
+    plant = Plant(PAPER_PLANT, ConstantSlip(theta_r=0.5, theta_l=-0.5))
     plant.reset(0.0, 0.0, 0.0, 0.0, 1.0)
     _, dw = model.slip_velocity(P, 0.5, -0.5)
     s = plant.state()
@@ -207,7 +207,7 @@ def test_differential_slip_reduces_yaw_rate() -> None:
 @pytest.mark.parametrize("phi", [0.0, math.pi / 3, -2.0])
 def test_lateral_skid_moves_p_sideways(phi: float) -> None:
     u = 0.3
-    plant = Plant(P, ConstantSlip(u=u))
+    plant = Plant(PAPER_PLANT, ConstantSlip(u=u))
     plant.reset(0.0, 0.0, phi, 0.0, 0.0)
     assert plant.state().lateral_mps == u
     plant.step(0.0, 0.0, 1.5)
@@ -229,7 +229,7 @@ SINE_SLIP = SinusoidSlip(
 @pytest.mark.parametrize("slip", [None, SINE_SLIP], ids=["no-slip", "sine-slip"])
 def test_rk4_fourth_order_convergence(slip: SinusoidSlip | None) -> None:
     def final(h: float) -> np.ndarray:
-        plant = Plant(P, slip, max_substep_s=h)
+        plant = Plant(PAPER_PLANT, slip, max_substep_s=h)
         plant.reset(0.1, -0.2, 0.3, 0.8, 0.9)
         plant.step(3.0, -2.0, 2.0)
         return _state_vector(plant)
@@ -242,7 +242,7 @@ def test_rk4_fourth_order_convergence(slip: SinusoidSlip | None) -> None:
 
 
 def test_substeps_cover_dt_exactly() -> None:
-    plant = Plant(P, max_substep_s=0.003)
+    plant = Plant(PAPER_PLANT, max_substep_s=0.003)
     plant.step(0.0, 0.0, 0.01)
     assert plant.state().t_s == pytest.approx(0.01, abs=1e-15)
     plant.step(0.0, 0.0, 0.0)  # dt = 0 is a no-op
@@ -260,7 +260,7 @@ def test_substeps_cover_dt_exactly() -> None:
     ],
 )
 def test_step_refuses_non_finite_input(tr: float, tl: float, dt: float) -> None:
-    plant = Plant(P)
+    plant = Plant(PAPER_PLANT)
     plant.reset(0.0, 0.0, 0.0, 0.5, 0.1)
     before = _state_vector(plant)
     with pytest.raises(ValueError):
@@ -268,19 +268,35 @@ def test_step_refuses_non_finite_input(tr: float, tl: float, dt: float) -> None:
     np.testing.assert_array_equal(_state_vector(plant), before)
 
 
+@pytest.mark.parametrize("substep", [0.0, math.inf, math.nan])
+def test_constructor_validation(substep: float) -> None:
+    with pytest.raises(ValueError, match="max_substep_s"):
+        Plant(PAPER_PLANT, max_substep_s=substep)
+
+
 @pytest.mark.parametrize(
     "kwargs",
     [
-        {"max_substep_s": 0.0},
-        {"max_substep_s": math.inf},
         {"load_torque_nm": (math.nan, 0.0)},
+        {"load_torque_nm": (1.0,)},
         {"load_ripple_nm": (0.0, math.inf)},
         {"load_ripple_hz": -1.0},
+        {"load_ripple_hz": math.nan},
+        {"rolling_resistance": 1.0},
+        {"rolling_resistance": -0.01},
+        {"friction_mu": -0.1},
+        {"friction_mu": math.inf},
     ],
 )
-def test_constructor_validation(kwargs: dict[str, object]) -> None:
+def test_plant_params_validation(kwargs: dict[str, object]) -> None:
     with pytest.raises(ValueError):
-        Plant(P, **kwargs)  # type: ignore[arg-type]
+        PlantParams(P, **kwargs)  # type: ignore[arg-type]
+
+
+def test_plant_params_unloaded_keeps_the_floor_friction_only() -> None:
+    loaded = PlantParams(P.scaled(1.2), (1.0, 2.0), (0.5, 0.5), 1.0, 0.01, 0.3)
+    assert loaded.unloaded(P) == PlantParams(P, friction_mu=0.3)
+    assert Plant(loaded).params == loaded.robot and Plant(loaded).plant_params is loaded
 
 
 # --- load torque ----------------------------------------------------------------------------------
@@ -293,13 +309,13 @@ def test_load_torque_accelerates_from_rest() -> None:
     assert (a_v, a_w) == pytest.approx(model.acceleration_from_torque(P, *load))
     # From rest: v_dot = sum(load) / (r M11) (the coupling terms m d w^2, m d v w are second order in t).
     dt = 1e-3
-    plant = Plant(P, load_torque_nm=load)
+    plant = Plant(PlantParams(P, load_torque_nm=load))
     plant.step(0.0, 0.0, dt)
     s = plant.state()
     assert s.v_mps / dt == pytest.approx(a_v, rel=1e-5)
     assert s.w_radps / dt == pytest.approx(a_w, rel=1e-5)
     # An equal load on both wheels is a pure forward channel: exact over a long step.
-    plant = Plant(P, load_torque_nm=(-2.0, -2.0))
+    plant = Plant(PlantParams(P, load_torque_nm=(-2.0, -2.0)))
     plant.step(0.0, 0.0, 0.5)
     s = plant.state()
     assert s.v_mps == pytest.approx(-4.0 / (P.wheel_radius_m * P.m11) * 0.5, rel=1e-12)
@@ -308,7 +324,7 @@ def test_load_torque_accelerates_from_rest() -> None:
 
 def test_load_torque_decelerates_a_moving_robot() -> None:
     load = (-2.0, -2.0)
-    plant = Plant(P, load_torque_nm=load)
+    plant = Plant(PlantParams(P, load_torque_nm=load))
     plant.reset(0.0, 0.0, 0.0, 1.0, 0.0)
     plant.step(0.0, 0.0, 0.5)
     s = plant.state()
@@ -317,13 +333,13 @@ def test_load_torque_decelerates_a_moving_robot() -> None:
     assert s.v_mps == pytest.approx(1.0 + a_v * 0.5, rel=1e-12)
     assert s.w_radps == pytest.approx(0.0, abs=1e-15)
     # Opposite drive torque cancels the load exactly.
-    plant2 = Plant(P, load_torque_nm=load)
+    plant2 = Plant(PlantParams(P, load_torque_nm=load))
     plant2.reset(0.0, 0.0, 0.0, 1.0, 0.0)
     plant2.step(2.0, 2.0, 0.5)
     assert plant2.state().v_mps == pytest.approx(1.0, abs=1e-12)
 
 
 def test_load_ripple() -> None:
-    plant = Plant(P, load_torque_nm=(1.0, 0.5), load_ripple_nm=(0.2, -0.4), load_ripple_hz=2.0)
+    plant = Plant(PlantParams(P, load_torque_nm=(1.0, 0.5), load_ripple_nm=(0.2, -0.4), load_ripple_hz=2.0))
     assert plant.load_torque(0.0) == pytest.approx((1.0, 0.5))
     assert plant.load_torque(0.125) == pytest.approx((1.2, 0.1))  # quarter period: sin = 1

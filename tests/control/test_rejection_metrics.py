@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from wmr.control.controller import ZERO_STATUS, ControlStep
 from wmr.control.metrics import (
     DIVERGENCE_MIN_M,
     divergence_bound_m,
@@ -14,7 +15,7 @@ from wmr.control.metrics import (
     settling_time,
     steady_state_error,
 )
-from wmr.control.params import PAPER_ROBOT
+from wmr.control.params import PAPER_PLANT, PAPER_ROBOT, PlantParams
 from wmr.control.plant import Plant
 from wmr.control.simulation import BODY_MOTION_LAG_S, SimSetup, simulate, twin_setup
 from wmr.control.slip import (
@@ -127,7 +128,7 @@ class _Recorder:
     """A controller that drives straight and records what it is shown."""
 
     name = "recorder"
-    v_c = w_c = d_hat_v = d_hat_w = mu_hat_v = mu_hat_w = 0.0
+    status = ZERO_STATUS
 
     def __init__(self, torque: float = 1.0) -> None:
         self.seen: list[Measurement] = []
@@ -139,9 +140,9 @@ class _Recorder:
     def applied(self, tau_r_nm: float, tau_l_nm: float) -> None:
         pass
 
-    def update(self, m: Measurement, ref: Reference, dt_s: float) -> WheelTorques:
+    def update(self, m: Measurement, ref: Reference, dt_s: float) -> ControlStep:
         self.seen.append(m)
-        return WheelTorques(self.torque, self.torque * 0.9)
+        return WheelTorques(self.torque, self.torque * 0.9), ZERO_STATUS
 
 
 def test_pure_simulation_feeds_the_body_motion_as_an_ideal_estimator() -> None:
@@ -150,7 +151,7 @@ def test_pure_simulation_feeds_the_body_motion_as_an_ideal_estimator() -> None:
     ctl = _Recorder()
     simulate(setup, ctl)
     # Replay the same plant to know the truth at every step.
-    plant = Plant(PAPER_ROBOT, slip)
+    plant = Plant(PlantParams(PAPER_ROBOT), slip)
     plant.reset(0.0, 0.0, 0.0, 1.0, 0.0)
     truths = []
     for _ in ctl.seen:
@@ -168,15 +169,12 @@ def test_pure_simulation_feeds_the_body_motion_as_an_ideal_estimator() -> None:
 
 
 def test_twin_setup_strips_slip_load_and_mismatch() -> None:
-    plant = PAPER_ROBOT.scaled(1.2, 1.3)
+    plant = PlantParams(PAPER_ROBOT.scaled(1.2, 1.3), (1.0, 2.0), (0.5, 0.5), 1.0, 0.01)
     setup = SimSetup(
-        _Line(), PaperSlip(), plant_params=plant, load_torque_nm=(1.0, 2.0), load_ripple_nm=(0.5, 0.5),
-        load_ripple_hz=1.0, rolling_resistance=0.01, torque_limit_nm=20.0, initial_pose=(0.1, 0.2, 0.3),
-    )  # fmt: skip
+        _Line(), PaperSlip(), plant_params=plant, torque_limit_nm=20.0, initial_pose=(0.1, 0.2, 0.3)
+    )
     twin = twin_setup(setup, PAPER_ROBOT)
-    assert isinstance(twin.slip, NoSlip) and twin.plant_params == PAPER_ROBOT
-    assert twin.load_torque_nm == (0.0, 0.0) and twin.load_ripple_nm == (0.0, 0.0)
-    assert twin.rolling_resistance == 0.0
+    assert isinstance(twin.slip, NoSlip) and twin.plant_params == PAPER_PLANT
     assert (twin.torque_limit_nm, twin.initial_pose, twin.dt_s) == (20.0, (0.1, 0.2, 0.3), setup.dt_s)
 
 

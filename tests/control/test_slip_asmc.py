@@ -36,7 +36,7 @@ def _closed_loop(ctl: AsmcController, skid: float, seconds: float = 20.0, body: 
         s = plant.state()
         ref = traj.sample(s.t_s)
         extra = (s.v_mps - s.forward_mps, s.lateral_mps, s.yaw_rate_radps) if body else (0.0, 0.0, math.nan)
-        cmd = ctl.update(Measurement(s.x_p_m, s.y_p_m, s.phi_rad, s.v_mps, s.w_radps, *extra), ref, DT)
+        cmd, _ = ctl.update(Measurement(s.x_p_m, s.y_p_m, s.phi_rad, s.v_mps, s.w_radps, *extra), ref, DT)
         assert cmd.valid, k
         tr = min(20.0, max(-20.0, cmd.right_nm))
         tl = min(20.0, max(-20.0, cmd.left_nm))
@@ -77,7 +77,7 @@ def test_the_lateral_error_is_removed_where_the_reference_stops() -> None:
     for _ in range(round(20.0 / DT)):
         s = plant.state()
         m = Measurement(s.x_p_m, s.y_p_m, s.phi_rad, s.v_mps, s.w_radps, 0.0, 0.0, s.yaw_rate_radps)
-        cmd = ctl.update(m, goal, DT)
+        cmd, _ = ctl.update(m, goal, DT)
         tr, tl = (min(20.0, max(-20.0, t)) for t in (cmd.right_nm, cmd.left_nm))
         ctl.applied(tr, tl)
         plant.step(tr, tl, DT)
@@ -100,9 +100,9 @@ def test_a_reference_stopped_by_the_supervisor_is_not_parked_on() -> None:
 def test_invalid_inputs_give_an_invalid_zero_command_and_nan_body_inputs_are_ignored() -> None:
     ctl = _slip_asmc()
     ref = Reference(0.0, 0.0, 0.0, 0.5, 0.0, 0.0, 0.0)
-    bad = ctl.update(Measurement(math.nan, 0.0, 0.0, 0.0, 0.0), ref, DT)
+    bad, _ = ctl.update(Measurement(math.nan, 0.0, 0.0, 0.0, 0.0), ref, DT)
     assert not bad.valid and (bad.right_nm, bad.left_nm) == (0.0, 0.0)
-    ok = ctl.update(Measurement(0.0, 0.0, 0.0, 0.5, 0.0, math.nan, math.inf, math.nan), ref, DT)
+    ok, _ = ctl.update(Measurement(0.0, 0.0, 0.0, 0.5, 0.0, math.nan, math.inf, math.nan), ref, DT)
     assert ok.valid and math.isfinite(ok.right_nm) and ctl.skid_u == 0.0
 
 

@@ -158,7 +158,7 @@ def test_a_controller_whose_observer_cannot_step_returns_an_invalid_output() -> 
     ctl = AsmcController(PAPER_ROBOT, KinematicGains(), AsmcGains(), eso)
     m = Measurement(0.0, 0.0, 0.0, 0.0, 0.0)
     ref = Reference(0.0, 0.0, 0.0, 0.5, 0.0, 0.0, 0.0)
-    assert ctl.update(m, ref, 0.001).valid
-    out = ctl.update(m, ref, 0.006)  # 400 rad/s * 6 ms = 2.4: forward Euler unstable
+    assert ctl.update(m, ref, 0.001)[0].valid
+    out, status = ctl.update(m, ref, 0.006)  # 400 rad/s * 6 ms = 2.4: forward Euler unstable
     assert not out.valid and out.right_nm == 0.0 and out.left_nm == 0.0
-    assert math.isfinite(ctl.d_hat_v)
+    assert math.isfinite(status.d_hat_v)

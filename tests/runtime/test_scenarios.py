@@ -35,8 +35,8 @@ def test_paper_scenarios_use_the_paper_numbers() -> None:
 def test_plant_overrides_apply_to_plant_only() -> None:
     s = load_scenario("mismatch-circle")
     assert s.model.mass_kg == 76.0
-    assert math.isclose(s.setup.plant_params.mass_kg, 76.0 * 1.2)
-    assert math.isclose(s.setup.plant_params.inertia_kgm2, 4.8 * 1.3)
+    assert math.isclose(s.setup.plant_params.robot.mass_kg, 76.0 * 1.2)
+    assert math.isclose(s.setup.plant_params.robot.inertia_kgm2, 4.8 * 1.3)
     ref0 = s.setup.trajectory.sample(0.0)
     assert s.setup.initial_velocity == (ref0.v_mps, ref0.w_radps)
 
