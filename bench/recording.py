@@ -41,12 +41,11 @@ from pathlib import Path
 from typing import Any
 
 import can
-from wmr.drivers.transport import TransportFactory
 from wmr.runtime.config.runtime_config import RuntimeConfig
 from wmr.runtime.loop.runtime import Runtime
 from wmr.runtime.loop.sdnotify import SdNotifier
 from wmr.runtime.record.reader import read_recording
-from wmr.runtime.record.record_transport import RecordingCanBus, RecordingTransportFactory
+from wmr.runtime.record.record_transport import RecordingCanBus
 from wmr.runtime.record.recorder import Recorder
 from wmr.runtime.record.recording import Recording
 from wmr.runtime.record.replay import Replayer
@@ -98,43 +97,25 @@ def run_paced(rec: Recording, cfg: RuntimeConfig, out: Path | None) -> dict[str,
     compute = TickHistogram()
     wake = TickHistogram()
     marks = {"t": 0}
-    recorder: list[Recorder] = []
-    marks_end: list[Callable[[int, float, float, float, str], None]] = []
 
-    def on_runtime(rt: Runtime) -> None:
-        def start(runtime: Runtime, now_s: float) -> None:
-            t = time.monotonic_ns()
-            k = runtime.stats.ticks
-            if k < len(rec.ticks):
-                target = rp._wall0_ns + (rec.ticks[k].t_ns - rp._first_ns)
-                wake.record(max(0, t - target))
-            marks["t"] = t
+    def start(runtime: Runtime, now_s: float) -> None:  # after the replay's hook (it paces)
+        t = time.monotonic_ns()
+        k = runtime.stats.ticks
+        if k < len(rec.ticks):
+            target = rp._wall0_ns + (rec.ticks[k].t_ns - rp._first_ns)
+            wake.record(max(0, t - target))
+        marks["t"] = t
 
-        def end(tick: int, now_s: float, tau_r: float, tau_l: float, state: str) -> None:
-            compute.record(time.monotonic_ns() - marks["t"])
+    def end(tick: int, now_s: float, tau_r: float, tau_l: float, state: str) -> None:
+        compute.record(time.monotonic_ns() - marks["t"])
 
-        rt.hooks.append(start)  # after the replay's hook (it paces), before the recorder's
-        rt.tick_observers.append(end)
-        marks_end.append(end)
-        if out is not None:
-            r = _PacedRecorder(out, cfg)
-            r.to_real = lambda d: rp._wall0_ns + (d - rp._first_ns)
-            recorder.append(r)
-
-    def wrap(factory: TransportFactory) -> TransportFactory:
-        if not recorder:
-            return factory
-        r = recorder[0]
-        r.factory = RecordingTransportFactory(r, factory)
-        rt = rp._runtime
-        assert rt is not None
-        r.attach(rt)
-        timer = marks_end[0]
-        rt.tick_observers.remove(timer)  # the timing observer last: it sees what the recorder's cost
-        rt.tick_observers.append(timer)
-        return r.factory
-
-    result = rp.run(realtime=True, on_runtime=on_runtime, wrap_factory=wrap)
+    recorder = None
+    if out is not None:
+        recorder = _PacedRecorder(out, cfg)
+        recorder.to_real = lambda d: rp._wall0_ns + (d - rp._first_ns)
+    # The recorder's own tick observer runs after ``end`` (one tuple appended); its transports, where
+    # its cost is, run inside the tick and are timed.
+    result = rp.run(realtime=True, tick_hooks=[start], tick_observers=[end], record=recorder)
     out_d: dict[str, Any] = {
         "ticks": result.ticks_replayed,
         "identical": result.identical,
@@ -143,8 +124,8 @@ def run_paced(rec: Recording, cfg: RuntimeConfig, out: Path | None) -> dict[str,
         "overruns": sum(1 for v in compute.values if v > 2_000_000),
         "missed_ticks": 0,
     }
-    if recorder:
-        s = recorder[0].close()
+    if recorder is not None:
+        s = recorder.close()
         out_d["recording"] = {
             "messages": s.messages,
             "bytes": s.bytes,
@@ -183,19 +164,18 @@ class TickHistogram:
 
 def run_emulated(seconds: float, out: Path | None) -> dict[str, Any]:
     from wmr.runtime.config.runtime_config import emulated_devices, load_config
+    from wmr.runtime.ports import robot_ports
     from wmr.runtime.record.recorder import start_recording
     from wmr.runtime.telemetry.config import TelemetryConfig
 
     cfg = load_config()
     assert cfg.sim is not None
     cfg = dataclasses.replace(emulated_devices(cfg), telemetry=TelemetryConfig())
-    rt = Runtime(cfg, notifier=SdNotifier(None), status_stream=None)
-    recorder = start_recording(out, cfg, rt) if out is not None else None
-    if recorder is not None:
-        with recorder.transports():
-            rt.run(seconds)
-    else:
-        rt.run(seconds)
+    recorder = start_recording(out, cfg) if out is not None else None
+    quiet = SdNotifier(None)
+    ports = recorder.ports(notifier=quiet) if recorder is not None else robot_ports(cfg, notifier=quiet)
+    rt = Runtime(cfg, ports)
+    rt.run(seconds)
     return _loop_figures(rt, recorder)
 
 
@@ -220,8 +200,7 @@ def per_call_cost(tmp: Path, n: int = 200_000) -> dict[str, float]:
     rec = Recorder(tmp / "calls.mcap", cfg, buffer_items=8 * n + 10, realtime=True)
     rec.writer.paused = True  # the writer stays off while timing: the loop side alone
     wrapped = RecordingCanBus(inner, rec, rec.new_stream("can", "bench", {}))
-    rt = Runtime(cfg, notifier=SdNotifier(None), status_stream=None)
-    rec.attach(rt)
+    rt = Runtime(cfg, rec.ports(notifier=SdNotifier(None)))
 
     def timed(fn: Callable[[], object]) -> float:
         t0 = time.perf_counter_ns()

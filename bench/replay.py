@@ -52,10 +52,8 @@ def record_emulated(path: Path, seconds: float) -> dict[str, Any]:
     cfg = load_config()
     assert cfg.sim is not None
     cfg = dataclasses.replace(emulated_devices(cfg), telemetry=TelemetryConfig())
-    rt = Runtime(cfg, notifier=SdNotifier(None), status_stream=None)
-    rec = start_recording(path, cfg, rt)
-    with rec.transports():
-        rt.run(seconds)
+    rec = start_recording(path, cfg)
+    Runtime(cfg, rec.ports(notifier=SdNotifier(None))).run(seconds)
     return dataclasses.asdict(rec.close())
 
 

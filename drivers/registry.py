@@ -27,7 +27,7 @@ from wmr.drivers.interfaces import (
     TouchSensor,
     WheelDrives,
 )
-from wmr.drivers.transport import TransportFactory, get_transport_factory
+from wmr.drivers.transport import REAL_DEVICES, TransportFactory
 
 if TYPE_CHECKING:
     from wmr.drivers.sim.host import SimHost
@@ -190,7 +190,7 @@ def create(
     if key in WORLD_BACKENDS:
         driver = make(settings, sim.world if sim is not None else world, seed=seed)
     elif key in EMULATED_BACKENDS:
-        driver = make(settings, sim, transports if transports is not None else get_transport_factory())
+        driver = make(settings, sim, transports if transports is not None else REAL_DEVICES)
     else:
         driver = make(settings, transports=transports)
     if not isinstance(driver, INTERFACES[kind]):

@@ -25,6 +25,19 @@ def log(level: str, event: str, stream: TextIO | None = None, **fields: object) 
         print(" ".join(parts), file=out, flush=True)
 
 
+class Log:
+    """Where one runtime's lines go: its port (``Ports.log``), so a replay or a test can keep them apart
+    from the process's stderr without redirecting it. ``stream`` None: stderr, looked up at each line."""
+
+    __slots__ = ("stream",)
+
+    def __init__(self, stream: TextIO | None = None) -> None:
+        self.stream = stream
+
+    def __call__(self, level: str, event: str, **fields: object) -> None:
+        log(level, event, self.stream, **fields)
+
+
 class Throttle:
     """At most one report per ``interval_s``; counts what it suppressed."""
 

@@ -39,7 +39,7 @@ from wmr.drivers.cia402.protocol import PowerState as PS
 from wmr.drivers.cia402.settings import Cia402Settings
 from wmr.drivers.errors import DriverError, DriverFault, DriverOpenError, DriverTimeout
 from wmr.drivers.interfaces import DriverHealth, WheelState
-from wmr.drivers.transport import TransportFactory, get_transport_factory
+from wmr.drivers.transport import REAL_DEVICES, TransportFactory
 
 _CYCLE_S = 0.01  # blocking phases: how long one RPDO/SYNC cycle waits for both TPDO1
 
@@ -76,7 +76,7 @@ class Cia402Drives:
         s = self.settings = settings
         self.name = "cia402"
         # Where the bus or port comes from: given by the caller (recording, replay), else the real devices.
-        self._transports = transports if transports is not None else get_transport_factory()
+        self._transports = transports if transports is not None else REAL_DEVICES
         self.health = DriverHealth()
         self.foreign_frames = 0  # frames of other nodes (ignored)
         self.rejected_commands = 0  # non-finite torques, sent as 0

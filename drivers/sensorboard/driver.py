@@ -44,7 +44,7 @@ from wmr.drivers.sensorboard.dbc import (
     resolve_dbc_path,
 )
 from wmr.drivers.settings import SettingError, check_rows, check_settings, setting
-from wmr.drivers.transport import TransportFactory, get_transport_factory
+from wmr.drivers.transport import REAL_DEVICES, TransportFactory
 from wmr.drivers.ultrasonic_ring import DEFAULT_RING
 
 #: Defaults that match the shipped configs/sensors.dbc.
@@ -337,7 +337,7 @@ class _SensorBoardDriver:
         self.name = f"sensorboard_{self.role}"
         self.settings = settings
         # Where the bus or port comes from: given by the caller (recording, replay), else the real devices.
-        self._transports = transports if transports is not None else get_transport_factory()
+        self._transports = transports if transports is not None else REAL_DEVICES
         self.health = DriverHealth()
         self._decoder = BoardDecoder(load_database(settings.dbc_path), settings.mapping())
         self._ids = self._decoder.frame_ids_for(self.role)

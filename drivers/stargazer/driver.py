@@ -49,7 +49,7 @@ from wmr.drivers.stargazer.protocol import (
     to_fix,
     write_param,
 )
-from wmr.drivers.transport import SerialLike, TransportFactory, get_transport_factory
+from wmr.drivers.transport import REAL_DEVICES, SerialLike, TransportFactory
 
 log = logging.getLogger(__name__)
 
@@ -128,7 +128,7 @@ class StarGazerSensor:
         self.name = "stargazer"
         self.settings = settings
         # Where the bus or port comes from: given by the caller (recording, replay), else the real devices.
-        self._transports = transports if transports is not None else get_transport_factory()
+        self._transports = transports if transports is not None else REAL_DEVICES
         self.health = DriverHealth()
         self.version = ""  # the sensor's Version answer ("" if it gave none)
         self.last_map_id: int | None = None  # the last ~*MAPID| seen

@@ -27,7 +27,7 @@ import serial
 from wmr.drivers.errors import DriverError, DriverOpenError, DriverTimeout
 from wmr.drivers.interfaces import DriverHealth, ImuSample
 from wmr.drivers.settings import SettingError, check_settings, setting
-from wmr.drivers.transport import TransportFactory, get_transport_factory
+from wmr.drivers.transport import REAL_DEVICES, TransportFactory
 from wmr.drivers.witmotion import protocol as wp
 
 #: The rates ``configure_rate_hz`` may ask for (0 = leave the device's rate).
@@ -190,7 +190,7 @@ class WitMotionImu:
         self.name = name
         self.settings = settings
         # Where the bus or port comes from: given by the caller (recording, replay), else the real devices.
-        self._transports = transports if transports is not None else get_transport_factory()
+        self._transports = transports if transports is not None else REAL_DEVICES
         self.health = DriverHealth()
         self.decoder = wp.WitMotionDecoder()
         self.mounting = Mounting(settings.z_sign, settings.yaw_offset_rad)

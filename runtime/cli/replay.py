@@ -203,10 +203,9 @@ def make_test_data(out: Path, duration_s: float) -> int:
     # Telemetry off: nothing of it reaches the outputs, and a test machine needs no open port.
     cfg = dataclasses.replace(emulated_devices(cfg), telemetry=TelemetryConfig())
     out.parent.mkdir(parents=True, exist_ok=True)
-    rt = Runtime(cfg, notifier=SdNotifier(None), status_stream=None)
-    rec = start_recording(out, cfg, rt)
-    with rec.transports():
-        s = rt.run(duration_s)
+    rec = start_recording(out, cfg)
+    rt = Runtime(cfg, rec.ports(notifier=SdNotifier(None)))
+    s = rt.run(duration_s)
     summary = rec.close(s.reason)
     print(f"{summary.text()} ({s.reason})")
     return 0 if not summary.error and not summary.dropped else 1

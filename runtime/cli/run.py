@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import sys
 import traceback
@@ -148,16 +147,21 @@ def _run(args: argparse.Namespace, signals: StopSignals) -> int:
 
 def _run_locked(args: argparse.Namespace, cfg: RuntimeConfig, signals: StopSignals) -> int:
     status = None if (args.no_status or args.json) else status_stream_for_terminal()
-    runtime = Runtime(cfg, robot_ports(cfg, status_stream=status))
     recorder = None
     if args.record is not None:
         from wmr.runtime.record.recorder import start_recording
 
         try:
-            recorder = start_recording(args.record, cfg, runtime)
+            recorder = start_recording(args.record, cfg)
         except (OSError, ValueError) as exc:
             print(f"wmr run: --record {args.record}: {exc}", file=sys.stderr)
             return 2
+    ports = (
+        recorder.ports(status_stream=status)
+        if recorder is not None
+        else robot_ports(cfg, status_stream=status)
+    )
+    runtime = Runtime(cfg, ports)
     signals.attach(runtime.request_stop)
     if signals.first:
         print(f"wmr run: {signals.first} before start-up: nothing was started", file=sys.stderr)
@@ -167,8 +171,7 @@ def _run_locked(args: argparse.Namespace, cfg: RuntimeConfig, signals: StopSigna
         return 0
     failure = ""
     try:
-        with recorder.transports() if recorder is not None else contextlib.nullcontext():
-            summary = runtime.run(args.duration)
+        summary = runtime.run(args.duration)
     except (StartupError, DriverError) as exc:
         failure = str(exc)
         log("error", "run_failed", error=str(exc))

@@ -8,6 +8,7 @@ and the sender is told). An e-stop is never dropped: it is a flag, not a queue e
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 COMMANDS = ("start", "stop", "estop", "reset", "trajectory", "gains")
@@ -38,6 +39,8 @@ class CommandBox:
     _results: dict[int, CommandResult] = field(default_factory=dict)
     _events: dict[int, threading.Event] = field(default_factory=dict)
     _next_token: int = 1
+    #: Told what the loop took, when it took anything (a recording records it): a declared seam.
+    on_take: Callable[[list[Command], bool], None] | None = None
 
     def put(self, name: str, args: tuple[tuple[str, str], ...] = (), source: str = "") -> int:
         """Queue a command; returns its token, or 0 if the box is full (then it was refused)."""
@@ -55,6 +58,12 @@ class CommandBox:
 
     def take(self) -> tuple[list[Command], bool]:
         """All commands since the last take, and whether an e-stop was requested (loop side, cheap)."""
+        items, estop = self._take()
+        if (items or estop) and self.on_take is not None:
+            self.on_take(items, estop)
+        return items, estop
+
+    def _take(self) -> tuple[list[Command], bool]:
         if not self._items and not self._estop:
             return [], False
         with self._lock:

@@ -12,6 +12,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, TextIO
 
+from wmr.runtime.log import Log
 from wmr.runtime.loop.clock import monotonic_ns, sleep_until_ns
 from wmr.runtime.loop.commands import CommandBox
 
@@ -44,3 +45,8 @@ class Ports:
     notifier: SdNotifier | None = None
     #: Where the one-line status goes (None: nowhere).
     status_stream: TextIO | None = None
+    #: The overrun streak the safety stage judges tick k on (None: the loop's own). A replay gives the
+    #: recorded one: a replay has no overruns of its own.
+    overrun_streak: Callable[[int], int] | None = None
+    #: The runtime's structured log lines (stderr by default).
+    log: Log = field(default_factory=Log)

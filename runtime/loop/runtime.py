@@ -17,7 +17,7 @@ import gc
 import math
 import sys
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, TextIO
+from typing import TYPE_CHECKING, TextIO
 
 from wmr.control.body_motion import BodyMotionObserver
 from wmr.control.estimator import PoseEstimator
@@ -32,7 +32,7 @@ if TYPE_CHECKING:
     from wmr.drivers.devices import Devices
     from wmr.runtime.loop.telemetry_stage import TelemetryStage
 from wmr.runtime.config.controller import build_controller, check_observer_rate
-from wmr.runtime.log import Throttle, log
+from wmr.runtime.log import Throttle
 from wmr.runtime.loop.ports import Ports
 from wmr.runtime.loop.realtime import apply_realtime, freeze_heap, restore_gc
 from wmr.runtime.loop.safety_stage import SafetyStage
@@ -63,22 +63,12 @@ class RunSummary:
 class Runtime:
     """One robot's loop process. ``run()`` blocks until stopped; ``request_stop()`` is signal-safe."""
 
-    def __init__(
-        self,
-        cfg: RuntimeConfig,
-        ports: Ports | None = None,
-        *,
-        record_metrics: bool = True,
-        **legacy: Any,
-    ) -> None:
-        if ports is None:  # transitional: callers not yet building their ports (removed in this issue)
-            from wmr.runtime.ports import robot_ports
-
-            ports = robot_ports(cfg, **legacy)
+    def __init__(self, cfg: RuntimeConfig, ports: Ports, *, record_metrics: bool = True) -> None:
         self.cfg = cfg
         self.ports = ports
         self.notifier = ports.notifier if ports.notifier is not None else SdNotifier.from_env()
         self.status_stream = ports.status_stream
+        self.log = ports.log
         self.clock = ports.clock
         self.sleep_until = ports.sleep_until
         self.record_metrics = record_metrics
@@ -118,7 +108,7 @@ class Runtime:
         from wmr.runtime.loop.telemetry_stage import TelemetryStage
         from wmr.runtime.telemetry.publisher import TelemetryError
 
-        self.telemetry = TelemetryStage(self.cfg, self.commands, self.stats)
+        self.telemetry = TelemetryStage(self.cfg, self.commands, self.stats, log_to=self.log)
         try:
             self.telemetry.open()
         except TelemetryError as exc:
@@ -152,7 +142,7 @@ class Runtime:
 
     def _shutdown(self, now_s: float, steps: Steps | None = None) -> None:
         """Commanded stop: zero torque, drives disabled, everything closed; no step skipped (shutdown.py)."""
-        own = steps if steps is not None else Steps()
+        own = steps if steps is not None else Steps(self.log)
         if self.drivers is not None:
             stop_drivers(own, self.drivers, now_s)
         if self.devices is not None:
@@ -162,7 +152,7 @@ class Runtime:
 
     def _finish(self, now_s: float) -> None:
         """Whatever ended the run (a fault, a bug, a signal): torque off, drives disabled, devices closed."""
-        steps = Steps()
+        steps = Steps(self.log)
         steps.attempt("notify_failed", "sd_notify", self.notifier.stopping)
         self._shutdown(now_s, steps)
         if self.telemetry is not None:
@@ -211,6 +201,7 @@ class Runtime:
             self.commands,
             cfg.model.wheel_radius_m,
             cfg.model.half_track_m,
+            log_to=self.log,
         )
         self.safety.trajectory = self.trajectory
         self.safety.on_change = self._apply_change
@@ -224,7 +215,7 @@ class Runtime:
         rt_results = apply_realtime(cfg.loop.realtime)
         for setting, outcome, detail in rt_results:
             level = "info" if outcome == "applied" else "warn"
-            log(level, "realtime", setting=setting, outcome=outcome, detail=detail)
+            self.log(level, "realtime", setting=setting, outcome=outcome, detail=detail)
         if cfg.loop.realtime.gc_freeze:
             freeze_heap()
         return rt_results
@@ -253,7 +244,7 @@ class Runtime:
                 now_s = self._loop(sched, t0_ns, start_s, period_s, duration_s)
         except DriverError as exc:
             self.stop_reason = f"driver fault: {exc}"
-            log("error", "driver_fault", error=str(exc))
+            self.log("error", "driver_fault", error=str(exc))
             raise
         except Exception as exc:  # a bug in a stage (controller, hook, telemetry, ...): shut down, then raise
             self.stop_reason = self.stop_reason or f"internal error: {exc!r}"
@@ -303,6 +294,7 @@ class Runtime:
         end_s = start_s + duration_s if duration_s is not None else math.inf
         period_ns = sched.period_ns
         hooks = self.hooks
+        streak_of = self.ports.overrun_streak
         tick_observers = self.tick_observers
         telemetry = self.telemetry
         use_imu_yaw = cfg.estimator.use_imu_yaw
@@ -387,8 +379,9 @@ class Runtime:
             if not cmd.valid:
                 self.invalid_commands += 1
             tracking_error = math.hypot(ref.x_m - x, ref.y_m - y)
+            streak = stats.overrun_streak if streak_of is None else streak_of(stats.ticks)
             tau_r, tau_l = safety.decide_and_gate(
-                now_s, dt, wheels, v, w, cmd, tracking_error, est, raw_ref, stats.overrun_streak + skipped
+                now_s, dt, wheels, v, w, cmd, tracking_error, est, raw_ref, streak + skipped
             )  # deadlines missed in a stall count as overruns: a long stall stops the robot
             ctl.applied(tau_r, tau_l)
             status = ctl.status  # as the tick ends: a re-engagement in decide_and_gate resets ctl
@@ -464,7 +457,7 @@ class Runtime:
                     stats.max_overrun_streak = stats.overrun_streak
                 n = overrun_log.ready(now_s)
                 if n:
-                    log(
+                    self.log(
                         "warn",
                         "overrun",
                         count=n,

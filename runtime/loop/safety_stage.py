@@ -13,11 +13,11 @@ import math
 from collections import deque
 from collections.abc import Callable
 
+from wmr.control.controller import TrackingController
 from wmr.control.estimator import PoseEstimator
-from wmr.control.simulation import TrackingController
 from wmr.control.types import Reference, Trajectory, WheelTorques
 from wmr.drivers.interfaces import DriverSet, WheelState
-from wmr.runtime.log import log
+from wmr.runtime.log import Log
 from wmr.runtime.loop.commands import CommandBox
 from wmr.runtime.safety import (
     SafetyConfig,
@@ -46,7 +46,9 @@ class SafetyStage:
         half_track_m: float,
         *,
         max_log: int = 1000,
+        log_to: Log | None = None,
     ) -> None:
+        self._say = log_to if log_to is not None else Log()  # the runtime's log port
         geometry = (
             drivers.ranges.geometry()
             if drivers.ranges is not None and hasattr(drivers.ranges, "geometry")
@@ -115,7 +117,7 @@ class SafetyStage:
                 ok, reasons = False, [f"command {c.name!r} is not handled by the safety stage"]
             self.box.answer(c.token, ok, "; ".join(reasons) if reasons else "accepted")
             level = "info" if ok else "warn"
-            log(level, "command", name=c.name, source=c.source, accepted=ok, reason="; ".join(reasons))
+            self._say(level, "command", name=c.name, source=c.source, accepted=ok, reason="; ".join(reasons))
 
     def _reset(self, now_s: float) -> tuple[bool, list[str]]:
         """An operator reset: a latched drive fault is first reset in the drives (the fault-reset edge
@@ -124,7 +126,7 @@ class SafetyStage:
         if self.output.awaiting_reset and drives.fault:
             why = drives.reset_fault(now_s)
             if why:
-                log("warn", "drive_fault_reset_refused", reason=why)
+                self._say("warn", "drive_fault_reset_refused", reason=why)
         return self.supervisor.request_reset(drives.fault)
 
     def reference(self, trajectory: Trajectory) -> tuple[Reference, Reference]:
@@ -203,7 +205,7 @@ class SafetyStage:
             self.log.append((tr.t_s, tr.to_state.value, tr.reasons, self._tick))
             for listener in self.transition_listeners:
                 listener(tr)
-            log(
+            self._say(
                 "warn" if tr.to_state in (SafetyState.ESTOP, SafetyState.FAULT) else "info",
                 "safety",
                 state=tr.to_state.value,

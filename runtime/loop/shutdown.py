@@ -11,20 +11,21 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from wmr.drivers.interfaces import DriverSet
-from wmr.runtime.log import log
+from wmr.runtime.log import Log
 
 
 class Steps:
     """Run shutdown steps; ``done()`` re-raises the first non-Exception one of them raised."""
 
-    def __init__(self) -> None:
+    def __init__(self, log: Log | None = None) -> None:
         self.pending: list[BaseException] = []
+        self.log = log if log is not None else Log()
 
     def attempt(self, event: str, what: str, step: Callable[[], object]) -> None:
         try:
             step()
         except Exception as exc:
-            log("error", event, driver=what, error=f"{type(exc).__name__}: {exc}")
+            self.log("error", event, driver=what, error=f"{type(exc).__name__}: {exc}")
         except BaseException as exc:  # KeyboardInterrupt, SystemExit: re-raised once the shutdown is done
             self.pending.append(exc)
 

@@ -13,12 +13,12 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from wmr.control.simulation import TrackingController
+from wmr.control.controller import ControllerStatus
 from wmr.control.types import Reference
 from wmr.drivers.interfaces import DriverSet
 from wmr.runtime import __version__
 from wmr.runtime.config.runtime_config import RuntimeConfig
-from wmr.runtime.log import log
+from wmr.runtime.log import Log
 from wmr.runtime.loop.commands import CommandBox
 from wmr.runtime.loop.timing import LoopStats
 from wmr.runtime.safety import SafetyOutput, Transition
@@ -34,7 +34,9 @@ class TelemetryStage:
         stats: LoopStats,
         drivers: DriverSet | None = None,
         safety_status: Callable[[], dict[str, object]] | None = None,
+        log_to: Log | None = None,
     ) -> None:
+        self._say = log_to if log_to is not None else Log()  # the runtime's log port
         self.cfg = cfg
         self.stats = stats
         self.drivers = drivers
@@ -60,13 +62,15 @@ class TelemetryStage:
         assert self.node is not None
         try:
             self.node.open()
-            log("info", "telemetry_open", robot=self.cfg.robot_id, listen=",".join(self.cfg.telemetry.listen))
+            self._say(
+                "info", "telemetry_open", robot=self.cfg.robot_id, listen=",".join(self.cfg.telemetry.listen)
+            )
             self.node.offer_event("started", robot=self.cfg.robot_id, version=__version__)
         except TelemetryError as exc:
             self.node = None
             if self.cfg.telemetry.required:
                 raise
-            log(
+            self._say(
                 "warn",
                 "telemetry_unavailable",
                 error=str(exc),
@@ -107,7 +111,7 @@ class TelemetryStage:
         now_s: float,
         pose: tuple[float, float, float],
         ref: Reference,
-        ctl: TrackingController,
+        status: ControllerStatus,
         v: float,
         w: float,
         cmd: tuple[float, float],
@@ -138,21 +142,21 @@ class TelemetryStage:
                 phi_d=ref.phi_rad,
                 v_d=ref.v_mps,
                 w_d=ref.w_radps,
-                x_e=getattr(ctl, "x_e", 0.0),
-                y_e=getattr(ctl, "y_e", 0.0),
-                phi_e=getattr(ctl, "phi_e", 0.0),
+                x_e=status.x_e,
+                y_e=status.y_e,
+                phi_e=status.phi_e,
                 v=v,
                 w=w,
-                v_c=ctl.v_c,
-                w_c=ctl.w_c,
+                v_c=status.v_c,
+                w_c=status.w_c,
                 tau_cmd_r=cmd[0],
                 tau_cmd_l=cmd[1],
                 tau_r=tau[0],
                 tau_l=tau[1],
-                d_v=ctl.d_hat_v,
-                d_w=ctl.d_hat_w,
-                mu_v=ctl.mu_hat_v,
-                mu_w=ctl.mu_hat_w,
+                d_v=status.d_hat_v,
+                d_w=status.d_hat_w,
+                mu_v=status.mu_hat_v,
+                mu_w=status.mu_hat_w,
                 safety=out.state.value,
                 reasons=out.reasons,
                 wake_p99_us=self._wake_p99,

@@ -38,7 +38,6 @@ run as a wmr recording, which ``wmr replay FILE.mcap`` then reproduces bit for b
 from __future__ import annotations
 
 import bisect
-import contextlib
 import dataclasses
 import io
 import json
@@ -53,9 +52,11 @@ from typing import Any
 import can
 from wmr.drivers.candump import LoggedFrame, ParseError, parse_line
 from wmr.drivers.errors import DriverError
-from wmr.drivers.transport import SerialLike, TransportFactory, transport_factory
+from wmr.drivers.transport import SerialLike, TransportFactory
 from wmr.runtime.boundedio import InputFileError, MiB, read_bytes, read_text, short, text_lines
 from wmr.runtime.config.runtime_config import RuntimeConfig
+from wmr.runtime.log import Log
+from wmr.runtime.ports import robot_ports
 
 FORMAT = "wmr-capture/1"
 # Bounds on what a capture's files may be (docs/replay.md): memory and time stay bounded whatever they hold.
@@ -476,9 +477,6 @@ def replay_capture_dir(
     clock = VirtualTime(cap.start_ns)
     state = {"started": False}
     factory = CaptureTransportFactory(cap, cfg, clock, lambda: state["started"])
-    rt = Runtime(
-        cfg, notifier=SdNotifier(None), status_stream=None, clock=clock, sleep_until=clock.sleep_until
-    )
     states: dict[str, int] = {}
     first_run: list[int] = []
     tau2 = [0.0, 0]
@@ -501,20 +499,26 @@ def replay_capture_dir(
         tau2[0] += tau_r * tau_r + tau_l * tau_l
         tau2[1] += 2
 
-    rt.hooks.append(on_start)
-    rt.tick_observers.append(on_end)
+    logs = io.StringIO()
+    given: dict[str, Any] = {
+        "notifier": SdNotifier(None),
+        "tick_hooks": [on_start],
+        "tick_observers": [on_end],
+        "log": Log(logs),  # the stack's lines are the result's, not mixed into ours
+    }
     rec = None
     if record_out is not None:
         from wmr.runtime.record.recorder import Recorder
 
         rec = Recorder(record_out, cfg, realtime=False, inner_factory=factory)
-        rec.attach(rt)
-    logs = io.StringIO()
+        ports = rec.ports(clock=clock, sleep_until=clock.sleep_until, **given)
+    else:
+        ports = robot_ports(cfg, transports=factory, clock=clock, sleep_until=clock.sleep_until, **given)
+    rt = Runtime(cfg, ports)
     ended = ""
     t0 = time.perf_counter()
     try:
-        with transport_factory(rec.factory if rec is not None else factory), contextlib.redirect_stderr(logs):
-            summary = rt.run(None)
+        summary = rt.run(None)
         ended = summary.reason
     except (StartupError, DriverError) as exc:
         ended = f"{type(exc).__name__}: {exc}"

@@ -16,22 +16,10 @@ from typing import Any
 
 import can
 from wmr.runtime.record import format as rf
-from wmr.runtime.record.recording import ErrorItem
+from wmr.runtime.record.recording import ErrorItem, Mismatch
 from wmr.runtime.record.replay_transport import StreamCursor
 
 Note = Callable[[int, str, str, str], None]  # (segment, channel, expected, actual): one mismatch
-
-
-@dataclass(slots=True)
-class Mismatch:
-    seg: int
-    channel: str
-    expected: str
-    actual: str
-
-    @property
-    def tick(self) -> int:
-        return rf.seg_phase(self.seg)[1]
 
 
 def bits(x: float) -> bytes:

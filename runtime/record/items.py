@@ -16,7 +16,11 @@ monotonic clock; then, by tag:
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Protocol
+from collections import deque
+from typing import TYPE_CHECKING, Any, Protocol
+
+if TYPE_CHECKING:
+    from wmr.runtime.config.runtime_config import RuntimeConfig
 
 CAN_RX, CAN_TX, SER_RX, SER_TX, ERR, EVENT, TICK, END, CMD, CLOCK, GAP, CONFIG = range(12)
 
@@ -40,3 +44,19 @@ class ItemSink(Protocol):
     def put(self, item: tuple[Any, ...]) -> None: ...
 
     def new_stream(self, kind: str, owner: str, params: dict[str, Any]) -> int: ...
+
+
+class WriterSource(Protocol):
+    """The recorder as its writer thread sees it (runtime/record/writer.py): what it reads, no more."""
+
+    q: deque[tuple[Any, ...]]
+    streams: list[StreamInfo]
+    cfg: RuntimeConfig
+    version: str
+    config_text: str
+    end: dict[str, Any]
+    dropped: int
+    gaps: int
+
+    @property
+    def in_startup(self) -> bool: ...

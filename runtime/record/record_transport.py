@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import can
-from wmr.drivers.transport import SerialLike, TransportFactory, get_transport_factory
+from wmr.drivers.transport import REAL_DEVICES, SerialLike, TransportFactory
 from wmr.runtime.record.format import error_spec, jsonable
 from wmr.runtime.record.items import CAN_RX, CAN_TX, ERR, EVENT, SER_RX, SER_TX, ItemSink
 
@@ -141,7 +141,7 @@ class RecordingTransportFactory(TransportFactory):
 
     def __init__(self, rec: ItemSink, inner: TransportFactory | None = None) -> None:
         self._rec = rec
-        self._inner = inner if inner is not None else get_transport_factory()
+        self._inner = inner if inner is not None else REAL_DEVICES
 
     def open_can_bus(self, interface: str, channel: str, *, owner: str = "", **kwargs: Any) -> can.BusABC:
         params = {"interface": interface, "channel": channel, **jsonable(kwargs)}

@@ -37,26 +37,28 @@ replay compares only what precedes the first gap.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import os
 import sys
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from wmr.drivers.transport import TransportFactory, transport_factory
-from wmr.runtime.loop.clock import sleep_until_ns
+from wmr.drivers.transport import TransportFactory
+from wmr.runtime.loop.clock import monotonic_ns, sleep_until_ns
+from wmr.runtime.loop.commands import Command, CommandBox
+from wmr.runtime.loop.ports import Ports, TickHook, TickObserver
 from wmr.runtime.record import format as rf
 from wmr.runtime.record.items import CLOCK, CMD, CONFIG, END, GAP, TICK, StreamInfo
 from wmr.runtime.record.record_transport import RecordingTransportFactory
 from wmr.runtime.record.writer import RecordWriter
 
 if TYPE_CHECKING:
+    from wmr.drivers.devices import Devices
+    from wmr.drivers.interfaces import DriverSet
     from wmr.runtime.config.runtime_config import RuntimeConfig
-    from wmr.runtime.loop.commands import Command
     from wmr.runtime.loop.runtime import Runtime
 
 _mono = time.monotonic_ns
@@ -90,12 +92,11 @@ def _config_text(cfg: RuntimeConfig) -> str:
         return ""
 
 
-def driver_snapshot(rt: Runtime | None, cfg: RuntimeConfig) -> dict[str, Any]:
-    """The drivers as built (kind -> backend, seed, settings): the runtime's objects when it has them."""
+def driver_snapshot(ds: DriverSet | None, cfg: RuntimeConfig) -> dict[str, Any]:
+    """The drivers as built (kind -> backend, seed, settings): the driver objects when there are any."""
     from wmr.drivers import registry
 
     out: dict[str, Any] = {}
-    ds = rt.drivers if rt is not None else None
     for kind, dcfg in cfg.drivers.items():
         backend, settings = dcfg.backend, dcfg.settings
         d = getattr(ds, kind, None) if ds is not None else None
@@ -111,8 +112,8 @@ def driver_snapshot(rt: Runtime | None, cfg: RuntimeConfig) -> dict[str, Any]:
 
 
 class Recorder:
-    """Records one run into an MCAP file (see the module doc). Create it, ``attach(runtime)``, install
-    ``factory`` (``wmr.drivers.transport.transport_factory``) around ``runtime.run()``, then ``close()``.
+    """Records one run into an MCAP file (see the module doc). Create it, run a Runtime on its
+    ``ports()``, then ``close()``.
 
     ``buffer_items`` bounds the deque between the loop and the writer thread; ``margin_us`` is how long
     before the loop's next deadline the writer stops; ``chunk_bytes`` the uncompressed chunk size.
@@ -156,7 +157,8 @@ class Recorder:
         self._closed = False
         self.streams: list[StreamInfo] = []
         self._owner_counts: dict[str, int] = {}
-        self._runtime: Runtime | None = None
+        self._drivers: DriverSet | None = None
+        self._awaiting_devices = False  # ports() built: the config snapshot waits for the devices
         self._config_sent = False
         self.end: dict[str, Any] = {}  # how the run ended (close): the summary's reason and error
         self.factory = RecordingTransportFactory(self, inner_factory)
@@ -177,29 +179,54 @@ class Recorder:
 
     # ------------------------------------------------------------------ wiring
 
-    def transports(self) -> contextlib.AbstractContextManager[TransportFactory]:
-        """``with recorder.transports(): runtime.run()``: every bus and port opened is recorded."""
-        return transport_factory(self.factory)
+    def ports(
+        self,
+        *,
+        transports: TransportFactory | None = None,
+        commands: CommandBox | None = None,
+        clock: Callable[[], int] = monotonic_ns,
+        sleep_until: Callable[[int], None] = sleep_until_ns,
+        tick_hooks: Sequence[TickHook] = (),
+        tick_observers: Sequence[TickObserver] = (),
+        **kwargs: Any,
+    ) -> Ports:
+        """The ports of the recorded run of ``cfg``: its devices opened through recording transports
+        around ``transports`` (the real devices when None), ``clock`` and ``sleep_until`` wrapped, what
+        the loop takes from ``commands`` recorded, the recorder's tick hook and observer after the given
+        ones; ``kwargs`` are the other Ports fields."""
+        from wmr.runtime.ports import robot_ports
 
-    def attach(self, runtime: Runtime) -> None:
-        """Tick hook (start) and observer (end), clock and sleep wrappers, commands as taken."""
-        self._runtime = runtime
-        self._inner_clock = runtime.clock
-        self._inner_sleep = runtime.sleep_until
-        runtime.clock = self.clock
-        runtime.sleep_until = self.sleep_until
-        runtime.hooks.append(self.on_tick_start)
-        runtime.tick_observers.append(self.on_tick)
-        box = runtime.commands
-        inner_take = box.take
+        if transports is not None:
+            self.factory = RecordingTransportFactory(self, transports)
+        self._inner_clock = clock
+        self._inner_sleep = sleep_until
+        box = commands if commands is not None else CommandBox()
+        box.on_take = self.record_commands
+        ports = robot_ports(
+            self.cfg,
+            transports=self.factory,
+            clock=self.clock,
+            sleep_until=self.sleep_until,
+            commands=box,
+            tick_hooks=[*tick_hooks, self.on_tick_start],
+            tick_observers=[*tick_observers, self.on_tick],
+            **kwargs,
+        )
+        build = ports.devices
+        self._awaiting_devices = True
 
-        def take() -> tuple[list[Command], bool]:
-            items, estop = inner_take()
-            if items or estop:
-                self.put((CMD, 0, self.seg, _mono(), [(c.name, c.args, c.source) for c in items], estop))
-            return items, estop
+        def devices() -> Devices:
+            made = build()
+            self._drivers = made.drivers  # what snapshot_config records: the drivers as built
+            return made
 
-        setattr(box, "take", take)  # noqa: B010 (the instance's method: whoever holds the box keeps it)
+        ports.devices = devices
+        return ports
+
+    def record_commands(self, items: list[Command], estop: bool) -> None:
+        """The operators' commands as the loop took them (the box's ``on_take``)."""
+        if items or estop:
+            self.put((CMD, 0, self.seg, _mono(), [(c.name, c.args, c.source) for c in items], estop))
 
     def clock(self) -> int:
         t = self._inner_clock()
@@ -259,8 +286,7 @@ class Recorder:
         """The configuration and the drivers as built, once (at the first open, tick or close)."""
         if self._config_sent:
             return
-        rt = self._runtime
-        if rt is not None and rt.drivers is None and not force:
+        if self._awaiting_devices and self._drivers is None and not force:
             return  # not built yet: wait for the first open
         self._config_sent = True
         cfg = self.cfg
@@ -274,7 +300,7 @@ class Recorder:
             "simulated": cfg.sim is not None,
             "devices": cfg.sim.devices if cfg.sim is not None else "real",
             "yaml": self.config_text,
-            "drivers": driver_snapshot(rt, cfg),
+            "drivers": driver_snapshot(self._drivers, cfg),
             "batch_ms": self.writer.batch_ns / 1e6,
             "python": sys.version.split()[0],
         }
@@ -328,10 +354,8 @@ class Recorder:
         return RecordingSummary(self.path, w.messages, size, self.dropped, self.gaps, w.ticks, w.error)
 
 
-def start_recording(
-    path: str | os.PathLike[str], cfg: RuntimeConfig, runtime: Runtime, **kwargs: Any
-) -> Recorder:
-    """A recorder writing to ``path``, attached to ``runtime`` (``wmr run --record``).
+def start_recording(path: str | os.PathLike[str], cfg: RuntimeConfig, **kwargs: Any) -> Recorder:
+    """A recorder writing to ``path`` (``wmr run --record``): run ``Runtime(cfg, recorder.ports())``.
 
     ValueError when there is nothing to record: fake drivers read the simulated plant, not a device."""
     if cfg.sim is not None and cfg.sim.devices == "fake":
@@ -339,6 +363,4 @@ def start_recording(
             "the fake drivers read the simulated plant directly: there is no device input to record "
             "(record the robot, or the emulated robot: sim.devices: emulated)"
         )
-    rec = Recorder(path, cfg, **kwargs)
-    rec.attach(runtime)
-    return rec
+    return Recorder(path, cfg, **kwargs)

@@ -143,3 +143,17 @@ def item_wall_ns(rec: Recording, it: rf.CanItem | rf.SerialItem) -> int:
         return rec.created_ns + it.us * 1000
     k = min(max(it.tick, 0), len(rec.tick_log_ns) - 1)
     return rec.tick_log_ns[k] + it.us * 1000
+
+
+@dataclass(slots=True)
+class Mismatch:
+    """Where a replay differed from its recording: the segment, the channel, what each said."""
+
+    seg: int
+    channel: str
+    expected: str
+    actual: str
+
+    @property
+    def tick(self) -> int:
+        return rf.seg_phase(self.seg)[1]

@@ -23,35 +23,35 @@ torque difference, and the ticks whose safety state changed.
 
 from __future__ import annotations
 
-import contextlib
 import gc
 import io
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Sequence
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from wmr.drivers.errors import DriverError
-from wmr.drivers.transport import TransportFactory, transport_factory
 from wmr.runtime.config.runtime_config import RuntimeConfig
+from wmr.runtime.log import Log
 from wmr.runtime.loop.clock import sleep_until_ns
+from wmr.runtime.loop.ports import TickHook, TickObserver
 from wmr.runtime.record import format as rf
 from wmr.runtime.record.compare import (
-    Mismatch,
     ReplayResult,
     channel_rank,
     compare_streams,
     compare_ticks,
 )
 from wmr.runtime.record.reader import read_recording
-from wmr.runtime.record.recording import Recording, RecordingError
+from wmr.runtime.record.recording import Mismatch, Recording, RecordingError
 from wmr.runtime.record.replay_clock import ReplayClock, ReplayCommandBox
 from wmr.runtime.record.replay_config import replay_config
 from wmr.runtime.record.replay_transport import ReplayTransportFactory, Segments
 
 if TYPE_CHECKING:
-    from wmr.runtime.loop.runtime import Runtime
+    from wmr.runtime.record.recorder import Recorder
 
 
 class Replayer:
@@ -92,6 +92,7 @@ class Replayer:
         self._wall0_ns = 0
         self._first_ns = rec.ticks[0].t_ns if rec.ticks else 0
         self._runtime: Any = None
+        self._streak = 0  # the recorded overrun streak of the tick being replayed
         self.clock = ReplayClock(rec.clock_startup, self._first_ns)
 
     # hook and observer -----------------------------------------------------------------
@@ -110,12 +111,14 @@ class Replayer:
             )
             return
         t = ticks[k]
-        st.overrun_streak = (
-            t.overrun_streak
-        )  # what the safety stage saw (a replay has no overruns of its own)
+        self._streak = t.overrun_streak
         self._starts.append((now_s, st.missed_ticks))
         if self.realtime:
             sleep_until_ns(self._wall0_ns + (t.t_ns - self._first_ns))
+
+    def _recorded_overrun_streak(self, tick: int) -> int:
+        """What the safety stage saw on this tick: a replay has no overruns of its own (Ports)."""
+        return self._streak
 
     def _on_end(self, tick: int, now_s: float, tau_r: float, tau_l: float, state: str) -> None:
         self.where.seg = 2 * tick + 2
@@ -148,13 +151,15 @@ class Replayer:
         self,
         *,
         realtime: bool = False,
-        on_runtime: Callable[[Runtime], None] | None = None,
-        wrap_factory: Callable[[TransportFactory], TransportFactory] | None = None,
+        tick_hooks: Sequence[TickHook] = (),
+        tick_observers: Sequence[TickObserver] = (),
+        record: Recorder | None = None,
     ) -> ReplayResult:
-        """Replay once. ``on_runtime`` sees the runtime before it runs (to add hooks or observers);
-        ``wrap_factory`` may wrap the replay's transports (to record the replay, say)."""
+        """Replay once. ``tick_hooks`` and ``tick_observers`` run after the replay's own (to watch it);
+        ``record``: the replay is itself recorded (the recorder's ports wrap the replay's)."""
         from wmr.runtime.loop.runtime import Runtime, StartupError
         from wmr.runtime.loop.sdnotify import SdNotifier
+        from wmr.runtime.ports import robot_ports
 
         rec = self.rec
         self.realtime = realtime
@@ -162,29 +167,27 @@ class Replayer:
             return self._nothing_comparable()
         self.clock = ReplayClock(rec.clock_startup, rec.ticks[0].t_ns)
         factory = ReplayTransportFactory(rec, self.where, self.mism)
-        rt = Runtime(
-            self.cfg,
+        logs = io.StringIO()
+        build = record.ports if record is not None else partial(robot_ports, self.cfg)
+        ports = build(
+            transports=factory,
             notifier=SdNotifier(None),
-            status_stream=None,
             clock=self.clock,
             sleep_until=self.clock.sleep_until,
-            record_metrics=False,
+            commands=ReplayCommandBox(rec.commands, self.where),
+            tick_hooks=[self._on_start, *tick_hooks],
+            tick_observers=[self._on_end, *tick_observers],
+            overrun_streak=self._recorded_overrun_streak,
+            log=Log(logs),  # the replayed runtime's lines are kept, not mixed into ours
         )
+        rt = Runtime(self.cfg, ports, record_metrics=False)
         self._runtime = rt
-        rt.commands = ReplayCommandBox(rec.commands, self.where)
-        rt.hooks.append(self._on_start)
-        rt.tick_observers.append(self._on_end)
-        if on_runtime is not None:
-            on_runtime(rt)
-        installed = wrap_factory(factory) if wrap_factory is not None else factory
-        logs = io.StringIO()
         ended = ""
         gc.freeze()  # the recording's objects: out of the collector's sight (the runtime collects at start)
         t0 = time.perf_counter()
         self._wall0_ns = time.monotonic_ns()
         try:
-            with transport_factory(installed), contextlib.redirect_stderr(logs):
-                summary = rt.run(None)
+            summary = rt.run(None)
             ended = summary.reason
         except (StartupError, DriverError) as exc:
             ended = f"{type(exc).__name__}: {exc}"

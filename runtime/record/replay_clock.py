@@ -54,7 +54,7 @@ class ReplayCommandBox(CommandBox):
         self._recorded = recorded
         self._where = where
 
-    def take(self) -> tuple[list[Command], bool]:
+    def _take(self) -> tuple[list[Command], bool]:
         got = self._recorded.get(self._where.seg)
         if got is None:
             return [], False

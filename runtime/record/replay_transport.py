@@ -9,15 +9,12 @@ inputs are used up. ``send()`` / ``write()`` go nowhere: they are kept for the c
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import can
 from wmr.drivers.transport import SerialLike, TransportFactory
 from wmr.runtime.record import format as rf
-from wmr.runtime.record.recording import ErrorItem, Recording, Stream, make_error
-
-if TYPE_CHECKING:
-    from wmr.runtime.record.compare import Mismatch
+from wmr.runtime.record.recording import ErrorItem, Mismatch, Recording, Stream, make_error
 
 
 class Segments:

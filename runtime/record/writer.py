@@ -19,7 +19,7 @@ import json
 import math
 import threading
 import time
-from typing import IO, TYPE_CHECKING, Any
+from typing import IO, Any
 
 import can
 from wmr.runtime.record import format as rf
@@ -36,10 +36,8 @@ from wmr.runtime.record.items import (
     SER_RX,
     SER_TX,
     TICK,
+    WriterSource,
 )
-
-if TYPE_CHECKING:
-    from wmr.runtime.record.recorder import Recorder
 
 _mono = time.monotonic_ns
 
@@ -50,7 +48,7 @@ class RecordWriter:
 
     def __init__(
         self,
-        loop: Recorder,
+        loop: WriterSource,
         path: str,
         *,
         realtime: bool,

@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import json
 import re
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 from rec_helpers import KEPT, Recorded
 from wmr.drivers.candump import LoggedFrame, parse_line
 from wmr.runtime.cli.main import main
+from wmr.runtime.loop.runtime import Runtime
 from wmr.runtime.record.reader import read_recording
 from wmr.runtime.record.recording import Recording
 from wmr.runtime.record.replay import Replayer
@@ -64,19 +66,28 @@ def test_replay_through_the_recorded_configuration_file_is_identical(
     assert r["max_torque_difference_nm"] == 0.0
 
 
+def _keep(runtime: list[Runtime]) -> Callable[[Runtime, float], None]:
+    """A tick hook that keeps the replayed runtime (its observers read its controller's status)."""
+
+    def keep(rt: Runtime, now_s: float) -> None:
+        if not runtime:
+            runtime.append(rt)
+
+    return keep
+
+
 def _expected_first_divergence(rec: Recording) -> int:
     """The first tick whose torque a change of the kinematic gain k1 must change: k1 multiplies the
     along-track error x_e (v_c = v_d cos(phi_e) + k1 x_e), and torque passes the safety gate only in
     RUN and SLOW; so it is the first tick in RUN or SLOW at or after a tick with x_e != 0."""
     seen: list[tuple[int, str, float]] = []
 
-    def attach(rt: object) -> None:
-        def observe(tick: int, now_s: float, tau_r: float, tau_l: float, state: str) -> None:
-            seen.append((tick, state, rt.controller.x_e))  # type: ignore[attr-defined]
+    runtime: list[Runtime] = []
 
-        rt.tick_observers.append(observe)  # type: ignore[attr-defined]
+    def observe(tick: int, now_s: float, tau_r: float, tau_l: float, state: str) -> None:
+        seen.append((tick, state, runtime[0].controller.status.x_e))
 
-    result = Replayer(rec, replay_config(rec)).run(on_runtime=attach)
+    result = Replayer(rec, replay_config(rec)).run(tick_hooks=[_keep(runtime)], tick_observers=[observe])
     assert result.identical
     error_seen = False
     for tick, state, x_e in seen:
@@ -121,14 +132,15 @@ def test_a_lower_adaptive_gain_cap_diverges_where_the_cap_first_bites(
     cap = 1.51
     seen: list[tuple[int, str, float]] = []
 
-    def attach(rt: object) -> None:
-        def observe(tick: int, now_s: float, tau_r: float, tau_l: float, state: str) -> None:
-            c = rt.controller  # type: ignore[attr-defined]
-            seen.append((tick, state, max(c.mu_hat_v, c.mu_hat_w)))
+    runtime: list[Runtime] = []
 
-        rt.tick_observers.append(observe)  # type: ignore[attr-defined]
+    def observe(tick: int, now_s: float, tau_r: float, tau_l: float, state: str) -> None:
+        c = runtime[0].controller
+        seen.append((tick, state, max(c.status.mu_hat_v, c.status.mu_hat_w)))
 
-    assert Replayer(rec, replay_config(rec)).run(on_runtime=attach).identical
+    assert (
+        Replayer(rec, replay_config(rec)).run(tick_hooks=[_keep(runtime)], tick_observers=[observe]).identical
+    )
     expected = next(t for t, state, mu in seen if mu > cap and state in ("RUN", "SLOW"))
     assert expected > 0  # not the first tick: the divergence is found in the middle of the run
     other = tmp_path / "mu.yaml"

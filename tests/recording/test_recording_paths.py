@@ -16,6 +16,7 @@ from wmr.runtime.cli.main import main
 from wmr.runtime.config.runtime_config import RuntimeConfig, load_config
 from wmr.runtime.loop.runtime import Runtime
 from wmr.runtime.loop.sdnotify import SdNotifier
+from wmr.runtime.ports import robot_ports
 from wmr.runtime.record.export import export_can
 from wmr.runtime.record.reader import read_recording
 from wmr.runtime.record.recorder import Recorder, start_recording
@@ -32,11 +33,8 @@ def _cfg(tmp_path: Path) -> RuntimeConfig:
 def _record(
     path: Path, cfg: RuntimeConfig, seconds: float, recorder: Recorder | None = None, **kw: Any
 ) -> Recorder:
-    rt = Runtime(cfg, notifier=SdNotifier(None), status_stream=None)
     rec = recorder if recorder is not None else Recorder(path, cfg, **kw)
-    rec.attach(rt)
-    with rec.transports():
-        summary = rt.run(seconds)
+    summary = Runtime(cfg, rec.ports(notifier=SdNotifier(None))).run(seconds)
     rec.close(summary.reason)
     return rec
 
@@ -189,12 +187,22 @@ def test_recording_the_fake_robot_or_to_a_bad_path_is_a_usage_error(
     assert "--record" in capsys.readouterr().err
     with pytest.raises(ValueError, match="no device input to record"):
         c = load_config()
-        start_recording(tmp_path / "y.mcap", c, Runtime(c, notifier=SdNotifier(None)))
+        start_recording(tmp_path / "y.mcap", c)
 
 
-def test_the_transport_factory_is_installed_and_restored() -> None:
-    default = transport.get_transport_factory()
-    mine = transport.TransportFactory()
-    with transport.transport_factory(mine):
-        assert transport.get_transport_factory() is mine
-    assert transport.get_transport_factory() is default
+def test_each_runtime_opens_its_devices_through_its_own_transports(tmp_path: Path) -> None:
+    """No process-wide factory: a recorded run's buses and ports are recorded, a second runtime's
+    in the same process (with the default transports) are not."""
+    cfg = _cfg(tmp_path)
+    rec = Recorder(tmp_path / "own.mcap", cfg)
+    recorded = Runtime(cfg, rec.ports(notifier=SdNotifier(None)))
+    plain = Runtime(cfg, robot_ports(cfg, notifier=SdNotifier(None)))
+    recorded.run(0.3)
+    plain.run(0.3)
+    rec.close()
+    owners = sorted(s.owner for s in rec.streams)
+    assert owners == ["cia402", "sensorboard", "stargazer", "witmotion_imu"], owners
+    assert plain.drivers is not None
+    assert all(
+        not type(getattr(d, "_bus", None)).__name__.startswith("Recording") for d in plain.drivers.all()
+    )
