@@ -23,7 +23,7 @@ from wmr.control.body_motion import BodyMotionObserver
 from wmr.control.estimator import PoseEstimator
 from wmr.control.metrics import RunningMetrics, TrackingMetrics
 from wmr.control.model import body_rates
-from wmr.control.types import Measurement
+from wmr.control.types import Measurement, Reference
 from wmr.drivers.errors import DriverError, DriverFault
 from wmr.drivers.interfaces import DriverSet, SimulatedPlant
 from wmr.runtime.config.runtime_config import RuntimeConfig
@@ -86,6 +86,7 @@ class Runtime:
         self.controller_config = cfg.controller
         self._last_zeta = (0.0, 0.0)
         self.trajectory = cfg.trajectory
+        self.path_sample: Reference | None = None  # the trajectory at this tick's path time (traces)
         self.stop_reason = ""
         self._stop = False
         self.metrics = RunningMetrics()
@@ -368,6 +369,7 @@ class Runtime:
             t2 = clock()
             # reference: the trajectory at the path time tau, time-scaled by the supervisor's speed scale
             ref, raw_ref = safety.reference(self.trajectory)
+            self.path_sample = raw_ref
             t3 = clock()
             # control
             # The body's motion for the controllers that use it: slip and skid, and the gyro's yaw rate

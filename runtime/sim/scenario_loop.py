@@ -20,11 +20,11 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from wmr.control.types import Reference, Trajectory
 from wmr.drivers.sim.fake.drives import FakeDriveSettings
 from wmr.drivers.sim.world import SimWorld
 from wmr.runtime.config.runtime_config import RuntimeConfig, load_config
 from wmr.runtime.loop.clock import VirtualClock
+from wmr.runtime.loop.ports import TickObserver
 from wmr.runtime.loop.realtime import RealtimeConfig
 from wmr.runtime.loop.runtime import RunSummary, Runtime
 from wmr.runtime.loop.sdnotify import SdNotifier
@@ -80,26 +80,6 @@ def loop_config(scenario: Scenario, kind: str, telemetry: str = "") -> RuntimeCo
     )
 
 
-class _Tap:
-    """The runtime's trajectory, remembering the last sample it gave: the reference of this tick (the
-    supervisor's re-anchoring searches its own, untapped reference, so it does not overwrite it)."""
-
-    __slots__ = ("inner", "last")
-
-    def __init__(self, inner: Trajectory) -> None:
-        self.inner = inner
-        self.last: Reference | None = None
-
-    @property
-    def name(self) -> str:
-        return self.inner.name
-
-    def sample(self, t_s: float) -> Reference:
-        ref = self.inner.sample(t_s)
-        self.last = ref
-        return ref
-
-
 @dataclass(slots=True)
 class LoopTrace:
     """The simulated truth of every tick of a loop run (columns as TRACE_COLUMNS)."""
@@ -111,23 +91,13 @@ class LoopTrace:
         return {name: data[:, i].copy() for i, name in enumerate(TRACE_COLUMNS)}
 
 
-def _trace(rt: Runtime, world: SimWorld, trace: LoopTrace) -> None:
-    """Trace the truth at the end of every tick (the world was advanced to now_s at its start)."""
-    tap = _Tap(rt.trajectory)
-    rt.trajectory = tap
+def _trace(rt: Runtime, world: SimWorld, trace: LoopTrace) -> TickObserver:
+    """A tick observer tracing the truth (the world was advanced to now_s at the tick's start) beside
+    the tick's reference (the trajectory's sample at the path time, ``Runtime.path_sample``)."""
     append = trace.rows.append
 
-    def untap_supervisor(rt: Runtime, now_s: float) -> None:  # start of tick, before the reference
-        if rt.safety is not None and rt.safety.trajectory is tap:
-            rt.safety.trajectory = tap.inner
-
     def observe(tick: int, now_s: float, tau_r: float, tau_l: float, state: str) -> None:
-        ref = tap.last
-        if rt.trajectory is not tap:  # an operator's trajectory change this tick: tap the new one
-            new = rt.trajectory
-            ref = new.sample(rt.safety.scaler.tau) if rt.safety is not None else None  # ~this tick's
-            tap.inner = new
-            rt.trajectory = tap
+        ref = rt.path_sample
         st = world.state()
         xd, yd = (ref.x_m, ref.y_m) if ref is not None else (math.nan, math.nan)
         append((
@@ -135,8 +105,7 @@ def _trace(rt: Runtime, world: SimWorld, trace: LoopTrace) -> None:
             tau_r, tau_l, st.t_s,
         ))  # fmt: skip
 
-    rt.hooks.append(untap_supervisor)
-    rt.tick_observers.append(observe)
+    return observe
 
 
 def run_in_loop(
@@ -158,7 +127,7 @@ def run_in_loop(
     )
     rt = Runtime(cfg, ports)
     if trace is not None:
-        _trace(rt, host.world, trace)
+        ports.tick_observers.append(_trace(rt, host.world, trace))
     t0 = time.perf_counter()
     summary = rt.run(scenario.setup.duration_s)
     return summary, runner.outcomes, time.perf_counter() - t0
