@@ -38,6 +38,7 @@ from datetime import UTC, datetime
 from typing import Any
 
 from wmr.drivers.interfaces import DriverHealth
+from wmr.drivers.registry import KINDS
 from wmr.runtime.loop.commands import CommandBox
 from wmr.runtime.telemetry.config import TelemetryConfig, client_config
 from wmr.runtime.telemetry.publisher import TelemetryNode
@@ -58,7 +59,7 @@ TARGET_OFFER_P99_US = 400.0
 TARGET_LATENCY_P99_US = 2000.0
 TARGET_DELIVERY = 0.999
 HEALTH = {
-    k: DriverHealth(messages=1000) for k in ("drives", "position", "imu", "ranges", "obstacle", "touch")
+    k: DriverHealth(messages=1000) for k in KINDS
 }
 
 

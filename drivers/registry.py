@@ -43,6 +43,9 @@ INTERFACES: dict[str, type] = {
     "touch": TouchSensor,
 }
 
+#: The device kinds, in the order a robot's devices are built, listed and supervised: defined here only.
+KINDS: tuple[str, ...] = tuple(INTERFACES)
+
 #: (kind, backend) -> ("module:DriverClass", "module:SettingsClass").
 BACKENDS: dict[tuple[str, str], tuple[str, str]] = {
     ("drives", "fake"): (

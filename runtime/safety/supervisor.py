@@ -23,6 +23,7 @@ import math
 from collections import deque
 
 from wmr.drivers.interfaces import RangeSensorGeometry
+from wmr.drivers.registry import KINDS
 from wmr.runtime.safety.config import SafetyConfig
 from wmr.runtime.safety.geometry import SensorLayout, min_range
 from wmr.runtime.safety.inputs import SafetyInputs, SafetyOutput, SafetyState, Transition
@@ -51,7 +52,7 @@ _STOP_KINDS = (  # STOP until a start, once cleared
     "invalid_ranges",
     "operator_stop",
 )
-_STREAMS = ("drives", "position", "imu", "ranges", "obstacle", "touch")
+_STREAMS = KINDS  # one input stream a device kind
 _AUTO_KINDS = ("obstacle", *(f"nodata:{s}" for s in _STREAMS))  # STOP, cleared by itself
 CAUSE_KINDS: tuple[str, ...] = (*_FAULT_KINDS, *_ESTOP_KINDS, *_STOP_KINDS, *_AUTO_KINDS, "obstacle_slow")
 _BIT = {k: 1 << i for i, k in enumerate(CAUSE_KINDS)}

@@ -15,6 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+from wmr.drivers.registry import KINDS
 from wmr.runtime.config.tools import ConfigError, Section
 
 if TYPE_CHECKING:
@@ -22,7 +23,7 @@ if TYPE_CHECKING:
     from wmr.runtime.loop.runtime import Runtime
 
 EVENT_KINDS = ("obstacle", "touch", "silence", "garbage", "emcy", "heartbeat_loss", "stall", "command")
-DEVICES = ("drives", "position", "imu", "ranges", "obstacle", "touch")
+DEVICES = KINDS
 SCENARIO_COMMANDS = ("start", "stop", "estop", "reset", "gains", "trajectory")
 STANDSTILL_MPS = 0.01
 #: After an event ends, how long a transition may still be its reaction.
