@@ -24,6 +24,7 @@ from wmr.drivers import registry
 from wmr.drivers.errors import DriverConfigError
 from wmr.drivers.settings import setting, subsection
 from wmr.runtime.config.controller import ControllerConfig, check_observer_rate, parse_controller, parse_robot
+from wmr.runtime.config.plant import SIM_INITIAL, parse_plant
 from wmr.runtime.config.profiles import parse_slip, parse_trajectory
 from wmr.runtime.config.sections import build, build_settings
 from wmr.runtime.config.tools import ConfigError, Section, load_checked
@@ -31,7 +32,7 @@ from wmr.runtime.loop.realtime import RealtimeConfig
 from wmr.runtime.safety import SafetyConfig
 from wmr.runtime.telemetry.config import TelemetryConfig, parse_telemetry
 
-DRIVER_KINDS = ("drives", "position", "imu", "ranges", "obstacle", "touch")
+DRIVER_KINDS = registry.KINDS
 TOP_LEVEL_KEYS = (
     "telemetry",
     "robot_id",
@@ -150,7 +151,7 @@ def load_config(path: Path | None = None) -> RuntimeConfig:
 #: A timeout must span this many periods of what it watches: one late or lost sample (or one
 #: late tick) must not trip it. The drives' own heartbeat checks use the same rule.
 MIN_TIMEOUT_PERIODS = 2.0
-STREAM_KINDS = ("drives", "position", "imu", "ranges", "obstacle", "touch")
+STREAM_KINDS = registry.KINDS
 
 
 def _sample_rate(kind: str, d: DriverConfig) -> tuple[str, float] | None:
@@ -246,24 +247,10 @@ def _parse_drivers(sec: Section) -> dict[str, DriverConfig]:
 def _parse_sim(sec: Section, model: RobotParams, base_dir: Path) -> SimConfig:
     devices = sec.get_str("devices", "fake", choices=("fake", "emulated"))
     slip = parse_slip(sec.section("slip"), base_dir)
-    plant = sec.section("plant")
-    params = parse_robot(plant.section("params"), model).scaled(
-        plant.get_float("mass_scale", 1.0, gt=0.0, max=10.0),
-        plant.get_float("inertia_scale", 1.0, gt=0.0, max=10.0),
-    )
-    load = plant.get_floats("load_torque_nm", (0.0, 0.0), length=2, unit="N m")
-    ripple = plant.get_floats("load_ripple_nm", (0.0, 0.0), length=2, unit="N m")
-    ripple_hz = plant.get_float("load_ripple_hz", 0.0, min=0.0, max=100.0, unit="Hz")
-    crr = plant.get_float("rolling_resistance", 0.0, min=0.0, lt=1.0)
-    mu = plant.get_float("friction_mu", 0.0, min=0.0, max=2.0)
-    plant.finish()
-    init = sec.section("initial")
-    pose = (init.get_float("x_m", 0.0), init.get_float("y_m", 0.0), init.get_float("phi_rad", 0.0))
-    vel = (init.get_float("v_mps", 0.0), init.get_float("w_radps", 0.0))
-    init.finish()
+    physics = parse_plant(sec.section("plant"), model)
+    init = build(SIM_INITIAL, sec.section("initial"))
     sec.finish()
-    physics = PlantParams(params, (load[0], load[1]), (ripple[0], ripple[1]), ripple_hz, crr, mu)
-    return SimConfig(slip, physics, pose, vel, devices)
+    return SimConfig(slip, physics, init.pose, init.velocity, devices)
 
 
 def emulated_devices(cfg: RuntimeConfig) -> RuntimeConfig:

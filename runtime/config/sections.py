@@ -65,7 +65,7 @@ def key(**bounds: Any) -> Key:
     return Key(**bounds)
 
 
-def declare(cls: type[T], base: T | None = None, **keys: Key) -> Spec[T]:
+def declare(cls: type[T], base: T | None = None, /, **keys: Key) -> Spec[T]:
     """The declaration of a plain dataclass: the named keys, in this order, defaults from ``base``
     (default ``cls()``); its fields not named keep ``base``'s value."""
     defaults = cls() if base is None else base
@@ -91,6 +91,11 @@ def spec_of(what: type[T] | Spec[T]) -> Spec[T]:
         return what
     spec: Spec[T] = _spec_of_class(typing.cast(type, what))
     return spec
+
+
+def without_units(spec: Spec[T]) -> Spec[T]:
+    """``spec`` with no unit named in its messages (a section whose messages never named one)."""
+    return Spec(spec.cls, tuple(info._replace(unit="") for info in spec.keys), spec.base)
 
 
 def read_key(sec: Section, info: SettingInfo, default: Any = dataclasses.MISSING) -> Any:
@@ -168,7 +173,7 @@ def build(what: type[T] | Spec[T], sec: Section, base: Any = None, *, finish: bo
     for info in spec.keys:
         name = info.name
         default = getattr(base, name) if base is not None else info.default
-        if info.kind == "section":
+        if info.kind == "section" and info.parse is None:
             sub = _sub_spec(info)
             inner = sec if info.inline else sec.section(name)
             values[name] = build(sub, inner, default, finish=not info.inline)
@@ -206,7 +211,7 @@ def section_to_dict(obj: Any, what: type | Spec[Any] | None = None) -> dict[str,
     out: dict[str, Any] = {}
     for info in spec.keys:
         value = getattr(obj, info.name)
-        if info.kind == "section":
+        if info.kind == "section" and info.parse is None:
             sub = section_to_dict(value, _sub_spec(info))
             if info.inline:
                 out.update(sub)

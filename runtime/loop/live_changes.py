@@ -8,62 +8,33 @@ new gains rebuild the controller, restarted from the measured state (bumpless).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import asdict
 from typing import Any
 
 from wmr.control.trajectories import make_trajectory
 from wmr.control.types import Trajectory
 from wmr.runtime.config.controller import ControllerConfig, parse_controller
+from wmr.runtime.config.sections import live_keys, section_to_dict
 from wmr.runtime.config.tools import ConfigError, Section
 
-_SECTION_OF = {
-    "k1": "kinematic",
-    "k2": "kinematic",
-    "k3": "kinematic",
-    "lambda_v": "asmc",
-    "lambda_w": "asmc",
-    "mu_v": "asmc",
-    "mu_w": "asmc",
-    "eta": "asmc",
-    "mu_min": "asmc",
-    "mu_max": "asmc",
-    "switching": "asmc",
-    "boundary_layer": "asmc",
-    "integral_limit": "asmc",
-    "bandwidth_radps": "observer",
-    "alpha": "observer",
-    "sigma": "observer",
-    "natural_freq_radps": "pi",
-    "damping": "pi",
-    "torque_limit_nm": "pi",
-}
-GAIN_KEYS = tuple(sorted(_SECTION_OF))
+#: What ``gains`` may change: the controller's keys declared ``live`` (runtime/config/controller.py),
+#: key -> (its subsection, its declaration).
+_LIVE = live_keys(ControllerConfig)
+GAIN_KEYS = tuple(sorted(_LIVE))
 TRAJECTORY_KINDS = ("line", "circle", "figure-eight", "lemniscate")
-
-
-def _as_yaml_tree(cfg: ControllerConfig) -> dict[str, Any]:
-    tree = asdict(cfg)
-    tree["asmc"]["switching"] = cfg.asmc.switching.value
-    slip = tree["slip"]
-    tree["slip"] = {
-        "observer_bandwidth_radps": slip["observer_bandwidth_radps"],
-        "boundary_layer": slip["boundary_layer"],
-        **slip["compensation"],
-    }
-    return tree
 
 
 def apply_gains(cfg: ControllerConfig, pairs: tuple[tuple[str, str], ...]) -> ControllerConfig:
     """The controller configuration with KEY=VALUE pairs applied; ConfigError names what is wrong."""
     if not pairs:
         raise ConfigError("gains", f"give KEY=VALUE pairs; keys: {', '.join(GAIN_KEYS)}")
-    tree = _as_yaml_tree(cfg)
+    tree = section_to_dict(cfg)
     for key, text in pairs:
-        section = _SECTION_OF.get(key)
-        if section is None:
+        live = _LIVE.get(key)
+        if live is None:
             raise ConfigError(f"gains.{key}", f"unknown gain; keys: {', '.join(GAIN_KEYS)}")
+        section, info = live
         value: Any = text
-        if key != "switching":
+        if info.kind == "float":
             try:
                 value = float(text)
             except ValueError:

@@ -13,11 +13,12 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from wmr.control.params import PAPER_ROBOT, PlantParams, RobotParams
+from wmr.control.params import PAPER_ROBOT, RobotParams
 from wmr.control.simulation import SimSetup
 from wmr.runtime.config.controller import ControllerConfig, check_observer_rate, parse_controller, parse_robot
-from wmr.runtime.config.driver_settings import build_settings
+from wmr.runtime.config.plant import SCENARIO_INITIAL, parse_plant
 from wmr.runtime.config.profiles import parse_slip, parse_trajectory
+from wmr.runtime.config.sections import build, build_settings
 from wmr.runtime.config.tools import ConfigError, Section, load_checked, show
 from wmr.runtime.safety import SafetyConfig
 from wmr.runtime.sim.events import Event, parse_events
@@ -125,16 +126,7 @@ def parse_scenario(data: Any, path: Path) -> Scenario:
     slip = parse_slip(top.section("slip"), path.parent)
 
     plant_sec = top.section("plant")
-    mass_scale = plant_sec.get_float("mass_scale", 1.0, gt=0.0, max=10.0)
-    inertia_scale = plant_sec.get_float("inertia_scale", 1.0, gt=0.0, max=10.0)
-    robot = parse_robot(plant_sec.section("params"), model).scaled(mass_scale, inertia_scale)
-    load = plant_sec.get_floats("load_torque_nm", (0.0, 0.0), length=2, unit="N m")
-    ripple = plant_sec.get_floats("load_ripple_nm", (0.0, 0.0), length=2, unit="N m")
-    ripple_hz = plant_sec.get_float("load_ripple_hz", 0.0, min=0.0, max=100.0, unit="Hz")
-    crr = plant_sec.get_float("rolling_resistance", 0.0, min=0.0, lt=1.0)
-    # Floor friction: bounds what the drives' quick stop can brake (an ideal anti-lock stop; the
-    # plant itself does not model traction, its skid and slip are the scenario's slip profile).
-    mu = plant_sec.get_float("friction_mu", 0.0, min=0.0, max=2.0)
+    physics = parse_plant(plant_sec, model, scenario=True, finish=False)
     torque_limit = _torque_limit(plant_sec)
     substep = plant_sec.get_float("max_substep_s", 0.001, gt=0.0, max=0.01, unit="s")
     plant_sec.finish()
@@ -145,14 +137,8 @@ def parse_scenario(data: Any, path: Path) -> Scenario:
         pose = (ref0.x_m, ref0.y_m, ref0.phi_rad)
         velocity = (ref0.v_mps, ref0.w_radps)
     else:
-        init = Section(init_raw, "initial")
-        pose = (
-            init.get_float("x_m", 0.0, unit="m"),
-            init.get_float("y_m", 0.0, unit="m"),
-            init.get_float("phi_rad", 0.0, unit="rad"),
-        )
-        velocity = (init.get_float("v_mps", 0.0, unit="m/s"), init.get_float("w_radps", 0.0, unit="rad/s"))
-        init.finish()
+        init = build(SCENARIO_INITIAL, Section(init_raw, "initial"))
+        pose, velocity = init.pose, init.velocity
 
     controller = parse_controller(top.section("controller"))
     check_observer_rate(controller, dt, "controller.observer.bandwidth_radps")
@@ -173,7 +159,7 @@ def parse_scenario(data: Any, path: Path) -> Scenario:
         dt_s=dt,
         initial_pose=pose,
         initial_velocity=velocity,
-        plant_params=PlantParams(robot, (load[0], load[1]), (ripple[0], ripple[1]), ripple_hz, crr, mu),
+        plant_params=physics,
         torque_limit_nm=torque_limit,
         max_substep_s=substep,
     )
