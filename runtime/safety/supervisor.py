@@ -23,7 +23,34 @@ import math
 from collections import deque
 
 from wmr.drivers.interfaces import RangeSensorGeometry
-from wmr.drivers.registry import KINDS
+from wmr.runtime.safety.causes import (
+    AUTO,
+    B_CTL_INVALID,
+    B_DRIVE_FAULT,
+    B_FIX_AGE,
+    B_INVALID_RANGES,
+    B_NONFINITE,
+    B_OBSTACLE,
+    B_OP_ESTOP,
+    B_OP_STOP,
+    B_OVERRUN,
+    B_POS_STD,
+    B_POSE_JUMP,
+    B_SATURATION,
+    B_SLOW,
+    B_STOP_MONITOR,
+    B_TOUCH,
+    B_TRACKING,
+    CAUSE_KINDS,
+    ESTOP,
+    EVENTS,
+    FAULT,
+    LATCHING,
+    NODATA_BIT,
+    STALE_BIT,
+    START_BLOCK,
+    STOP,
+)
 from wmr.runtime.safety.config import SafetyConfig
 from wmr.runtime.safety.geometry import SensorLayout, min_range
 from wmr.runtime.safety.inputs import SafetyInputs, SafetyOutput, SafetyState, Transition
@@ -34,62 +61,6 @@ __all__ = ["CAUSE_KINDS", "SafetyInputs", "SafetyOutput", "SafetyState", "Safety
 _INF = math.inf
 
 
-# Cause kinds, in severity order. Each is one bit of a mask: bit i is CAUSE_KINDS[i].
-_FAULT_KINDS = ("drive_fault", "stale:drives", "nonfinite")
-_ESTOP_KINDS = ("touch", "stale:touch", "operator_estop", "stop_monitor")
-_STOP_KINDS = (  # STOP until a start, once cleared
-    "stale:position",
-    "stale:imu",
-    "stale:ranges",
-    "stale:obstacle",
-    "fix_age",
-    "position_std",
-    "pose_jump",
-    "saturation",
-    "tracking_error",
-    "overrun",
-    "controller_invalid",
-    "invalid_ranges",
-    "operator_stop",
-)
-_STREAMS = KINDS  # one input stream a device kind
-_AUTO_KINDS = ("obstacle", *(f"nodata:{s}" for s in _STREAMS))  # STOP, cleared by itself
-CAUSE_KINDS: tuple[str, ...] = (*_FAULT_KINDS, *_ESTOP_KINDS, *_STOP_KINDS, *_AUTO_KINDS, "obstacle_slow")
-_BIT = {k: 1 << i for i, k in enumerate(CAUSE_KINDS)}
-
-
-def _mask(kinds: tuple[str, ...]) -> int:
-    m = 0
-    for k in kinds:
-        m |= _BIT[k]
-    return m
-
-
-_FAULT = _mask(_FAULT_KINDS)
-_ESTOP = _mask(_ESTOP_KINDS)
-_STOP = _mask(_STOP_KINDS)
-_AUTO = _mask(_AUTO_KINDS)
-_EVENTS = _mask(("operator_estop", "stop_monitor", "operator_stop"))  # last one tick, never "persist"
-_LATCHING = _FAULT | _ESTOP
-_START_BLOCK = _LATCHING | _STOP | (_AUTO & ~_BIT["obstacle"])  # obstacle clearance never blocks a start
-_B_DRIVE_FAULT = _BIT["drive_fault"]
-_B_NONFINITE = _BIT["nonfinite"]
-_B_TOUCH = _BIT["touch"]
-_B_OP_ESTOP = _BIT["operator_estop"]
-_B_STOP_MONITOR = _BIT["stop_monitor"]
-_B_FIX_AGE = _BIT["fix_age"]
-_B_POS_STD = _BIT["position_std"]
-_B_POSE_JUMP = _BIT["pose_jump"]
-_B_SATURATION = _BIT["saturation"]
-_B_TRACKING = _BIT["tracking_error"]
-_B_OVERRUN = _BIT["overrun"]
-_B_CTL_INVALID = _BIT["controller_invalid"]
-_B_INVALID_RANGES = _BIT["invalid_ranges"]
-_B_OP_STOP = _BIT["operator_stop"]
-_B_OBSTACLE = _BIT["obstacle"]
-_B_SLOW = _BIT["obstacle_slow"]
-_STALE_BIT = tuple(_BIT[f"stale:{s}"] for s in _STREAMS)
-_NODATA_BIT = tuple(_BIT[f"nodata:{s}"] for s in _STREAMS)
 _LABEL = ("drive feedback", "position fix", "IMU", "ultrasonic ranges", "obstacle detector", "touch sensor")
 _ZERO = (0.0, 0.0)
 _WHERE = ("", "ahead", "behind")  # indexed by direction: 1 ahead, -1 behind
@@ -197,7 +168,7 @@ class SafetySupervisor:
         if self._latched is not None:
             self.starts_refused += 1
             return False, [f"{self._latched.value}: reset required first"]
-        blocking = self._persisting(_START_BLOCK)
+        blocking = self._persisting(START_BLOCK)
         if blocking:
             self.starts_refused += 1
             return False, blocking
@@ -211,9 +182,9 @@ class SafetySupervisor:
         if self._latched is None:
             return False, [f"nothing to reset: state {self._state.value}"]
         if drive_fault is None:
-            reasons = self._persisting(_LATCHING)
+            reasons = self._persisting(LATCHING)
         else:
-            reasons = self._persisting(_LATCHING & ~_B_DRIVE_FAULT)
+            reasons = self._persisting(LATCHING & ~B_DRIVE_FAULT)
             if drive_fault:
                 reasons.insert(0, f"drive fault: {drive_fault}")
         if self._moving:
@@ -226,7 +197,7 @@ class SafetySupervisor:
         return True, []
 
     def _persisting(self, kinds: int) -> list[str]:
-        m = kinds & ~_EVENTS
+        m = kinds & ~EVENTS
         return [text for bit, text in self._reasons if bit & m]
 
     # ------------------------------------------------------------------ the tick
@@ -243,20 +214,20 @@ class SafetySupervisor:
         # --- FAULT: the machine itself
         fault = inp.drive_fault
         if fault:
-            mask |= _B_DRIVE_FAULT
-            rs.append((_B_DRIVE_FAULT, f"drive fault: {fault}"))
+            mask |= B_DRIVE_FAULT
+            rs.append((B_DRIVE_FAULT, f"drive fault: {fault}"))
         pr = inp.psi_r_dot
         pl = inp.psi_l_dot
         v = inp.v_mps
         w = inp.w_radps
         if not (pr - pr == 0.0 and pl - pl == 0.0 and v - v == 0.0 and w - w == 0.0):
-            mask |= _B_NONFINITE
-            rs.append((_B_NONFINITE, "non-finite wheel rates"))
+            mask |= B_NONFINITE
+            rs.append((B_NONFINITE, "non-finite wheel rates"))
         tr = inp.tau_r_nm
         tl = inp.tau_l_nm
         if not (tr - tr == 0.0 and tl - tl == 0.0):
-            mask |= _B_NONFINITE
-            rs.append((_B_NONFINITE, "non-finite controller output"))
+            mask |= B_NONFINITE
+            rs.append((B_NONFINITE, "non-finite controller output"))
 
         # --- streams: silent too long (or never reported: automatic STOP until the first sample)
         t = inp.drives_t_s
@@ -302,18 +273,18 @@ class SafetySupervisor:
 
         # --- ESTOP
         if inp.touch_pressed:
-            mask |= _B_TOUCH
-            rs.append((_B_TOUCH, "touch pressed"))
+            mask |= B_TOUCH
+            rs.append((B_TOUCH, "touch pressed"))
         if self._pending_estop:
             self._pending_estop = False
-            mask |= _B_OP_ESTOP
-            rs.append((_B_OP_ESTOP, "operator e-stop"))
+            mask |= B_OP_ESTOP
+            rs.append((B_OP_ESTOP, "operator e-stop"))
         moving = not (abs(v) <= cfg.holding_speed_mps and abs(w) <= cfg.holding_yaw_rate_radps)
         if moving and now > self._stop_t0 and self._stop_too_slow(now, v, w):
-            mask |= _B_STOP_MONITOR
+            mask |= B_STOP_MONITOR
             rs.append(
                 (
-                    _B_STOP_MONITOR,
+                    B_STOP_MONITOR,
                     f"stop not progressing as commanded (still {v:.2f} m/s, {w:.2f} rad/s "
                     f"{now - self._stop_t0:.2f} s after a stop from {self._stop_v0:.2f} m/s)",
                 )
@@ -323,41 +294,41 @@ class SafetySupervisor:
         if position_on:
             age = inp.fix_age_s
             if not age <= cfg.position_timeout_s:
-                mask |= _B_FIX_AGE
-                rs.append((_B_FIX_AGE, f"no accepted position fix for {age:.3g} s"))
+                mask |= B_FIX_AGE
+                rs.append((B_FIX_AGE, f"no accepted position fix for {age:.3g} s"))
             std = inp.position_std_m
             if not std <= cfg.max_position_std_m:
-                mask |= _B_POS_STD
-                rs.append((_B_POS_STD, f"position std {std:.3g} m > {cfg.max_position_std_m:g} m"))
+                mask |= B_POS_STD
+                rs.append((B_POS_STD, f"position std {std:.3g} m > {cfg.max_position_std_m:g} m"))
             jump = inp.last_correction_m
             if not jump <= cfg.pose_jump_m:
-                mask |= _B_POSE_JUMP
-                rs.append((_B_POSE_JUMP, f"pose jump {jump:.3g} m > {cfg.pose_jump_m:g} m"))
+                mask |= B_POSE_JUMP
+                rs.append((B_POSE_JUMP, f"pose jump {jump:.3g} m > {cfg.pose_jump_m:g} m"))
         lim = cfg.torque_limit_nm
         if abs(tr) >= lim or abs(tl) >= lim:
             if self._sat_since > now:
                 self._sat_since = now
             elif now - self._sat_since >= cfg.saturation_time_s:
-                mask |= _B_SATURATION
-                rs.append((_B_SATURATION, f"torque at the limit for {now - self._sat_since:.3g} s"))
+                mask |= B_SATURATION
+                rs.append((B_SATURATION, f"torque at the limit for {now - self._sat_since:.3g} s"))
         else:
             self._sat_since = _INF
         err_lim = cfg.tracking_error_limit_m
         if err_lim > 0.0:
             err = inp.tracking_error_m
             if not err <= err_lim:
-                mask |= _B_TRACKING
-                rs.append((_B_TRACKING, f"tracking error {err:.3g} m > {err_lim:g} m"))
+                mask |= B_TRACKING
+                rs.append((B_TRACKING, f"tracking error {err:.3g} m > {err_lim:g} m"))
         if inp.overrun_streak >= cfg.overrun_streak_limit:
-            mask |= _B_OVERRUN
-            rs.append((_B_OVERRUN, f"{inp.overrun_streak} loop overruns in a row"))
+            mask |= B_OVERRUN
+            rs.append((B_OVERRUN, f"{inp.overrun_streak} loop overruns in a row"))
         if not inp.cmd_valid:
-            mask |= _B_CTL_INVALID
-            rs.append((_B_CTL_INVALID, "controller output invalid"))
+            mask |= B_CTL_INVALID
+            rs.append((B_CTL_INVALID, "controller output invalid"))
         if self._pending_stop:
             self._pending_stop = False
-            mask |= _B_OP_STOP
-            rs.append((_B_OP_STOP, "operator stop"))
+            mask |= B_OP_STOP
+            rs.append((B_OP_STOP, "operator stop"))
 
         # --- obstacle clearance in the direction of motion: SLOW / STOP, automatic
         db = cfg.direction_deadband_mps
@@ -376,16 +347,16 @@ class SafetySupervisor:
             if ranges_on:
                 ranges = inp.ranges
                 if len(ranges) != self._n_ranges:
-                    mask |= _B_INVALID_RANGES
+                    mask |= B_INVALID_RANGES
                     rs.append(
-                        (_B_INVALID_RANGES, f"{len(ranges)} ranges for {self._n_ranges} ultrasonic sensors")
+                        (B_INVALID_RANGES, f"{len(ranges)} ranges for {self._n_ranges} ultrasonic sensors")
                     )
                 idx = layout.forward if direction > 0 else layout.backward
                 if idx:
                     c, who, bad = min_range(ranges, idx)
                     if bad >= 0:
-                        mask |= _B_INVALID_RANGES
-                        rs.append((_B_INVALID_RANGES, f"ultrasonic {bad} range invalid ({ranges[bad]!r})"))
+                        mask |= B_INVALID_RANGES
+                        rs.append((B_INVALID_RANGES, f"ultrasonic {bad} range invalid ({ranges[bad]!r})"))
                     if who >= 0:
                         clearance = c
                         source = layout.cones[who].name
@@ -406,21 +377,21 @@ class SafetySupervisor:
                         if dist >= 0.0 and dist < _INF
                         else f"obstacle detected {where} (obstacle detector)"
                     )
-                    rs.append((_B_OBSTACLE, text))
+                    rs.append((B_OBSTACLE, text))
         slow_scale = 1.0
         stop_d = cfg.stop_distance_m
         if clearance <= stop_d or (self._obstacle_stop and clearance <= stop_d + cfg.clearance_hysteresis_m):
             self._obstacle_stop = True
-            mask |= _B_OBSTACLE
-            rs.append((_B_OBSTACLE, f"obstacle {clearance:.2f} m {_WHERE[direction]} ({source})"))
+            mask |= B_OBSTACLE
+            rs.append((B_OBSTACLE, f"obstacle {clearance:.2f} m {_WHERE[direction]} ({source})"))
         else:
             self._obstacle_stop = False
             if detector_stop:
-                mask |= _B_OBSTACLE
+                mask |= B_OBSTACLE
             if clearance < cfg.slow_distance_m:
                 slow_scale = (clearance - stop_d) / self._slow_span
-                mask |= _B_SLOW
-                rs.append((_B_SLOW, f"slowing: obstacle {clearance:.2f} m {_WHERE[direction]} ({source})"))
+                mask |= B_SLOW
+                rs.append((B_SLOW, f"slowing: obstacle {clearance:.2f} m {_WHERE[direction]} ({source})"))
 
         # --- commands, latching, state
         prev = self._state
@@ -429,31 +400,31 @@ class SafetySupervisor:
             self._pending_reset = False
             if self._apply_reset(mask, moving):
                 note = "operator reset"
-        if mask & _FAULT:
+        if mask & FAULT:
             if self._latched is not SafetyState.FAULT:
-                self._latch(SafetyState.FAULT, rs, _FAULT)
-        elif mask & _ESTOP and self._latched is None:
-            self._latch(SafetyState.ESTOP, rs, _ESTOP)
-        if mask & _STOP and not self._awaiting_start:
+                self._latch(SafetyState.FAULT, rs, FAULT)
+        elif mask & ESTOP and self._latched is None:
+            self._latch(SafetyState.ESTOP, rs, ESTOP)
+        if mask & STOP and not self._awaiting_start:
             self._awaiting_start = True
             if self._latched is None:
-                self._status = (f"start required (stopped by: {_join(rs, _STOP)})",)
+                self._status = (f"start required (stopped by: {_join(rs, STOP)})",)
         if self._pending_start:
             self._pending_start = False
-            if self._latched is None and not mask & _START_BLOCK and self._awaiting_start:
+            if self._latched is None and not mask & START_BLOCK and self._awaiting_start:
                 self._awaiting_start = False
                 self._status = ()
                 note = "operator start"
-            elif self._latched is not None or mask & _START_BLOCK:
+            elif self._latched is not None or mask & START_BLOCK:
                 self.starts_refused += 1
         latched = self._latched
         if latched is not None:
             state = latched
             scale = 0.0
-        elif self._awaiting_start or mask & _AUTO:
+        elif self._awaiting_start or mask & AUTO:
             state = SafetyState.STOP
             scale = 0.0
-        elif mask & _B_SLOW:
+        elif mask & B_SLOW:
             state = SafetyState.SLOW
             scale = slow_scale
         else:
@@ -546,10 +517,10 @@ class SafetySupervisor:
 
     def _stale(self, i: int, t: float, now: float, seen: int, rs: Reasons) -> int:
         if t == -_INF and not seen & (1 << i):
-            bit = _NODATA_BIT[i]
+            bit = NODATA_BIT[i]
             rs.append((bit, f"{_LABEL[i]}: no data yet"))
         else:
-            bit = _STALE_BIT[i]
+            bit = STALE_BIT[i]
             rs.append((bit, f"{_LABEL[i]} {now - t:.3g} s old"))
         return bit
 
@@ -560,7 +531,7 @@ class SafetySupervisor:
     def _apply_reset(self, mask: int, moving: bool) -> bool:
         if self._latched is None:
             return False
-        if mask & _LATCHING or moving:
+        if mask & LATCHING or moving:
             self.resets_refused += 1
             return False
         self.resets_accepted += 1
@@ -570,15 +541,15 @@ class SafetySupervisor:
         return True
 
     def _gate_fault(self) -> None:
-        rs: Reasons = [(_B_NONFINITE, "non-finite torque or wheel rate at the gate")]
-        if not self._mask & _B_NONFINITE:
+        rs: Reasons = [(B_NONFINITE, "non-finite torque or wheel rate at the gate")]
+        if not self._mask & B_NONFINITE:
             self.counters["nonfinite"] += 1
-        self._mask |= _B_NONFINITE
+        self._mask |= B_NONFINITE
         self._reasons = self._reasons + rs
         self._torque_enabled = False
         prev = self._state
         if self._latched is not SafetyState.FAULT:
-            self._latch(SafetyState.FAULT, rs, _FAULT)
+            self._latch(SafetyState.FAULT, rs, FAULT)
         self._state = SafetyState.FAULT
         if prev is not SafetyState.FAULT:
             self._record(self._now, prev, SafetyState.FAULT, (rs[0][1], *self._status))
