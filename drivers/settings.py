@@ -15,9 +15,9 @@ dataclasses that validate themselves; the runtime declares the bounds and units 
 beside them (``wmr.runtime.config.sections.declare``), taking each default from the control class.
 
 Allowed field types: float, int, bool, str, an Enum (read by its values), tuple[float, ...],
-tuple[int, ...] and tuple[tuple[float, ...], ...] (lists of points or rectangles), and, for the
-runtime's nested sections, a dataclass (kind "section"). Floats must be finite (use 0 or a flag for
-"none"), ints are not bools, and the bounds of a tuple field apply to each number in it.
+tuple[int, ...], tuple[str, ...] and tuple[tuple[float, ...], ...] (lists of points or rectangles),
+and, for the runtime's nested sections, a dataclass (kind "section"). Floats must be finite (use 0
+or a flag for "none"), ints are not bools, and the bounds of a tuple field apply to each number in it.
 
 Beyond the bounds, ``setting`` takes what a reader needs: ``length`` (a tuple of exactly so many
 numbers), ``live`` (an operator may change it while the loop runs) and ``parse`` (a key whose syntax
@@ -50,6 +50,7 @@ _KINDS: dict[Any, str] = {
     tuple[float, ...]: "floats",
     tuple[float, float]: "floats",
     tuple[int, ...]: "ints",
+    tuple[str, ...]: "strs",
     tuple[tuple[float, ...], ...]: "float_rows",
 }
 
@@ -89,7 +90,7 @@ class SettingInfo(NamedTuple):
     """One setting field, as the config layer needs it."""
 
     name: str
-    kind: str  # "float", "int", "bool", "str", "enum", "floats", "ints", "float_rows" or "section"
+    kind: str  # "float", "int", "bool", "str", "enum", "floats", "ints", "strs", "float_rows" or "section"
     default: Any
     unit: str
     min: float | None
@@ -244,6 +245,10 @@ def _check_value(name: str, kind: str, value: Any, meta: typing.Mapping[str, Any
         return _check_float(name, value, meta, unit)
     if kind in ("enum", "section"):  # the class of a field of these kinds checks itself
         return value
+    if kind == "strs":
+        if not isinstance(value, (tuple, list)) or not all(isinstance(v, str) for v in value):
+            raise SettingError(name, "a list of strings", value)
+        return tuple(value)
     if kind == "ints":
         if not isinstance(value, (tuple, list)):
             raise SettingError(name, "a list of integers", value)

@@ -150,6 +150,10 @@ def _tuple_value(path: str, raw: Any, ftype: Any) -> tuple[Any, ...]:
             if isinstance(item, bool) or not isinstance(item, int) or _too_big(item):
                 raise ConfigError(f"{path}[{i}]", f"expected a whole number, got {show(item)}")
             out.append(item)
+        elif inner is str:
+            if not isinstance(item, str):
+                raise ConfigError(f"{path}[{i}]", f"expected a string, got {show(item)}")
+            out.append(item)
         else:
             out.append(item)
     return tuple(out)

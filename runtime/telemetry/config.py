@@ -12,10 +12,12 @@ from __future__ import annotations
 import json
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from wmr.drivers.settings import describe_settings, setting, subsection
+from wmr.runtime.config.sections import build, read_key
 from wmr.runtime.config.tools import ConfigError, Section
 
 if TYPE_CHECKING:
@@ -31,16 +33,31 @@ _ENDPOINT = re.compile(r"(?P<proto>[a-z-]+)/(?P<addr>[^\s#?]+)(?:[?#].*)?")
 _COMMON_NAME = re.compile(r"[ -~]{1,64}")
 
 
+def _names(sec: Section, key: str, _default: Any = ()) -> tuple[str, ...]:
+    raw = sec.get_list(key)
+    out: list[str] = []
+    for i, item in enumerate(raw):
+        if not isinstance(item, str) or not _COMMON_NAME.fullmatch(item):
+            raise ConfigError(
+                f"{sec.key_path(key)}[{i}]",
+                f"expected a certificate common name (1-64 characters), got {item!r}",
+            )
+        out.append(item)
+    return tuple(out)
+
+
 @dataclass(frozen=True, slots=True)
 class TlsConfig:
     """TLS on every zenoh link of the robot; with ``require_client_auth`` peers must show a certificate."""
 
-    enabled: bool = False
-    ca_file: str = ""  # the CA that signed the robot's and every operator's/viewer's certificate
-    cert_file: str = ""  # the robot's certificate (server side when listening, client side when connecting)
-    key_file: str = ""
-    require_client_auth: bool = (
-        True  # mutual TLS: a peer without a certificate signed by the CA cannot connect
+    enabled: bool = setting(False)
+    ca_file: str = setting("", doc="the CA that signed the robot's and every operator's/viewer's certificate")
+    cert_file: str = setting(
+        "", doc="the robot's certificate (server side when listening, client side when connecting)"
+    )
+    key_file: str = setting("")
+    require_client_auth: bool = setting(
+        True, doc="mutual TLS: a peer without a certificate signed by the CA cannot connect"
     )
 
 
@@ -48,27 +65,42 @@ class TlsConfig:
 class AccessControlConfig:
     """zenoh access control on the robot's session: default deny, allow-lists by certificate common name."""
 
-    enabled: bool = False
-    operators: tuple[str, ...] = ()  # may query (and put) wmr/<id>/cmd/**, and read what viewers read
-    viewers: tuple[str, ...] = ()  # may subscribe to wmr/<id>/telemetry/**, query wmr/<id>/status, see alive
+    enabled: bool = setting(False)
+    operators: tuple[str, ...] = setting(
+        (), parse=_names, doc="may query (and put) wmr/<id>/cmd/**, and read what viewers read"
+    )
+    viewers: tuple[str, ...] = setting(
+        (), parse=_names, doc="may subscribe to wmr/<id>/telemetry/**, query wmr/<id>/status, see alive"
+    )
 
 
 @dataclass(frozen=True, slots=True)
 class TelemetryConfig:
-    enabled: bool = False
-    mode: str = "peer"  # "peer": the robot listens (and may connect); "client": it connects to a router
-    listen: tuple[str, ...] = DEFAULT_LISTEN
-    connect: tuple[str, ...] = ()
-    multicast_scouting: bool = False
-    gossip: bool = False
-    rate_hz: float = 50.0  # state samples per second (at most the loop rate)
-    tls: TlsConfig = field(default_factory=TlsConfig)
-    access_control: AccessControlConfig = field(default_factory=AccessControlConfig)
-    command_timeout_s: float = 0.5  # how long a command query waits for the loop's answer
+    """``telemetry``: each key's default, unit and bounds stated once (parse_telemetry sequences the
+    reading, for the checks between keys)."""
+
+    enabled: bool = setting(False)
+    mode: str = setting(
+        "peer",
+        choices=("peer", "client"),
+        doc='"peer": the robot listens (and may connect); "client": it connects to a router',
+    )
+    listen: tuple[str, ...] = setting(DEFAULT_LISTEN)
+    connect: tuple[str, ...] = setting(())
+    multicast_scouting: bool = setting(False)
+    gossip: bool = setting(False)
+    rate_hz: float = setting(
+        50.0, unit="Hz", gt=0.0, max=2000.0, doc="state samples per second (at most the loop rate)"
+    )
+    tls: TlsConfig = subsection(TlsConfig)
+    access_control: AccessControlConfig = subsection(AccessControlConfig)
+    command_timeout_s: float = setting(
+        0.5, unit="s", gt=0.0, max=10.0, doc="how long a command query waits for the loop's answer"
+    )
     # Losing the operators is not a fault; with this set it is a controlled stop (TelemetryNode.link_lost).
-    link_loss_stop: bool = False
+    link_loss_stop: bool = setting(False)
     # A node that cannot open (port taken, ...) is a start-up error (exit 1); false: a warning, runs on.
-    required: bool = True
+    required: bool = setting(True)
 
     def every(self, loop_rate_hz: float) -> int:
         """Publish a state sample every N ticks of a loop at ``loop_rate_hz`` (N >= 1)."""
@@ -111,21 +143,8 @@ def _endpoints(sec: Section, key: str, default: tuple[str, ...], tls: bool) -> t
     return tuple(out)
 
 
-def _names(sec: Section, key: str) -> tuple[str, ...]:
-    raw = sec.get_list(key)
-    out: list[str] = []
-    for i, item in enumerate(raw):
-        if not isinstance(item, str) or not _COMMON_NAME.fullmatch(item):
-            raise ConfigError(
-                f"{sec.key_path(key)}[{i}]",
-                f"expected a certificate common name (1-64 characters), got {item!r}",
-            )
-        out.append(item)
-    return tuple(out)
-
-
 def _file(sec: Section, key: str, base_dir: Path | None) -> str:
-    value = sec.get_str(key, "")
+    value = read_key(sec, _TLS[key])
     if not value:
         raise ConfigError(sec.key_path(key), "is required when tls.enabled is true")
     p = Path(value)
@@ -141,63 +160,64 @@ def parse_telemetry(
     sec: Section, *, loop_rate_hz: float | None = None, base_dir: Path | None = None
 ) -> TelemetryConfig:
     """The ``telemetry`` section. Relative certificate paths are taken from ``base_dir`` (the config's folder)."""
-    enabled = sec.get_bool("enabled", False)
-    mode = sec.get_str("mode", "peer", choices=("peer", "client"))
+    top = _TELEMETRY
+    enabled = read_key(sec, top["enabled"])
+    mode = read_key(sec, top["mode"])
     t = sec.section("tls")
-    tls_on = t.get_bool("enabled", False)
+    tls_on = read_key(t, _TLS["enabled"])
     if tls_on:
         tls = TlsConfig(
             True,
             _file(t, "ca_file", base_dir),
             _file(t, "cert_file", base_dir),
             _file(t, "key_file", base_dir),
-            t.get_bool("require_client_auth", True),
+            read_key(t, _TLS["require_client_auth"]),
         )
     else:
         for key in ("ca_file", "cert_file", "key_file"):
-            t.get_str(key, "")
-        tls = TlsConfig(require_client_auth=t.get_bool("require_client_auth", True))
+            read_key(t, _TLS[key])
+        tls = TlsConfig(require_client_auth=read_key(t, _TLS["require_client_auth"]))
     t.finish()
-    listen = _endpoints(sec, "listen", DEFAULT_LISTEN_TLS if tls_on else DEFAULT_LISTEN, tls_on)
-    connect = _endpoints(sec, "connect", (), tls_on)
+    listen = _endpoints(sec, "listen", DEFAULT_LISTEN_TLS if tls_on else top["listen"].default, tls_on)
+    connect = _endpoints(sec, "connect", top["connect"].default, tls_on)
     if mode == "client":
         if not connect:
             raise ConfigError(sec.key_path("connect"), "mode client: the router endpoint(s) to connect to")
         if sec.has("listen") and listen:
             raise ConfigError(sec.key_path("listen"), "mode client does not listen; leave it out (or [])")
         listen = ()
-    scouting = sec.get_bool("multicast_scouting", False)
+    scouting = read_key(sec, top["multicast_scouting"])
     if mode == "peer" and not listen and not connect and not scouting:
         raise ConfigError(sec.key_path("listen"), "nothing to listen on or connect to (and no scouting)")
-    rate = sec.get_float("rate_hz", 50.0, gt=0.0, max=2000.0, unit="Hz")
+    rate = read_key(sec, top["rate_hz"])
     if loop_rate_hz is not None and rate > loop_rate_hz:
         raise ConfigError(
             sec.key_path("rate_hz"), f"expected <= loop.rate_hz = {loop_rate_hz:g} Hz, got {rate:g}"
         )
     a = sec.section("access_control")
-    acl = AccessControlConfig(a.get_bool("enabled", False), _names(a, "operators"), _names(a, "viewers"))
-    a.finish()
+    acl = build(AccessControlConfig, a)
     if acl.enabled and not (tls.enabled and tls.require_client_auth):
         raise ConfigError(
             a.key_path("enabled"),
             "access control matches certificate common names: it needs tls.enabled and tls.require_client_auth",
         )
-    cfg = TelemetryConfig(
+    rest = {k: read_key(sec, top[k]) for k in ("gossip", "command_timeout_s", "link_loss_stop", "required")}
+    sec.finish()
+    return TelemetryConfig(
         enabled=enabled,
         mode=mode,
         listen=listen,
         connect=connect,
         multicast_scouting=scouting,
-        gossip=sec.get_bool("gossip", False),
         rate_hz=rate,
         tls=tls,
         access_control=acl,
-        command_timeout_s=sec.get_float("command_timeout_s", 0.5, gt=0.0, max=10.0, unit="s"),
-        link_loss_stop=sec.get_bool("link_loss_stop", False),
-        required=sec.get_bool("required", True),
+        **rest,
     )
-    sec.finish()
-    return cfg
+
+
+_TELEMETRY = {info.name: info for info in describe_settings(TelemetryConfig)}
+_TLS = {info.name: info for info in describe_settings(TlsConfig)}
 
 
 # ---------------------------------------------------------------------------------------------- zenoh
