@@ -118,14 +118,14 @@ def test_every_backend_settings_have_valid_defaults(kind: str, backend: str) -> 
 
 def test_registry_unknown_backend_lists_the_known_ones() -> None:
     with pytest.raises(
-        DriverConfigError, match=r"unknown imu backend 'xsens'; known imu backends: fake, witmotion"
+        DriverConfigError, match=r"unknown imu backend 'xsens'; known imu backends: emulated, fake, witmotion"
     ):
         registry.settings_type("imu", "xsens")
     with pytest.raises(
         DriverConfigError, match="known kinds: drives, position, imu, ranges, obstacle, touch"
     ):
         registry.known_backends("lidar")
-    assert registry.known_backends("drives") == ["cia402", "fake"]
+    assert registry.known_backends("drives") == ["cia402", "emulated", "fake"]
 
 
 def test_registry_create() -> None:
@@ -136,7 +136,7 @@ def test_registry_create() -> None:
         registry.create("drives", "fake", FakeDriveSettings(), world=None, seed=0)
     with pytest.raises(DriverConfigError, match="needs FakeDriveSettings settings, got FakeImuSettings"):
         registry.create("drives", "fake", FakeImuSettings(), world=world)
-    with pytest.raises(DriverConfigError, match="known position backends: fake, stargazer"):
+    with pytest.raises(DriverConfigError, match="known position backends: emulated, fake, stargazer"):
         registry.create("position", "stargazer-serial", FakeStarGazerSettings(), world=world)
 
 
@@ -145,8 +145,9 @@ def test_registry_imports_backends_lazily() -> None:
         """
         import sys
         from wmr.drivers import registry
-        assert not [m for m in sys.modules if m.startswith("wmr.drivers.sim.fake")], "eager import"
-        assert registry.known_backends("imu") == ["fake", "witmotion"]
+        assert not [m for m in sys.modules if m.startswith("wmr.drivers.sim.")], "eager import"
+        assert not [m for m in ("can", "serial", "zenoh") if m in sys.modules], "eager import"
+        assert registry.known_backends("imu") == ["emulated", "fake", "witmotion"]
         assert "wmr.drivers.sim.fake.imu" not in sys.modules
         registry.settings_type("imu", "fake")
         assert "wmr.drivers.sim.fake.imu" in sys.modules
