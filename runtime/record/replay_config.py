@@ -20,14 +20,13 @@ class ReplayConfigError(Exception):
 
 
 def settings_from_json(kind: str, backend: str, settings: dict[str, Any]) -> Any:
+    """A recorded driver's settings, checked exactly as the configuration file's (one declaration)."""
     from wmr.drivers import registry
-    from wmr.runtime.config.driver_settings import build_settings
-    from wmr.runtime.config.tools import ConfigError, Section
+    from wmr.runtime.config.sections import section_from_dict
 
     try:
-        cls = registry.settings_type(kind, backend)
-        return build_settings(cls, Section(settings, f"drivers.{kind}.settings"))
-    except (ConfigError, Exception) as exc:
+        return section_from_dict(registry.settings_type(kind, backend), settings, f"drivers.{kind}.settings")
+    except Exception as exc:
         raise ReplayConfigError(
             f"recorded settings of drivers.{kind} ({backend}) do not load: {exc}"
         ) from None
