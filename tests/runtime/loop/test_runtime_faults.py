@@ -24,7 +24,7 @@ from wmr.runtime.loop.runtime import Runtime
 from wmr.runtime.loop.sdnotify import SdNotifier
 from wmr.runtime.ports import robot_ports, sim_host
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 FAULT_AT_S = 0.5
 
 

@@ -12,7 +12,7 @@ from wmr.runtime.config.runtime_config import load_config
 from wmr.runtime.loop import locks
 from wmr.runtime.loop.locks import LockError, LockHeld, RuntimeLocks, lock_dir, lock_runtime, runtime_locks
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 
 def test_the_simulated_robot_locks_itself_and_no_device(tmp_path: Path) -> None:

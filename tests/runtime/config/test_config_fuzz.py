@@ -33,7 +33,7 @@ from hypothesis import strategies as st
 from wmr.runtime.cli import sim as sim_cli
 from wmr.runtime.cli.main import main
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 CONFIGS = ROOT / "configs"
 SENTINEL = "FUZZ_PAYLOAD_SENTINEL"
 CSV = "t,x,y\n0,0,0\n1,1,0\n2,2,0.5\n3,3,1.5\n4,4,3\n"

@@ -29,7 +29,7 @@ from wmr.drivers.settings import describe_settings
 from wmr.runtime.cli.main import main
 from wmr.runtime.safety import SafetyConfig
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 DOC_PATH = ROOT / "docs" / "configuration.md"
 SIM_PATH = ROOT / "configs" / "sim.yaml"
 ROBOT_PATH = ROOT / "configs" / "robot.yaml"

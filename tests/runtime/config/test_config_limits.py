@@ -19,7 +19,7 @@ import yaml
 from wmr.runtime.cli.main import main
 from wmr.runtime.sim.scenario import list_scenarios
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 SIM_PATH = ROOT / "configs" / "sim.yaml"
 ROBOT_PATH = ROOT / "configs" / "robot.yaml"
 WMR = Path(sys.executable).with_name("wmr")
