@@ -73,17 +73,8 @@ def run(tau_s: float, seed: int, duration_s: float) -> dict[str, float]:
     host = sim_host(cfg)
     assert host is not None
     world = host.world
-    ports = robot_ports(cfg, sim=host, notifier=SdNotifier(None), clock=clock, sleep_until=clock.sleep_until)
-    rt = Runtime(cfg, ports)
     rows: list[tuple[float, ...]] = []
     accepted = [0]
-    ref_xy = [(0.0, 0.0)]
-
-    def before_tick(runtime: Runtime, now_s: float) -> None:
-        # this tick's reference (the supervisor's path time is advanced later in the tick)
-        assert runtime.safety is not None and runtime.trajectory is not None
-        r = runtime.trajectory.sample(runtime.safety.scaler.tau)
-        ref_xy[0] = (r.x_m, r.y_m)
 
     def observe(tick: int, now_s: float, tau_r: float, tau_l: float, state: str) -> None:
         est = rt.estimator
@@ -92,14 +83,22 @@ def run(tau_s: float, seed: int, duration_s: float) -> dict[str, float]:
         s = est.state()
         x, y, _ = est.pose()
         truth = world.state()
-        rx, ry = ref_xy[0]
+        ref = rt.path_sample  # this tick's reference: the trajectory at the supervisor's path time
+        assert ref is not None
         rows.append(
             (now_s - rt.motion_start_s, tau_r, tau_l, float(fixed), x, y, s[0], s[1],
-             truth.x_p_m, truth.y_p_m, rx, ry)
+             truth.x_p_m, truth.y_p_m, ref.x_m, ref.y_m)
         )  # fmt: skip
 
-    rt.hooks.append(before_tick)
-    rt.tick_observers.append(observe)
+    ports = robot_ports(
+        cfg,
+        sim=host,
+        notifier=SdNotifier(None),
+        clock=clock,
+        sleep_until=clock.sleep_until,
+        tick_observers=[observe],
+    )
+    rt = Runtime(cfg, ports)
     rt.run(duration_s)
     a = np.array(rows)
     t, tr, tl, fixed, x, y, fx, fy, tx, ty, rx, ry = a.T
