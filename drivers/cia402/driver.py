@@ -38,8 +38,9 @@ from wmr.drivers.cia402 import protocol as p
 from wmr.drivers.cia402.protocol import PowerState as PS
 from wmr.drivers.cia402.settings import Cia402Settings
 from wmr.drivers.errors import DriverError, DriverFault, DriverOpenError, DriverTimeout
-from wmr.drivers.interfaces import DriverHealth, WheelState
-from wmr.drivers.transport import REAL_DEVICES, TransportFactory
+from wmr.drivers.interfaces import WheelState
+from wmr.drivers.lifecycle import DeviceDriver
+from wmr.drivers.transport import TransportFactory
 
 _CYCLE_S = 0.01  # blocking phases: how long one RPDO/SYNC cycle waits for both TPDO1
 
@@ -69,15 +70,12 @@ class _Node:
     reconfigure: bool = False
 
 
-class Cia402Drives:
+class Cia402Drives(DeviceDriver[Cia402Settings]):
     """The right and left wheel drives on one CAN bus (WheelDrives)."""
 
     def __init__(self, settings: Cia402Settings, *, transports: TransportFactory | None = None) -> None:
-        s = self.settings = settings
-        self.name = "cia402"
-        # Where the bus or port comes from: given by the caller (recording, replay), else the real devices.
-        self._transports = transports if transports is not None else REAL_DEVICES
-        self.health = DriverHealth()
+        super().__init__("cia402", settings, transports)
+        s = settings
         self.foreign_frames = 0  # frames of other nodes (ignored)
         self.rejected_commands = 0  # non-finite torques, sent as 0
         self._nodes = (
@@ -88,7 +86,6 @@ class Cia402Drives:
         self._stop_target = PS.QUICK_STOP_ACTIVE if s.stop_mode == "quick_stop" else PS.SWITCH_ON_DISABLED
         self._upr = s.velocity_units_per_rev_per_s or float(s.counts_per_rev)
         self._bus: can.BusABC | None = None
-        self._active = False
         self._fault = ""
         self._cmd = (0.0, 0.0)
         self._latest: WheelState | None = None
@@ -154,6 +151,10 @@ class Cia402Drives:
         self._fault = ""
         self._target = PS.SWITCHED_ON
         return ""
+
+    @property
+    def opened(self) -> bool:
+        return self._bus is not None
 
     def open(self) -> None:
         if self._bus is not None:

@@ -33,6 +33,7 @@ from typing import ClassVar
 import can
 from wmr.drivers.errors import DriverConfigError, DriverError, DriverOpenError
 from wmr.drivers.interfaces import DriverHealth, ObstacleState, RangeReading, RangeSensorGeometry, TouchState
+from wmr.drivers.lifecycle import DeviceDriver
 from wmr.drivers.sensorboard.dbc import (
     BoardDecoder,
     BoardMapping,
@@ -44,7 +45,7 @@ from wmr.drivers.sensorboard.dbc import (
     resolve_dbc_path,
 )
 from wmr.drivers.settings import SettingError, check_rows, check_settings, setting
-from wmr.drivers.transport import REAL_DEVICES, TransportFactory
+from wmr.drivers.transport import TransportFactory
 from wmr.drivers.ultrasonic_ring import DEFAULT_RING
 
 #: Defaults that match the shipped configs/sensors.dbc.
@@ -324,7 +325,7 @@ def shared_links() -> dict[LinkKey, int]:
 # ------------------------------------------------------------------ the drivers
 
 
-class _SensorBoardDriver:
+class _SensorBoardDriver(DeviceDriver[SensorBoardSettings]):
     """Lifecycle, link, decoding and health shared by the three drivers."""
 
     role: ClassVar[Role]
@@ -334,17 +335,12 @@ class _SensorBoardDriver:
             raise DriverConfigError(
                 f"{type(self).__name__} needs SensorBoardSettings, got {type(settings).__name__}"
             )
-        self.name = f"sensorboard_{self.role}"
-        self.settings = settings
-        # Where the bus or port comes from: given by the caller (recording, replay), else the real devices.
-        self._transports = transports if transports is not None else REAL_DEVICES
-        self.health = DriverHealth()
+        super().__init__(f"sensorboard_{self.role}", settings, transports)
         self._decoder = BoardDecoder(load_database(settings.dbc_path), settings.mapping())
         self._ids = self._decoder.frame_ids_for(self.role)
         self._timeout_s = settings.board_timeout_s
         self._link: _BoardLink | None = None
         self._sub: _Subscription | None = None
-        self._active = False
         self._counters: dict[str, tuple[int, float]] = {}  # signal -> (last value, when)
         self._faults: dict[str, float] = {}
         self._status: dict[str, float] = {}
@@ -358,10 +354,6 @@ class _SensorBoardDriver:
         return self._sub is not None
 
     @property
-    def active(self) -> bool:
-        return self._active
-
-    @property
     def link_key(self) -> LinkKey | None:
         """(interface, channel, DBC) of the shared link while open, else None."""
         return self._link.key if self._link is not None else None
@@ -372,14 +364,6 @@ class _SensorBoardDriver:
         self._link, self._sub = _BoardLink.attach(
             self.settings, self._decoder, self._ids, self.health, self._transports
         )
-
-    def activate(self) -> None:
-        if self._sub is None:
-            raise DriverError(f"{self.name}: activate() before open()")
-        self._active = True
-
-    def deactivate(self) -> None:
-        self._active = False
 
     def close(self) -> None:
         self._active = False

@@ -32,6 +32,8 @@ from wmr.drivers.stargazer.driver import StarGazerSensor, StarGazerSettings
 from wmr.drivers.transport import TransportFactory
 from wmr.drivers.witmotion.driver import WitMotionImu, WitMotionSettings
 
+# The settings classes below are declarations (fields, units, bounds): alike in shape, not logic.
+
 
 @dataclass(frozen=True, slots=True)
 class EmulatedDrivesSettings:
@@ -80,6 +82,21 @@ class EmulatedBoardSettings:
         check_settings(self)
 
 
+def cia402_emulator(world: SimWorld, s: Cia402Settings, channel: str, seed: int = 0) -> Cia402DriveEmulator:
+    """Two emulated drives on the virtual CAN ``channel``, as the driver with settings ``s`` expects."""
+    return Cia402DriveEmulator(
+        world,
+        interface="virtual",
+        channel=channel,
+        node_ids=(s.right_node_id, s.left_node_id),
+        master_node_id=s.master_node_id,
+        counts_per_rev=s.counts_per_rev,
+        gear_ratio=s.gear_ratio,
+        signs=(s.right_sign, s.left_sign),
+        seed=seed,
+    )
+
+
 def emulated_drives(
     settings: EmulatedDrivesSettings, host: SimHost, transports: TransportFactory
 ) -> Cia402Drives:
@@ -94,16 +111,7 @@ def emulated_drives(
     )
 
     def start(world: SimWorld, channel: str) -> Cia402DriveEmulator:
-        emu = Cia402DriveEmulator(
-            world,
-            interface="virtual",
-            channel=channel,
-            node_ids=(s.right_node_id, s.left_node_id),
-            master_node_id=s.master_node_id,
-            counts_per_rev=s.counts_per_rev,
-            gear_ratio=s.gear_ratio,
-            signs=(s.right_sign, s.left_sign),
-        )
+        emu = cia402_emulator(world, s, channel)
         emu.start()
         return emu
 

@@ -23,8 +23,8 @@ from typing import Generic, TypeVar
 from wmr.control.params import PAPER_PLANT, PlantParams
 from wmr.control.plant import Plant, PlantState
 from wmr.control.types import SlipProfile
-from wmr.drivers.errors import DriverError
 from wmr.drivers.interfaces import DriverHealth
+from wmr.drivers.lifecycle import DriverLifecycle
 
 T = TypeVar("T")
 
@@ -350,7 +350,7 @@ class Delayed(Generic[T]):
         self._q.clear()
 
 
-class FakeDriver:
+class FakeDriver(DriverLifecycle):
     """Lifecycle and health shared by the fakes: poll works once opened, commands only while active.
 
     Subclasses implement ``_poll(now_s)`` (the world has been advanced to now_s) and may override
@@ -379,17 +379,8 @@ class FakeDriver:
     def opened(self) -> bool:
         return self._opened
 
-    @property
-    def active(self) -> bool:
-        return self._active
-
     def open(self) -> None:
         self._opened = True
-
-    def activate(self) -> None:
-        if not self._opened:
-            raise DriverError(f"{self.name}: activate() before open()")
-        self._active = True
 
     def deactivate(self) -> None:
         self._active = False

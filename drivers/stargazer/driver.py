@@ -30,7 +30,8 @@ from dataclasses import dataclass
 
 import serial
 from wmr.drivers.errors import DriverError, DriverFault, DriverOpenError, DriverTimeout
-from wmr.drivers.interfaces import DriverHealth, PositionFix
+from wmr.drivers.interfaces import PositionFix
+from wmr.drivers.lifecycle import DeviceDriver
 from wmr.drivers.settings import check_settings, setting
 from wmr.drivers.stargazer.protocol import (
     MARK_MODES,
@@ -49,7 +50,7 @@ from wmr.drivers.stargazer.protocol import (
     to_fix,
     write_param,
 )
-from wmr.drivers.transport import REAL_DEVICES, SerialLike, TransportFactory
+from wmr.drivers.transport import SerialLike, TransportFactory
 
 log = logging.getLogger(__name__)
 
@@ -121,20 +122,15 @@ class StarGazerSettings:
         return out
 
 
-class StarGazerSensor:
+class StarGazerSensor(DeviceDriver[StarGazerSettings]):
     """A StarGazer on a serial port, as a PositionSensor."""
 
     def __init__(self, settings: StarGazerSettings, *, transports: TransportFactory | None = None) -> None:
-        self.name = "stargazer"
-        self.settings = settings
-        # Where the bus or port comes from: given by the caller (recording, replay), else the real devices.
-        self._transports = transports if transports is not None else REAL_DEVICES
-        self.health = DriverHealth()
+        super().__init__("stargazer", settings, transports)
         self.version = ""  # the sensor's Version answer ("" if it gave none)
         self.last_map_id: int | None = None  # the last ~*MAPID| seen
         self._ser: SerialLike | None = None
         self._decoder = StarGazerDecoder()
-        self._active = False
         self._fix: PositionFix | None = None
         self._in_dead_zone = False
         self._silent = False
@@ -147,10 +143,6 @@ class StarGazerSensor:
     @property
     def opened(self) -> bool:
         return self._ser is not None
-
-    @property
-    def active(self) -> bool:
-        return self._active
 
     @property
     def in_dead_zone(self) -> bool:
@@ -189,14 +181,6 @@ class StarGazerSensor:
         except BaseException:
             self._close_port()
             raise
-
-    def activate(self) -> None:
-        if self._ser is None:
-            raise DriverError(f"{self.name}: activate() before open()")
-        self._active = True
-
-    def deactivate(self) -> None:
-        self._active = False
 
     def close(self) -> None:
         """CalcStop (best effort, no wait) and close the port."""

@@ -25,9 +25,10 @@ from typing import Any
 
 import serial
 from wmr.drivers.errors import DriverError, DriverOpenError, DriverTimeout
-from wmr.drivers.interfaces import DriverHealth, ImuSample
+from wmr.drivers.interfaces import ImuSample
+from wmr.drivers.lifecycle import DeviceDriver
 from wmr.drivers.settings import SettingError, check_settings, setting
-from wmr.drivers.transport import REAL_DEVICES, TransportFactory
+from wmr.drivers.transport import TransportFactory
 from wmr.drivers.witmotion import protocol as wp
 
 #: The rates ``configure_rate_hz`` may ask for (0 = leave the device's rate).
@@ -177,7 +178,7 @@ def _apply(m: Matrix, x: float, y: float, z: float) -> tuple[float, float, float
 _NAN3 = (math.nan, math.nan, math.nan)
 
 
-class WitMotionImu:
+class WitMotionImu(DeviceDriver[WitMotionSettings]):
     """A WitMotion WT901-family IMU on a serial port (implements ``wmr.drivers.interfaces.Imu``)."""
 
     def __init__(
@@ -187,11 +188,7 @@ class WitMotionImu:
         name: str = "witmotion_imu",
         transports: TransportFactory | None = None,
     ) -> None:
-        self.name = name
-        self.settings = settings
-        # Where the bus or port comes from: given by the caller (recording, replay), else the real devices.
-        self._transports = transports if transports is not None else REAL_DEVICES
-        self.health = DriverHealth()
+        super().__init__(name, settings, transports)
         self.decoder = wp.WitMotionDecoder()
         self.mounting = Mounting(settings.z_sign, settings.yaw_offset_rad)
         self.samples = 0  # ImuSamples made (one per angular-rate packet)
@@ -202,7 +199,6 @@ class WitMotionImu:
         self.device_time: wp.Time | None = None
         self._port: Any = None
         self._opened = False
-        self._active = False
         self._latest: ImuSample | None = None
         self._accel = _NAN3
         self._attitude = _NAN3
@@ -216,10 +212,6 @@ class WitMotionImu:
     @property
     def opened(self) -> bool:
         return self._opened
-
-    @property
-    def active(self) -> bool:
-        return self._active
 
     @property
     def stale(self) -> bool:
@@ -250,14 +242,6 @@ class WitMotionImu:
         self._stale = False
         self._since_s = None
         self._next_reopen_s = math.inf
-
-    def activate(self) -> None:
-        if not self._opened:
-            raise DriverError(f"{self.name}: activate() before open()")
-        self._active = True
-
-    def deactivate(self) -> None:
-        self._active = False
 
     def close(self) -> None:
         self._active = False

@@ -36,7 +36,7 @@ from wmr.drivers.interfaces import (
     WheelDrives,
 )
 from wmr.drivers.sensorboard.driver import SensorBoardSettings
-from wmr.drivers.sim.emulators.cia402_drive import Cia402DriveEmulator
+from wmr.drivers.sim.emulated import cia402_emulator
 from wmr.drivers.sim.emulators.sensorboard import SensorBoardEmulator
 from wmr.drivers.sim.emulators.stargazer import StarGazerEmulator
 from wmr.drivers.sim.emulators.witmotion import WitMotionEmulator
@@ -109,17 +109,7 @@ def _cia402(world: SimWorld, seed: int) -> Iterator[Driver]:
         consumer_heartbeat_ms=300,
         startup_timeout_s=2.0,
     )
-    emu = Cia402DriveEmulator(
-        world,
-        interface="virtual",
-        channel=channel,
-        node_ids=(s.right_node_id, s.left_node_id),
-        master_node_id=s.master_node_id,
-        counts_per_rev=s.counts_per_rev,
-        gear_ratio=s.gear_ratio,
-        signs=(s.right_sign, s.left_sign),
-        seed=seed,
-    )
+    emu = cia402_emulator(world, s, channel, seed)
     with contextlib.ExitStack() as stack:  # unwinds in reverse: the driver closes, then the emulator stops
         emu.start()
         stack.callback(emu.stop)

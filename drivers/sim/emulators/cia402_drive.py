@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 import can
 from wmr.drivers.cia402 import protocol as p
 from wmr.drivers.cia402.protocol import PowerState as PS
+from wmr.drivers.sim.emulators.thread import EmulatorThread
 from wmr.drivers.sim.world import SimWorld
 
 Key = tuple[int, int]
@@ -148,7 +149,7 @@ class _Drive:
         return self.od[(idx, sub)].value
 
 
-class Cia402DriveEmulator:
+class Cia402DriveEmulator(EmulatorThread):
     """Two CiA 402 drives (right = node_ids[0], left = node_ids[1]) moving a SimWorld."""
 
     def __init__(
@@ -168,6 +169,7 @@ class Cia402DriveEmulator:
         seed: int = 0,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
+        super().__init__()
         self.world = world
         self.interface, self.channel = interface, channel
         self.node_ids = node_ids
@@ -187,30 +189,21 @@ class Cia402DriveEmulator:
         self._silent_until = -math.inf
         self._garbage: deque[p.Frame] = deque()
         self._bus: can.BusABC | None = None
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
         self._t0 = 0.0
 
     # ------------------------------------------------------------------ lifecycle
 
-    def start(self) -> None:
-        if self._thread is not None:
-            return
+    thread_name = "cia402-emulator"
+
+    def _before_start(self) -> None:
         self._bus = can.Bus(interface=self.interface, channel=self.channel, receive_own_messages=False)
         self._t0 = self._clock()
-        self._stop.clear()
         with self._lock:
             for d in self._drives.values():
                 self._boot(d, 0.0, full=True)
-        self._thread = threading.Thread(target=self._run, name="cia402-emulator", daemon=True)
-        self._thread.start()
 
-    def stop(self) -> None:
-        """Stop the thread, power the drives off (zero torque) and shut the bus down."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+    def _after_stop(self) -> None:
+        """Once the thread has stopped: power the drives off (zero torque) and shut the bus down."""
         with self._lock:
             for d in self._drives.values():
                 d.power = PS.SWITCH_ON_DISABLED
@@ -219,13 +212,6 @@ class Cia402DriveEmulator:
             bus, self._bus = self._bus, None
             if bus is not None:
                 bus.shutdown()
-
-    def __enter__(self) -> Cia402DriveEmulator:
-        self.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
 
     # ------------------------------------------------------------------ inspection and faults
 

@@ -30,6 +30,7 @@ import can
 from cantools.database.can import Message, Signal
 from wmr.drivers.sensorboard.dbc import BoardMapping, check_signal_ref, load_database
 from wmr.drivers.sensorboard.driver import SensorBoardSettings
+from wmr.drivers.sim.emulators.thread import EmulatorThread
 from wmr.drivers.sim.world import SimWorld
 
 _BEARING_ZONES = (0, 2, 1, 3)  # bearing quadrant (front, left, rear, right) -> touch signal index
@@ -55,7 +56,7 @@ class _Scheduled:
     next_s: float = 0.0
 
 
-class SensorBoardEmulator:
+class SensorBoardEmulator(EmulatorThread):
     """The board in a thread of its own, sending on a python-can bus (``virtual`` in tests).
 
     ``settings`` gives the signal mapping and the geometry (default: the driver's defaults); the bus
@@ -77,6 +78,7 @@ class SensorBoardEmulator:
         noise_m: float = 0.005,
         seed: int = 0,
     ) -> None:
+        super().__init__()
         for name, rate in (
             ("ultrasonic_hz", ultrasonic_hz),
             ("obstacle_hz", obstacle_hz),
@@ -108,8 +110,6 @@ class SensorBoardEmulator:
         self._counter_values: dict[str, int] = {}
         self._schedule = self._plan(ultrasonic_hz, obstacle_hz, touch_hz, status_hz)
         self._bus: can.BusABC | None = None
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
         self._wake = threading.Event()
 
     def _plan(self, us_hz: float, obs_hz: float, touch_hz: float, status_hz: float) -> list[_Scheduled]:
@@ -151,31 +151,21 @@ class SensorBoardEmulator:
 
     # ------------------------------------------------------------------ lifecycle
 
-    def start(self) -> SensorBoardEmulator:
-        if self._thread is not None:
-            return self
-        self._bus = can.Bus(interface=self.interface, channel=self.channel, receive_own_messages=False)
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name=f"sensorboard-emu-{self.channel}", daemon=True)
-        self._thread.start()
-        return self
+    @property
+    def thread_name(self) -> str:  # type: ignore[override]
+        return f"sensorboard-emu-{self.channel}"
 
-    def stop(self) -> None:
-        thread, bus = self._thread, self._bus
-        self._thread = None
+    def _before_start(self) -> None:
+        self._bus = can.Bus(interface=self.interface, channel=self.channel, receive_own_messages=False)
+
+    def _signal_stop(self) -> None:
         self._stop.set()
         self._wake.set()
-        if thread is not None:
-            thread.join(timeout=2.0)
+
+    def _after_stop(self) -> None:
+        bus, self._bus = self._bus, None
         if bus is not None:
             bus.shutdown()
-            self._bus = None
-
-    def __enter__(self) -> SensorBoardEmulator:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
 
     # ------------------------------------------------------------------ fault injection
 

@@ -29,6 +29,7 @@ from collections import deque
 from collections.abc import Callable, Iterable, Sequence
 
 from wmr.drivers.sim.emulators.pty import PtyPort
+from wmr.drivers.sim.emulators.thread import EmulatorThread
 from wmr.drivers.sim.world import SimWorld
 from wmr.drivers.stargazer.protocol import (
     COMMANDS,
@@ -50,7 +51,7 @@ _WRITE_PATIENCE_S = 0.05
 _LOOP_STEP_S = 0.002
 
 
-class StarGazerEmulator:
+class StarGazerEmulator(EmulatorThread):
     """A StarGazer on ``path`` (a pty slave), measuring the robot of ``world``. Use as a context
     manager or call ``start()`` / ``stop()``."""
 
@@ -74,6 +75,7 @@ class StarGazerEmulator:
         advance_world: bool = True,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
+        super().__init__()
         if layout not in LAYOUTS:
             raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
         if not (math.isfinite(rate_hz) and rate_hz > 0.0):
@@ -127,8 +129,6 @@ class StarGazerEmulator:
         self._decoder = StarGazerDecoder()
         self._in_frame = False
         self._last_byte_s = 0.0
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
 
     # ------------------------------------------------------------------ control
 
@@ -137,27 +137,13 @@ class StarGazerEmulator:
         """Between CalcStart and CalcStop (reporting)."""
         return self._calculating
 
-    def start(self) -> StarGazerEmulator:
-        if self._thread is None:
-            self._thread = threading.Thread(target=self._run, name="stargazer-emulator", daemon=True)
-            self._thread.start()
-        return self
+    thread_name = "stargazer-emulator"
 
-    def stop(self) -> None:
-        """Stop the thread and close the pty (the driver then sees the port vanish)."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+    def _after_stop(self) -> None:
+        """Once the thread has stopped: close the pty (the driver then sees the port vanish)."""
         self.port.close()
 
-    close = stop
-
-    def __enter__(self) -> StarGazerEmulator:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
+    close = EmulatorThread.stop
 
     # ------------------------------------------------------------------ fault injection
 

@@ -28,6 +28,7 @@ import time
 from collections.abc import Callable
 
 from wmr.drivers.sim.emulators.pty import PtyPort
+from wmr.drivers.sim.emulators.thread import EmulatorThread
 from wmr.drivers.sim.world import SimWorld
 from wmr.drivers.witmotion import protocol as wp
 from wmr.drivers.witmotion.driver import Matrix, Mounting, euler_to_matrix, matrix_to_euler
@@ -57,7 +58,7 @@ def _wrap(a: float) -> float:
     return math.atan2(math.sin(a), math.cos(a))
 
 
-class WitMotionEmulator:
+class WitMotionEmulator(EmulatorThread):
     """A WT901 on ``path`` (a pty slave), measuring the robot of ``world``. Use as a context manager
     or call ``start()`` / ``stop()``."""
 
@@ -84,6 +85,7 @@ class WitMotionEmulator:
     ) -> None:
         if not (math.isfinite(rate_hz) and rate_hz >= 0.0):
             raise ValueError(f"rate_hz must be finite and >= 0, got {rate_hz!r}")
+        super().__init__()
         self.world = world
         self.mounting = Mounting(z_sign, yaw_offset_rad)
         self.gyro_bias_radps = gyro_bias_radps
@@ -108,8 +110,6 @@ class WitMotionEmulator:
         self._garbage = bytearray()
         self._config = wp.ConfigDecoder()
         self._prev: tuple[float, float] | None = None  # (time, forward velocity) of the last cycle
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
         # Counters (written by the emulator thread).
         self.cycles = 0  # output cycles measured (sent or silenced)
         self.cycles_sent = 0
@@ -126,25 +126,11 @@ class WitMotionEmulator:
 
     # ------------------------------------------------------------------ lifecycle
 
-    def start(self) -> WitMotionEmulator:
-        if self._thread is None:
-            self._thread = threading.Thread(target=self._run, name="witmotion-emulator", daemon=True)
-            self._thread.start()
-        return self
+    thread_name = "witmotion-emulator"
 
-    def stop(self) -> None:
-        """Stop the thread and close the pty (the driver then sees an error on its port)."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+    def _after_stop(self) -> None:
+        """Once the thread has stopped: close the pty (the driver then sees an error on its port)."""
         self.port.close()
-
-    def __enter__(self) -> WitMotionEmulator:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
 
     @property
     def rate_hz(self) -> float:
