@@ -45,6 +45,35 @@ from typing import Protocol
 
 from wmr.drivers.interfaces import PositionFix
 
+# What the package re-exports (wmr.drivers.stargazer).
+__all__ = [
+    "COMMANDS",
+    "MARK_MODES",
+    "MARK_TYPES",
+    "MAX_FRAME",
+    "PARAMETERS",
+    "Ack",
+    "Convention",
+    "DeadZone",
+    "DecodeError",
+    "MapId",
+    "MarkerPose",
+    "Message",
+    "Mounting",
+    "ParameterUpdate",
+    "PositionReport",
+    "Request",
+    "StarGazerDecoder",
+    "Unknown",
+    "Value",
+    "command",
+    "encode_report",
+    "from_pose",
+    "read_param",
+    "to_fix",
+    "write_param",
+]
+
 STX = 0x7E  # "~"
 ETX = 0x60  # "`"
 #: Longest frame body (bytes between STX and ETX) accepted; a longer one is dropped and counted.

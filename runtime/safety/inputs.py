@@ -8,6 +8,7 @@ NamedTuples (cheap to build, immutable).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from enum import Enum
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -55,6 +56,7 @@ class SafetyOutput(NamedTuple):
     direction: int
 
 
+@dataclass(slots=True, kw_only=True, eq=False)
 class SafetyInputs:
     """The snapshot the runtime fills every tick (mutate one instance; nothing is copied).
 
@@ -66,88 +68,31 @@ class SafetyInputs:
     Estimator fields come from ``EstimatorHealth`` and ``PoseEstimator.last_correction_m``.
     """
 
-    __slots__ = (
-        "cmd_valid",
-        "drive_fault",
-        "drives_t_s",
-        "fix_age_s",
-        "imu_t_s",
-        "last_correction_m",
-        "now_s",
-        "obstacle_detected",
-        "obstacle_distance_m",
-        "obstacle_t_s",
-        "overrun_streak",
-        "position_std_m",
-        "position_t_s",
-        "psi_l_dot",
-        "psi_r_dot",
-        "ranges",
-        "ranges_t_s",
-        "tau_l_nm",
-        "tau_r_nm",
-        "touch_pressed",
-        "touch_t_s",
-        "tracking_error_m",
-        "v_mps",
-        "v_ref_mps",
-        "w_radps",
-    )
-
-    def __init__(
-        self,
-        *,
-        now_s: float = 0.0,
-        v_mps: float = 0.0,
-        w_radps: float = 0.0,
-        psi_r_dot: float = 0.0,
-        psi_l_dot: float = 0.0,
-        tau_r_nm: float = 0.0,
-        tau_l_nm: float = 0.0,
-        cmd_valid: bool = True,
-        v_ref_mps: float = 0.0,
-        tracking_error_m: float = 0.0,
-        drives_t_s: float | None = -_INF,
-        position_t_s: float | None = None,
-        imu_t_s: float | None = None,
-        ranges_t_s: float | None = None,
-        obstacle_t_s: float | None = None,
-        touch_t_s: float | None = None,
-        ranges: tuple[float | None, ...] = (),
-        obstacle_detected: bool = False,
-        obstacle_distance_m: float = math.nan,
-        touch_pressed: bool = False,
-        drive_fault: str = "",
-        fix_age_s: float = 0.0,
-        position_std_m: float = 0.0,
-        last_correction_m: float = 0.0,
-        overrun_streak: int = 0,
-    ) -> None:
-        self.now_s = now_s
-        self.v_mps = v_mps
-        self.w_radps = w_radps
-        self.psi_r_dot = psi_r_dot
-        self.psi_l_dot = psi_l_dot
-        self.tau_r_nm = tau_r_nm
-        self.tau_l_nm = tau_l_nm
-        self.cmd_valid = cmd_valid
-        self.v_ref_mps = v_ref_mps
-        self.tracking_error_m = tracking_error_m
-        self.drives_t_s = drives_t_s
-        self.position_t_s = position_t_s
-        self.imu_t_s = imu_t_s
-        self.ranges_t_s = ranges_t_s
-        self.obstacle_t_s = obstacle_t_s
-        self.touch_t_s = touch_t_s
-        self.ranges = ranges
-        self.obstacle_detected = obstacle_detected
-        self.obstacle_distance_m = obstacle_distance_m
-        self.touch_pressed = touch_pressed
-        self.drive_fault = drive_fault
-        self.fix_age_s = fix_age_s
-        self.position_std_m = position_std_m
-        self.last_correction_m = last_correction_m
-        self.overrun_streak = overrun_streak
+    now_s: float = 0.0
+    v_mps: float = 0.0
+    w_radps: float = 0.0
+    psi_r_dot: float = 0.0
+    psi_l_dot: float = 0.0
+    tau_r_nm: float = 0.0
+    tau_l_nm: float = 0.0
+    cmd_valid: bool = True
+    v_ref_mps: float = 0.0
+    tracking_error_m: float = 0.0
+    drives_t_s: float | None = -_INF
+    position_t_s: float | None = None
+    imu_t_s: float | None = None
+    ranges_t_s: float | None = None
+    obstacle_t_s: float | None = None
+    touch_t_s: float | None = None
+    ranges: tuple[float | None, ...] = ()
+    obstacle_detected: bool = False
+    obstacle_distance_m: float = math.nan
+    touch_pressed: bool = False
+    drive_fault: str = ""
+    fix_age_s: float = 0.0
+    position_std_m: float = 0.0
+    last_correction_m: float = 0.0
+    overrun_streak: int = 0
 
     # Helpers from the driver types (the runtime may also set the fields directly).
 

@@ -74,10 +74,7 @@ class SpeedScaler:
         ):
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be finite and > 0, got {value!r}")
-        if not 0.0 <= scale <= 1.0:
-            raise ValueError(f"scale must be in [0, 1], got {scale!r}")
-        if not math.isfinite(tau):
-            raise ValueError(f"tau must be finite, got {tau!r}")
+        _check_start(tau, scale)
         self._decel = decel_mps2
         self._wheel_acc = wheel_accel_limit_radps2
         self._inv_r = 1.0 / wheel_radius_m
@@ -149,10 +146,7 @@ class SpeedScaler:
 
     def reset(self, tau: float = 0.0, scale: float = 0.0) -> None:
         """Restart at path time ``tau`` (e.g. a new trajectory, re-anchored at the robot's pose)."""
-        if not 0.0 <= scale <= 1.0:
-            raise ValueError(f"scale must be in [0, 1], got {scale!r}")
-        if not math.isfinite(tau):
-            raise ValueError(f"tau must be finite, got {tau!r}")
+        _check_start(tau, scale)
         self.tau = tau
         self.scale = scale
         self.scale_dot = 0.0
@@ -174,3 +168,11 @@ class SpeedScaler:
             s2 * ref.w_dot + sd * ref.w_radps,
             s,
         )
+
+
+def _check_start(tau: float, scale: float) -> None:
+    """A start (construction, reset): ``scale`` in [0, 1], ``tau`` finite."""
+    if not 0.0 <= scale <= 1.0:
+        raise ValueError(f"scale must be in [0, 1], got {scale!r}")
+    if not math.isfinite(tau):
+        raise ValueError(f"tau must be finite, got {tau!r}")

@@ -203,6 +203,7 @@ class SafetySupervisor:
     # ------------------------------------------------------------------ the tick
 
     def update(self, inp: SafetyInputs) -> SafetyOutput:
+        # Every tick: each check is written out (its bit, its reason) rather than table-driven, on purpose.
         cfg = self.config
         now = inp.now_s
         self._now = now
@@ -230,6 +231,7 @@ class SafetySupervisor:
             rs.append((B_NONFINITE, "non-finite controller output"))
 
         # --- streams: silent too long (or never reported: automatic STOP until the first sample)
+        # Unrolled on purpose (the tick's hot path): one block a stream, no loop, getattr or tuple per tick.
         t = inp.drives_t_s
         if t is not None:
             if now - t <= timeouts[0]:
