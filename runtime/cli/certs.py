@@ -11,6 +11,8 @@ import sys
 from pathlib import Path, PurePath
 from typing import Any
 
+from wmr.runtime.cli.dispatch import add_path_option
+
 
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
@@ -24,12 +26,11 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         ),
     )
     p.add_argument("dir", type=Path, metavar="DIR", help="where to write them (created if missing)")
-    p.add_argument(
+    add_path_option(
+        p,
         "--config",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help="take robot_id, the access-control lists and the tls file names from this configuration",
+        "FILE",
+        "take robot_id, the access-control lists and the tls file names from this configuration",
     )
     p.add_argument("--robot-id", default=None, metavar="ID", help="the robot's common name (default wmr-1)")
     p.add_argument(

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 
 def run_parser(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
@@ -24,3 +25,8 @@ def run_parser(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> i
     except BrokenPipeError:
         return 0
     return code
+
+
+def add_path_option(parser: argparse.ArgumentParser, flag: str, metavar: str, help: str) -> None:
+    """An optional path argument (``flag METAVAR``; None when not given)."""
+    parser.add_argument(flag, type=Path, default=None, metavar=metavar, help=help)

@@ -23,6 +23,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from wmr.runtime.cli.dispatch import add_path_option
+
 if TYPE_CHECKING:
     from wmr.runtime.record.compare import ReplayResult
 
@@ -40,12 +42,11 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
         ),
     )
     r.add_argument("file", type=Path, metavar="FILE", help="recording (.mcap) or capture directory")
-    r.add_argument(
+    add_path_option(
+        r,
         "--config",
-        type=Path,
-        default=None,
-        metavar="OTHER.yaml",
-        help="replay through this configuration's gains / controller instead (open loop)",
+        "OTHER.yaml",
+        "replay through this configuration's gains / controller instead (open loop)",
     )
     r.add_argument(
         "--realtime", action="store_true", help="at the recorded pace instead of as fast as possible"
@@ -55,12 +56,11 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
     )
     r.add_argument("--json", action="store_true", help="the result as one JSON object")
     r.add_argument("--log", action="store_true", help="also print the runtime's log lines from the replay")
-    r.add_argument(
+    add_path_option(
+        r,
         "--record-out",
-        type=Path,
-        default=None,
-        metavar="OUT.mcap",
-        help="capture directories: record the replay as a wmr recording (a baseline for wmr replay)",
+        "OUT.mcap",
+        "capture directories: record the replay as a wmr recording (a baseline for wmr replay)",
     )
     r.set_defaults(func=main_replay)
     e = sub.add_parser(

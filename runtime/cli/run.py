@@ -9,6 +9,7 @@ import traceback
 from pathlib import Path
 
 from wmr.drivers.errors import DriverError
+from wmr.runtime.cli.dispatch import add_path_option
 from wmr.runtime.config.runtime_config import RuntimeConfig, default_config_path, load_config
 from wmr.runtime.config.tools import ConfigError
 from wmr.runtime.log import log
@@ -24,22 +25,20 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
         help="run the real-time loop (default: the simulated robot)",
         description="Run the fixed-rate control loop with the configured drivers.",
     )
-    p.add_argument(
+    add_path_option(
+        p,
         "--config",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help=f"runtime configuration (default: the embedded {default_config_path().name})",
+        "FILE",
+        f"runtime configuration (default: the embedded {default_config_path().name})",
     )
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds of motion")
     p.add_argument("--json", action="store_true", help="print the end-of-run summary as JSON")
     p.add_argument("--no-status", action="store_true", help="no live status line on the terminal")
-    p.add_argument(
+    add_path_option(
+        p,
         "--record",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help="record every driver input and every tick's outputs to FILE (MCAP; docs/replay.md)",
+        "FILE",
+        "record every driver input and every tick's outputs to FILE (MCAP; docs/replay.md)",
     )
     p.set_defaults(func=main_run)
     c = sub.add_parser(

@@ -7,7 +7,6 @@ at all) and runs under a timeout.
 
 from __future__ import annotations
 
-import os
 import signal
 import socket
 import subprocess
@@ -17,15 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-
-WMR = [sys.executable, "-m", "wmr.runtime.cli.main"]
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+from e2e_helpers import ROOT, WMR, free_port, start_run, wait_for
 
 
 def _sim_yaml(lock_dir: Path, **telemetry: Any) -> dict[str, Any]:
@@ -41,20 +32,9 @@ def _write(path: Path, cfg: dict[str, Any]) -> Path:
 
 
 def _start_and_wait_ready(config: Path, tmp_path: Path) -> subprocess.Popen[str]:
-    notify = tmp_path / "notify.sock"
-    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-    sock.bind(str(notify))
-    sock.settimeout(30.0)
-    proc = subprocess.Popen(
-        [*WMR, "run", "--config", str(config), "--no-status"],
-        env={**os.environ, "NOTIFY_SOCKET": str(notify)},
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    proc, sock = start_run(["--config", str(config), "--no-status"], tmp_path, 30.0)
     try:
-        while sock.recv(4096) != b"READY=1":
-            pass
+        wait_for(sock)
     except BaseException:
         proc.kill()
         proc.communicate(timeout=30)
@@ -160,7 +140,7 @@ def test_a_device_held_by_another_robot_is_refused_before_it_is_opened(tmp_path:
 
 
 def test_required_telemetry_on_a_taken_port_is_a_start_up_error(tmp_path: Path) -> None:
-    port = _free_port()
+    port = free_port()
     taken = socket.socket()
     taken.bind(("127.0.0.1", port))
     taken.listen()

@@ -9,11 +9,7 @@ in all, the second signal at a different moment each time.
 
 from __future__ import annotations
 
-import os
 import signal
-import socket
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -21,9 +17,7 @@ from typing import Any
 
 import pytest
 import yaml
-
-WMR = [sys.executable, "-m", "wmr.runtime.cli.main"]
-ROOT = Path(__file__).resolve().parents[2]
+from e2e_helpers import ROOT, start_run, wait_for
 
 # Seconds between the first and the second SIGINT; "summary": the second one as soon as the first summary
 # line is out (the shutdown is over, the process is on its way out: where the default handler used to be
@@ -57,22 +51,11 @@ def config(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_a_second_sigint_still_ends_in_a_normal_exit(
     config: Path, tmp_path: Path, second_after: float | str
 ) -> None:
-    notify = tmp_path / "notify.sock"
-    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-    sock.bind(str(notify))
-    sock.settimeout(30.0)
-    proc = subprocess.Popen(
-        [*WMR, "run", "--config", str(config), "--no-status"],
-        env={**os.environ, "NOTIFY_SOCKET": str(notify)},
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    proc, sock = start_run(["--config", str(config), "--no-status"], tmp_path, 30.0)
     killer = threading.Timer(60.0, proc.kill)  # bounded: reads below block until the process ends
     killer.start()
     try:
-        while sock.recv(4096) != b"READY=1":
-            pass
+        wait_for(sock)
         time.sleep(0.2)  # driving
         proc.send_signal(signal.SIGINT)
         if second_after == "summary":

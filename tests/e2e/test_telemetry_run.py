@@ -3,47 +3,25 @@
 from __future__ import annotations
 
 import json
-import os
 import signal
-import socket
 import subprocess
-import sys
 from pathlib import Path
 
 import yaml
-
-WMR = [sys.executable, "-m", "wmr.runtime.cli.main"]
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+from e2e_helpers import ROOT, WMR, free_port, start_run, wait_for
 
 
 def test_run_telemetry_and_commands(tmp_path: Path) -> None:
-    port = _free_port()
+    port = free_port()
     cfg = yaml.safe_load((ROOT / "configs" / "sim.yaml").read_text())
     cfg["robot_id"] = "e2e"
     cfg["telemetry"]["listen"] = [f"tcp/127.0.0.1:{port}"]
     path = tmp_path / "sim.yaml"
     path.write_text(yaml.safe_dump(cfg))
     endpoint = ["--connect", f"tcp/127.0.0.1:{port}"]
-    notify = tmp_path / "notify.sock"
-    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-    sock.bind(str(notify))
-    sock.settimeout(20.0)
-    proc = subprocess.Popen(
-        [*WMR, "run", "--config", str(path), "--no-status"],
-        env={**os.environ, "NOTIFY_SOCKET": str(notify)},
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    proc, sock = start_run(["--config", str(path), "--no-status"], tmp_path, 20.0)
     try:
-        while sock.recv(4096) != b"READY=1":
-            pass
+        wait_for(sock)
         sub = subprocess.run(
             [*WMR, "telemetry", *endpoint, "--robot", "e2e", "--json", "--duration", "2"],
             capture_output=True,

@@ -2,36 +2,23 @@
 
 from __future__ import annotations
 
-import os
 import signal
-import socket
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
-
-WMR = [sys.executable, "-m", "wmr.runtime.cli.main"]
+from e2e_helpers import WMR, start_run, wait_for
 
 
 def test_sigterm_is_a_commanded_stop_within_100ms(tmp_path: Path) -> None:
-    path = tmp_path / "notify.sock"
-    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-    sock.bind(str(path))
-    sock.settimeout(20.0)
-    env = {**os.environ, "NOTIFY_SOCKET": str(path)}
-    proc = subprocess.Popen(
-        [*WMR, "run", "--no-status"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-    )
+    proc, sock = start_run(["--no-status"], tmp_path, 20.0)
     try:
-        while sock.recv(4096) != b"READY=1":
-            pass
+        wait_for(sock)
         time.sleep(0.5)  # driving
         t0 = time.monotonic()
         proc.send_signal(signal.SIGTERM)
-        while sock.recv(4096) != b"STOPPING=1":
-            pass
+        wait_for(sock, b"STOPPING=1")
         stop_latency = time.monotonic() - t0
         out, err = proc.communicate(timeout=20)
     finally:
