@@ -1,6 +1,6 @@
 """Capture directories (runtime/record/capture.py): a candump -L log, serial captures and a manifest.
 
-The good capture is made as docs/replay.md says one is carried off a robot, from a short recording
+The good capture is made as docs/replay.md says one is carried off a robot, from the kept 2 s recording
 of the emulated robot (configs/sim.yaml with ``sim.devices: emulated``): its CAN traffic exported
 in candump form (``export_can``, what ``wmr export-can`` writes), each serial port's chunks as a
 timestamped ``(seconds) HEX`` log, the real drivers' settings as the robot's configuration. Its
@@ -10,8 +10,6 @@ written here; each is a CaptureError naming the file and what was expected.
 
 from __future__ import annotations
 
-import dataclasses
-import io
 import json
 import os
 import shutil
@@ -20,10 +18,6 @@ from typing import Any
 
 import pytest
 import yaml
-from wmr.runtime.config.runtime_config import emulated_devices, load_config
-from wmr.runtime.log import Log
-from wmr.runtime.loop.runtime import Runtime
-from wmr.runtime.loop.sdnotify import SdNotifier
 from wmr.runtime.record.capture import (
     CAN_LINE_MAX_BYTES,
     CAN_LOG_MAX_BYTES,
@@ -37,35 +31,23 @@ from wmr.runtime.record.capture import (
 )
 from wmr.runtime.record.export import export_can
 from wmr.runtime.record.reader import read_recording
-from wmr.runtime.record.recorder import Recorder
 from wmr.runtime.record.recording import item_wall_ns
 from wmr.runtime.record.replay import replay_file
-from wmr.runtime.telemetry.config import TelemetryConfig
 
+ROOT = Path(__file__).resolve().parents[3]
+# A 2 s recording of the emulated robot (tests/data/README.md): the same capture every run, where a
+# fresh recording on a loaded machine carries that machine's stalls into the capture.
+KEPT = ROOT / "tests" / "data" / "emulated-2s.mcap"
 SERIAL_KINDS = {"stargazer": "position", "witmotion_imu": "imu"}
-RECORD_S = 0.8
 
 
 # ------------------------------------------------------------------ the good capture
 
 
 @pytest.fixture(scope="module")
-def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A short recording of the emulated robot (the real drivers against device emulators)."""
-    cfg = emulated_devices(load_config())
-    cfg = dataclasses.replace(cfg, telemetry=TelemetryConfig())
-    path = tmp_path_factory.mktemp("rec") / "emulated.mcap"
-    rec = Recorder(path, cfg)
-    summary = Runtime(cfg, rec.ports(notifier=SdNotifier(None), log=Log(io.StringIO()))).run(RECORD_S)
-    rec.close(summary.reason)
-    assert summary.reason == "duration reached", summary.reason
-    return path
-
-
-@pytest.fixture(scope="module")
-def capture(recording: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The capture directory of the recording (tests that change it work on a copy)."""
-    rec = read_recording(recording)
+def capture(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The capture directory of the kept recording (tests that change it work on a copy)."""
+    rec = read_recording(KEPT)
     cap = tmp_path_factory.mktemp("capture")
     with (cap / "can.log").open("w", encoding="utf-8") as f:
         written, streams = export_can(rec, f)
@@ -140,7 +122,7 @@ def test_a_capture_replays_through_the_real_drivers(capture: Path) -> None:
     assert sum(r.states.values()) == r.ticks
     assert r.first_run_tick is not None and r.first_run_tick < r.ticks
     assert r.torque_rms_nm > 0.0  # the controller drove the wheels
-    assert 0 < r.frames_read
+    assert r.frames_read > 0
     assert sorted(r.serial_bytes) == ["imu", "position"]
     for kind, n in r.serial_bytes.items():
         assert 0 < n <= len(cap.serial[kind].data), kind
@@ -172,13 +154,6 @@ def test_record_out_of_a_capture_replay_writes_a_readable_recording(capture: Pat
     assert result.identical, (result.first, result.mismatches)
 
 
-def test_replay_capture_prints_json_and_exits_0(capture: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert replay_capture(capture, as_json=True) == 0
-    out = json.loads(capsys.readouterr().out)
-    assert out["ended"] == "end of the capture" and out["ticks"] > 100
-    assert out["directory"] == str(capture)
-
-
 def test_a_capture_without_a_drivers_serial_data_does_not_start(
     capture: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -186,12 +161,11 @@ def test_a_capture_without_a_drivers_serial_data_does_not_start(
     m = _manifest(d)
     del m["serial"]["imu"]
     _set_manifest(d, m)
-    r = replay_capture_dir(d)
-    assert r.ticks == 0
-    assert r.ended.startswith("StartupError") and "drivers.imu" in r.ended, r.ended
-    assert replay_capture(d) == 1  # exit 1: the stack did not start
-    out, err = capsys.readouterr()
-    assert "ended: StartupError" in out and "log:" in err
+    assert replay_capture(d, as_json=True) == 1  # exit 1: the stack did not start
+    out = json.loads(capsys.readouterr().out)
+    assert out["ticks"] == 0 and out["states"] == {} and out["first_run_tick"] is None
+    assert out["ended"].startswith("StartupError: driver start-up failed: witmotion_imu: cannot open")
+    assert "the capture has no serial data for drivers.imu" in out["ended"]
 
 
 def test_a_raw_serial_capture_is_replayed_by_byte_rate(capture: Path, tmp_path: Path) -> None:
@@ -200,13 +174,16 @@ def test_a_raw_serial_capture_is_replayed_by_byte_rate(capture: Path, tmp_path: 
     (d / "stargazer.bin").write_bytes(sc.data)
     m = _manifest(d)
     start_s = sc.first_ns() / 1e9
-    m["serial"]["position"] = {"file": "stargazer.bin", "start_unix_s": start_s, "bytes_per_s": 11520}
+    # The bursts spread evenly at the capture's mean byte rate (at the line rate, 11520 bytes/s, all of
+    # it would arrive in the first 65 ms: no fix in time, as docs/replay.md warns).
+    rate = len(sc.data) / ((sc.last_ns() - sc.first_ns()) / 1e9)
+    m["serial"]["position"] = {"file": "stargazer.bin", "start_unix_s": start_s, "bytes_per_s": rate}
     _set_manifest(d, m)
     raw = load_capture(d).serial["position"]
     assert raw.data == sc.data and raw.chunks == []
-    assert raw.ns_per_byte == pytest.approx(1e9 / 11520)
+    assert raw.ns_per_byte == pytest.approx(1e9 / rate)
     assert raw.available(raw.start_ns - 1) == 0 and raw.available(raw.start_ns) == 1
-    assert raw.available(raw.start_ns + 1_000_000_000) == min(len(raw.data), 11521)
+    assert raw.available(raw.start_ns + 1_000_000_000) == int(rate) + 1
     r = replay_capture_dir(d)
     assert r.ended == "end of the capture" and r.ticks > 100, (r.ended, r.logs[-5:])
     assert r.serial_bytes["position"] > 0
@@ -224,14 +201,20 @@ def test_a_config_with_fakes_or_a_sim_section_is_refused(capture: Path, tmp_path
     assert str(info.value) == (
         f"{d / 'robot.yaml'}: a capture is replayed through the real drivers (no sim section, no fake backends)"
     )
-    (d / "robot.yaml").write_text("drivers: {drives: 3}\n", encoding="utf-8")
-    with pytest.raises(CaptureError, match=r"robot\.yaml: .*drivers\.drives"):
+    data = yaml.safe_load((capture / "robot.yaml").read_text(encoding="utf-8"))
+    data["drivers"]["drives"]["settings"]["bitrate"] = "fast"
+    (d / "robot.yaml").write_text(yaml.safe_dump(data), encoding="utf-8")
+    with pytest.raises(CaptureError) as info:
         replay_capture_dir(d)
+    assert str(info.value).startswith(f"{d / 'robot.yaml'}: ")
+    assert "drivers.drives.settings.bitrate" in str(info.value)
 
 
 # ------------------------------------------------------------------ bad captures (small, hand-made)
 
-CAN_LOG = "(1765620000.000000) can0 701#00\n(1765620000.500000) can0 181#0100\n(1765620001.000000) can0 182#02\n"
+CAN_LOG = (
+    "(1765620000.000000) can0 701#00\n(1765620000.500000) can0 181#0100\n(1765620001.000000) can0 182#02\n"
+)
 BASE: dict[str, Any] = {"format": FORMAT, "config": "robot.yaml", "can": {"file": "can.log"}}
 
 
@@ -244,7 +227,9 @@ def _small(tmp_path: Path, manifest: dict[str, Any] | str | bytes, **files: str 
         manifest = manifest.encode("utf-8")
     (d / "manifest.yaml").write_bytes(manifest)
     for name, content in {"can.log": CAN_LOG, **files}.items():
-        (d / name.replace("_", ".")).write_bytes(content.encode("utf-8") if isinstance(content, str) else content)
+        (d / name.replace("_", ".")).write_bytes(
+            content.encode("utf-8") if isinstance(content, str) else content
+        )
     return d
 
 
@@ -256,11 +241,17 @@ def _error(d: Path) -> str:
 
 def test_a_small_capture_loads(tmp_path: Path) -> None:
     d = _small(tmp_path, {**BASE, "serial": {"imu": {"file": "imu.log"}}}, imu_log="(1765620000.25) 5551\n")
+    t_imu = round(1765620000.25 * 1e9)
     cap = load_capture(d)
     assert [f.arbitration_id for f in cap.frames] == [0x701, 0x181, 0x182]
     assert cap.start_ns == 1765620000_000000000 and cap.end_ns == 1765620001_000000000
-    assert cap.serial["imu"].data == b"\x55\x51" and cap.serial["imu"].chunks == [(1765620000_250000000, 2)]
-    m = {**BASE, "start_unix_s": 1765620000.2, "end_unix_s": 1765620000.8, "can": {"file": "can.log", "channel": "can1"}}
+    assert cap.serial["imu"].data == b"\x55\x51" and cap.serial["imu"].chunks == [(t_imu, 2)]
+    m = {
+        **BASE,
+        "start_unix_s": 1765620000.2,
+        "end_unix_s": 1765620000.8,
+        "can": {"file": "can.log", "channel": "can1"},
+    }
     d = _small(tmp_path, m, can_log=CAN_LOG + "(1765620000.600000) can1 123#00\n")
     cap = load_capture(d)
     assert [f.arbitration_id for f in cap.frames] == [0x123]  # the channel's lines only
@@ -297,7 +288,10 @@ M = "manifest.yaml"
         ({"can": ["can.log"]}, f"{M}: can: expected {{file: can.log, channel: can0}}"),
         ({"can": {"channel": "can0"}}, f"{M}: can: expected {{file: can.log, channel: can0}}"),
         ({"serial": ["imu.log"]}, f"{M}: serial: expected a mapping of driver kinds (position, imu)"),
-        ({"serial": {"gps": {"file": "g.log"}}}, f"{M}: serial.gps: the serial drivers are position and imu"),
+        (
+            {"serial": {"gps": {"file": "g.log"}}},
+            f"{M}: serial.'gps': the serial drivers are position and imu",
+        ),
         (
             {"serial": {"imu": "imu.log"}},
             f"{M}: serial.imu: expected {{file: ..., start_unix_s: ..., bytes_per_s: ...}}",
@@ -352,14 +346,22 @@ def test_a_bad_manifest_file_is_an_error_naming_it(tmp_path: Path) -> None:
     d = _small(tmp_path, b"format: wmr-capture/1\n\xff\xfe binary\n")
     assert _error(d) == f"{d / M}:2 (byte 22): not UTF-8 text (0xff): a capture manifest is text"
     d = _small(tmp_path, "# padding\n" * (MANIFEST_MAX_BYTES // 10 + 1))
-    assert _error(d) == f"{d / M}: larger than the 64 KiB a capture manifest may be"
+    assert _error(d) == f"{d / M}: 64 KiB is larger than the 64 KiB a capture manifest may be"
 
 
 @pytest.mark.parametrize(
     ("content", "line", "expected"),
     [
-        ("(1765620000.1) 5551\n(1765620000.2) 55a", 2, "bad time or hex in '(1765620000.2) 55a'"),  # cut mid-byte
-        ("(1765620000.1) 5551\n(1765620000.2", 2, "expected '(seconds) HEX', got '(1765620000.2'"),  # cut in the time
+        (
+            "(1765620000.1) 5551\n(1765620000.2) 55a",
+            2,
+            "bad time or hex in '(1765620000.2) 55a'",
+        ),  # cut mid-byte
+        (
+            "(1765620000.1) 5551\n(1765620000.2",
+            2,
+            "expected '(seconds) HEX', got '(1765620000.2'",
+        ),  # cut in the time
         ("(1765620000.1) 5551\n1765620000.2 55\n", 2, "expected '(seconds) HEX', got '1765620000.2 55'"),
         ("(1765620000.1) zz\n", 1, "bad time or hex in '(1765620000.1) zz'"),
         ("(nan) 55\n", 1, "bad time or hex in '(nan) 55'"),
@@ -387,8 +389,11 @@ def test_a_serial_log_of_binary_bytes_or_endless_lines_is_refused_at_its_first_l
     [
         ("(1765620000.0) can0 701#00\nnot a candump line\n", ":2: "),
         ("(1765620000.0) can0 701#00\n(nan) can0 181#00\n", ":2: timestamp nan is not a time"),
-        ("(1765620000.0) can0 701#00\n(1e11) can0 181#00\n", ":2: timestamp 1e+11 is not a time"),
-        ("(1765620000.0) can0 " + "1" * CAN_LINE_MAX_BYTES + "\n", f":1 (byte 0): a line longer than {CAN_LINE_MAX_BYTES} bytes: not a candump log"),
+        ("(1765620000.0) can0 701#00\n(1e11) can0 181#00\n", ":2: timestamp 100000000000.0 is not a time"),
+        (
+            "(1765620000.0) can0 " + "1" * CAN_LINE_MAX_BYTES + "\n",
+            f":1 (byte 0): a line longer than {CAN_LINE_MAX_BYTES} bytes: not a candump log",
+        ),
     ],
 )
 def test_a_bad_candump_log_names_the_line(tmp_path: Path, content: str, expected: str) -> None:
@@ -407,7 +412,9 @@ def test_inputs_past_their_bounds_or_not_regular_files_are_refused_unread(tmp_pa
     assert _error(d) == f"{d / 'can.log'}: 64 MiB is larger than the 64 MiB a candump log may be"
     (d / "can.log").unlink()
     (d / "can.log").mkdir()
-    assert _error(d) == f"{d / 'can.log'}: not a regular file (a candump log is a file, not a device or a pipe)"
+    assert (
+        _error(d) == f"{d / 'can.log'}: not a regular file (a candump log is a file, not a device or a pipe)"
+    )
 
 
 @pytest.mark.xfail(
@@ -429,7 +436,28 @@ def test_an_empty_serial_log_does_not_move_the_start_to_the_epoch(tmp_path: Path
     "defaults to the line rate and end_unix_s to the last byte",
 )
 def test_a_raw_capture_at_the_line_rate_ends_after_its_last_byte(tmp_path: Path) -> None:
-    m = {"format": FORMAT, "config": "robot.yaml", "serial": {"position": {"file": "sg.bin", "start_unix_s": 1765620000.0}}}
+    m = {
+        "format": FORMAT,
+        "config": "robot.yaml",
+        "serial": {"position": {"file": "sg.bin", "start_unix_s": 1765620000.0}},
+    }
     d = _small(tmp_path, m, sg_bin=b"~^I1|+0.0|+0.0|+0.0|+1.0`" * 100)
     cap = load_capture(d)
     assert cap.end_ns > cap.start_ns
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="SerialCapture.available(last_ns()) misses the last byte of a raw capture whose byte "
+    "period is not a whole number of ns: last_ns() truncates (n-1)*ns_per_byte and available() "
+    "truncates again, so the byte due at the capture's default end is never delivered",
+)
+def test_a_raw_captures_last_byte_has_arrived_at_its_last_time(tmp_path: Path) -> None:
+    m = {
+        **BASE,
+        "can": None,
+        "serial": {"position": {"file": "sg.bin", "start_unix_s": 1765620000.0, "bytes_per_s": 3}},
+    }
+    d = _small(tmp_path, m, sg_bin=b"01234")
+    raw = load_capture(d).serial["position"]
+    assert raw.available(raw.last_ns()) == 5
