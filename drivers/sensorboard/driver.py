@@ -46,7 +46,7 @@ from wmr.drivers.sensorboard.dbc import (
 )
 from wmr.drivers.settings import SettingError, check_rows, check_settings, setting
 from wmr.drivers.transport import TransportFactory
-from wmr.drivers.ultrasonic_ring import DEFAULT_RING
+from wmr.drivers.ultrasonic_ring import DEFAULT_RING, RingReadout
 
 #: Defaults that match the shipped configs/sensors.dbc.
 DEFAULT_RANGE_SIGNALS = ",".join(f"ULTRASONIC_{1 + i // 4}.US_RANGE_{i}" for i in range(8))
@@ -464,7 +464,7 @@ class _SensorBoardDriver(DeviceDriver[SensorBoardSettings]):
         return dict(self._status)
 
 
-class SensorBoardRanges(_SensorBoardDriver):
+class SensorBoardRanges(RingReadout, _SensorBoardDriver):
     """The ultrasonic ring (RangeSensors). A range beyond a sensor's max_range_m reads inf."""
 
     role = "ranges"
@@ -476,16 +476,6 @@ class SensorBoardRanges(_SensorBoardDriver):
         self._readings: list[RangeReading | None] = [None] * len(self._geometry)
         self._latest: tuple[RangeReading | None, ...] = tuple(self._readings)
         self._pending: list[tuple[int, float]] = []
-
-    @property
-    def count(self) -> int:
-        return len(self._geometry)
-
-    def geometry(self) -> tuple[RangeSensorGeometry, ...]:
-        return self._geometry
-
-    def latest(self) -> tuple[RangeReading | None, ...]:
-        return self._latest
 
     def _apply(self, u: SensorUpdate) -> None:
         if u.kind == "range":

@@ -31,6 +31,16 @@ def _write(path: Path, cfg: dict[str, Any]) -> Path:
     return path
 
 
+def _run(config: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    """`wmr run --config CONFIG ARGS --no-status` to its end (a minute at most), its output captured."""
+    return subprocess.run(
+        [*WMR, "run", "--config", str(config), *args, "--no-status"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+
+
 def _start_and_wait_ready(config: Path, tmp_path: Path) -> subprocess.Popen[str]:
     proc, sock = start_run(["--config", str(config), "--no-status"], tmp_path, 30.0)
     try:
@@ -49,12 +59,7 @@ def test_a_second_run_of_the_robot_is_refused_naming_the_first_ones_pid(tmp_path
     first = _start_and_wait_ready(config, tmp_path)
     try:
         t0 = time.monotonic()
-        second = subprocess.run(
-            [*WMR, "run", "--config", str(config), "--duration", "2", "--no-status"],
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
+        second = _run(config, "--duration", "2")
         refused_after = time.monotonic() - t0
         assert first.poll() is None, "the first runtime must run on"
         first.send_signal(signal.SIGTERM)
@@ -70,12 +75,7 @@ def test_a_second_run_of_the_robot_is_refused_naming_the_first_ones_pid(tmp_path
     assert refused_after < 15.0
     assert first.returncode == 0 and "SIGTERM received" in out, err
     # The lock went with the first process: the robot can be run again.
-    again = subprocess.run(
-        [*WMR, "run", "--config", str(config), "--duration", "0.2", "--no-status"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    again = _run(config, "--duration", "0.2")
     assert again.returncode == 0, again.stderr
 
 
@@ -122,9 +122,7 @@ def test_a_device_held_by_another_robot_is_refused_before_it_is_opened(tmp_path:
     )
     try:
         assert holder.stdout is not None and holder.stdout.readline().strip() == "HELD"
-        r = subprocess.run(
-            [*WMR, "run", "--config", str(b), "--no-status"], capture_output=True, text=True, timeout=60
-        )
+        r = _run(b)
     finally:
         holder.kill()
         holder.communicate(timeout=30)
@@ -133,9 +131,7 @@ def test_a_device_held_by_another_robot_is_refused_before_it_is_opened(tmp_path:
     assert "\n" not in line and f"serial port {alias}" in line and f"pid {holder.pid}" in line, line
     assert "driver start-up failed" not in r.stderr, "the lock comes before any device is opened"
     # With the holder gone B gets past its locks (and then fails on the devices this machine lacks).
-    r = subprocess.run(
-        [*WMR, "run", "--config", str(b), "--no-status"], capture_output=True, text=True, timeout=60
-    )
+    r = _run(b)
     assert r.returncode == 1 and "in use by another runtime" not in r.stderr
 
 
@@ -150,12 +146,7 @@ def test_required_telemetry_on_a_taken_port_is_a_start_up_error(tmp_path: Path) 
             tmp_path / "required.yaml",
             _sim_yaml(tmp_path / "l1", enabled=True, listen=endpoint, required=True),
         )
-        r = subprocess.run(
-            [*WMR, "run", "--config", str(required), "--duration", "1", "--no-status"],
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
+        r = _run(required, "--duration", "1")
         assert r.returncode == 1, r.stdout + r.stderr
         assert r.stdout == "", "nothing ran"
         msg = [ln for ln in r.stderr.splitlines() if ln.startswith("wmr run:")]
@@ -168,12 +159,7 @@ def test_required_telemetry_on_a_taken_port_is_a_start_up_error(tmp_path: Path) 
             tmp_path / "optional.yaml",
             _sim_yaml(tmp_path / "l2", enabled=True, listen=endpoint, required=False),
         )
-        r = subprocess.run(
-            [*WMR, "run", "--config", str(optional), "--duration", "0.5", "--no-status"],
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
+        r = _run(optional, "--duration", "0.5")
         assert r.returncode == 0, r.stderr
         assert "event=telemetry_unavailable" in r.stderr and "telemetry.required is false" in r.stderr
         assert "duration reached" in r.stdout

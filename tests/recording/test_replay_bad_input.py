@@ -28,6 +28,12 @@ from wmr.runtime.record.reader import read_recording
 LIMIT_AS = 500 * 1024 * 1024
 
 
+@pytest.fixture(autouse=True)
+def _in_tmp_path(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every test runs in its own tmp_path: the replays name their files relative to it."""
+    monkeypatch.chdir(tmp_path)
+
+
 def _one_line_error(code: int, err: str, *names: str) -> str:
     """Exit 2 and one line under 300 characters on stderr naming each of ``names``; no traceback."""
     assert code == 2, err
@@ -86,9 +92,8 @@ def _random(n: int, seed: int) -> bytes:
 
 
 def test_a_binary_manifest_names_the_file_and_the_byte(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    monkeypatch.chdir(tmp_path)
     _capture(tmp_path / "cap", b"format: wmr-capture/1\n\xff\xfe\x00binary")
     line = _one_line_error(*_replay(capsys, "cap")[::2], "cap/manifest.yaml")
     assert "byte 22" in line and "not UTF-8" in line
@@ -96,9 +101,8 @@ def test_a_binary_manifest_names_the_file_and_the_byte(
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_a_manifest_of_random_bytes_is_one_line(
-    seed: int, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+    seed: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    monkeypatch.chdir(tmp_path)
     _capture(tmp_path / "cap", _random(3000, seed))
     _one_line_error(*_replay(capsys, "cap")[::2], "cap/manifest.yaml")
 
@@ -119,10 +123,8 @@ def test_a_bad_can_log_names_its_line(
     content: bytes,
     where: str,
     tmp_path: Path,
-    monkeypatch: pytest.MonkeyPatch,
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    monkeypatch.chdir(tmp_path)
     d = _capture(tmp_path / "cap", CAN_ONLY)
     (d / "can.log").write_bytes(content)
     _one_line_error(*_replay(capsys, "cap")[::2], where)
@@ -130,9 +132,8 @@ def test_a_bad_can_log_names_its_line(
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_a_can_log_of_random_bytes_fails_at_its_first_line(
-    seed: int, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+    seed: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    monkeypatch.chdir(tmp_path)
     d = _capture(tmp_path / "cap", CAN_ONLY)
     (d / "can.log").write_bytes(_random(2_000_000, seed))
     t0 = time.monotonic()
@@ -142,9 +143,8 @@ def test_a_can_log_of_random_bytes_fails_at_its_first_line(
 
 
 def test_a_can_log_larger_than_the_bound_is_refused_unread(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    monkeypatch.chdir(tmp_path)
     d = _capture(tmp_path / "cap", CAN_ONLY)
     with (d / "can.log").open("wb") as f:
         f.truncate(CAN_LOG_MAX_BYTES + 1)  # sparse: no disk used
@@ -196,10 +196,8 @@ def test_hostile_manifests_are_one_line(
     manifest: dict[object, object] | str | bytes,
     where: str,
     tmp_path: Path,
-    monkeypatch: pytest.MonkeyPatch,
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    monkeypatch.chdir(tmp_path)
     d = _capture(tmp_path / "cap", manifest if not isinstance(manifest, dict) else yaml.safe_dump(manifest))
     (d / "can.log").write_text("(1.0) can0 123#00\n", encoding="utf-8")
     (d / "s.bin").write_bytes(b"\x00" * 100)
@@ -220,10 +218,8 @@ def test_a_bad_serial_capture_names_its_line(
     content: bytes,
     where: str,
     tmp_path: Path,
-    monkeypatch: pytest.MonkeyPatch,
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    monkeypatch.chdir(tmp_path)
     d = _capture(
         tmp_path / "cap", {"format": "wmr-capture/1", "config": "r.yaml", "serial": {"imu": {"file": name}}}
     )
@@ -253,9 +249,8 @@ def test_devices_and_huge_files_in_a_capture_end_fast_in_bounded_memory(tmp_path
 
 @pytest.mark.parametrize("seed", range(6))
 def test_a_recording_of_random_bytes_is_one_line(
-    seed: int, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+    seed: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    monkeypatch.chdir(tmp_path)
     rng = random.Random(seed)
     body = rng.randbytes(rng.choice([1, 7, 100, 5000, 300_000]))
     data = (b"\x89MCAP0\r\n" + body) if seed % 2 else body  # half of them with the MCAP magic
@@ -266,9 +261,8 @@ def test_a_recording_of_random_bytes_is_one_line(
 
 @pytest.mark.parametrize("fraction", [0.001, 0.01, 0.05, 0.3, 0.77, 0.999])
 def test_a_cut_recording_is_one_line_and_partial_replays_what_is_there(
-    fraction: float, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+    fraction: float, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    monkeypatch.chdir(tmp_path)
     data = KEPT.read_bytes()
     Path("cut.mcap").write_bytes(data[: int(len(data) * fraction)])
     _one_line_error(*_replay(capsys, "cut.mcap")[::2], "cut.mcap", "byte")
@@ -285,9 +279,8 @@ def test_a_cut_recording_is_one_line_and_partial_replays_what_is_there(
 
 @pytest.mark.parametrize("seed", range(4))
 def test_a_corrupted_recording_is_one_line(
-    seed: int, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+    seed: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    monkeypatch.chdir(tmp_path)
     rng = random.Random(seed)
     data = bytearray(KEPT.read_bytes())
     at = rng.randrange(8, len(data) - 64)
@@ -341,10 +334,9 @@ def _first_tick_unfinished(src: Path, dst: Path) -> None:
 
 
 def test_partial_recording_with_no_complete_tick_is_not_a_pass(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """It used to print "IDENTICAL: every output of 0 ticks" and exit 0."""
-    monkeypatch.chdir(tmp_path)
     cut = Path("cut.mcap")
     _first_tick_unfinished(KEPT, cut)
     assert read_recording(cut, partial=True).ticks

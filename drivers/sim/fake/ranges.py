@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from wmr.drivers.interfaces import ObstacleState, RangeReading, RangeSensorGeometry, TouchState
 from wmr.drivers.settings import SettingError, check_rows, check_settings, setting
 from wmr.drivers.sim.world import FakeDriver, Schedule, SimWorld
-from wmr.drivers.ultrasonic_ring import DEFAULT_RING, RING_RADIUS_M
+from wmr.drivers.ultrasonic_ring import DEFAULT_RING, RING_RADIUS_M, RingReadout
 
 
 @dataclass(frozen=True, slots=True)
@@ -38,7 +38,7 @@ class FakeRangeSettings:
                 raise SettingError(f"sensors[{i}][4]", "a maximum range > 0 m", row[4])
 
 
-class FakeRangeSensors(FakeDriver):
+class FakeRangeSensors(RingReadout, FakeDriver):
     """A set of ultrasonic range sensors on the robot."""
 
     def __init__(self, settings: FakeRangeSettings, world: SimWorld, *, seed: int = 0) -> None:
@@ -47,16 +47,6 @@ class FakeRangeSensors(FakeDriver):
         self._geometry = tuple(RangeSensorGeometry(*row) for row in settings.sensors)
         self._schedule = Schedule(settings.rate_hz)
         self._latest: tuple[RangeReading | None, ...] = (None,) * len(self._geometry)
-
-    @property
-    def count(self) -> int:
-        return len(self._geometry)
-
-    def geometry(self) -> tuple[RangeSensorGeometry, ...]:
-        return self._geometry
-
-    def latest(self) -> tuple[RangeReading | None, ...]:
-        return self._latest
 
     def _poll(self, now_s: float) -> None:
         if not self._schedule.due(now_s):
