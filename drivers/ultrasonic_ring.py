@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 from wmr.drivers.interfaces import RangeReading, RangeSensorGeometry
+from wmr.drivers.settings import SettingError, check_rows
 
 RING_RADIUS_M = 0.35
 _RING_FOV_RAD = math.radians(30.0)
@@ -24,6 +25,17 @@ DEFAULT_RING: tuple[tuple[float, ...], ...] = tuple(
     )
     for k in range(8)
 )
+
+
+def check_ring(sensors: tuple[tuple[float, ...], ...]) -> None:
+    """A ``sensors`` setting: rows of (x_m, y_m, yaw_rad, fov_rad, max_range_m), each fov in (0, pi) and
+    each range > 0 (SettingError naming the row otherwise)."""
+    check_rows("sensors", sensors, 5, "(x_m, y_m, yaw_rad, fov_rad, max_range_m)")
+    for i, row in enumerate(sensors):
+        if not 0.0 < row[3] < math.pi:
+            raise SettingError(f"sensors[{i}][3]", "a field of view > 0 and < 3.14159 rad", row[3])
+        if not row[4] > 0.0:
+            raise SettingError(f"sensors[{i}][4]", "a maximum range > 0 m", row[4])
 
 
 class RingReadout:

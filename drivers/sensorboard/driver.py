@@ -44,9 +44,9 @@ from wmr.drivers.sensorboard.dbc import (
     parse_signal_list,
     resolve_dbc_path,
 )
-from wmr.drivers.settings import SettingError, check_rows, check_settings, setting
+from wmr.drivers.settings import SettingError, check_settings, setting
 from wmr.drivers.transport import TransportFactory
-from wmr.drivers.ultrasonic_ring import DEFAULT_RING, RingReadout
+from wmr.drivers.ultrasonic_ring import DEFAULT_RING, RingReadout, check_ring
 
 #: Defaults that match the shipped configs/sensors.dbc.
 DEFAULT_RANGE_SIGNALS = ",".join(f"ULTRASONIC_{1 + i // 4}.US_RANGE_{i}" for i in range(8))
@@ -113,12 +113,7 @@ class SensorBoardSettings:
 
     def __post_init__(self) -> None:
         check_settings(self)
-        check_rows("sensors", self.sensors, 5, "(x_m, y_m, yaw_rad, fov_rad, max_range_m)")
-        for i, row in enumerate(self.sensors):
-            if not 0.0 < row[3] < math.pi:
-                raise SettingError(f"sensors[{i}][3]", "a field of view > 0 and < 3.14159 rad", row[3])
-            if not row[4] > 0.0:
-                raise SettingError(f"sensors[{i}][4]", "a maximum range > 0 m", row[4])
+        check_ring(self.sensors)
         lists = {}
         for name in ("range_signals", "touch_signals", "counter_signals", "fault_signals"):
             try:

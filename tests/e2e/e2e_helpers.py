@@ -41,3 +41,10 @@ def wait_for(sock: socket.socket, message: bytes = b"READY=1") -> None:
     """Until the runtime sends ``message`` (READY=1, STOPPING=1) on its notify socket."""
     while sock.recv(4096) != message:
         pass
+
+
+def end_run(proc: subprocess.Popen[str], sock: socket.socket) -> None:
+    """Kill the runtime if it is still running; close the notify socket."""
+    if proc.poll() is None:
+        proc.kill()
+    sock.close()

@@ -8,7 +8,7 @@ import subprocess
 from pathlib import Path
 
 import yaml
-from e2e_helpers import ROOT, WMR, free_port, start_run, wait_for
+from e2e_helpers import ROOT, WMR, end_run, free_port, start_run, wait_for
 
 
 def test_run_telemetry_and_commands(tmp_path: Path) -> None:
@@ -49,8 +49,6 @@ def test_run_telemetry_and_commands(tmp_path: Path) -> None:
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=20)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-        sock.close()
+        end_run(proc, sock)
     assert proc.returncode == 0, err
     assert "operator_stop" in out or "command name=stop" in err

@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 import pytest
-from e2e_helpers import WMR, start_run, wait_for
+from e2e_helpers import WMR, end_run, start_run, wait_for
 
 
 def test_sigterm_is_a_commanded_stop_within_100ms(tmp_path: Path) -> None:
@@ -22,9 +22,7 @@ def test_sigterm_is_a_commanded_stop_within_100ms(tmp_path: Path) -> None:
         stop_latency = time.monotonic() - t0
         out, err = proc.communicate(timeout=20)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-        sock.close()
+        end_run(proc, sock)
     assert proc.returncode == 0, err
     assert stop_latency < 0.1, f"stop took {stop_latency * 1000:.0f} ms"
     assert "SIGTERM received" in out

@@ -13,9 +13,9 @@ import math
 from dataclasses import dataclass
 
 from wmr.drivers.interfaces import ObstacleState, RangeReading, RangeSensorGeometry, TouchState
-from wmr.drivers.settings import SettingError, check_rows, check_settings, setting
+from wmr.drivers.settings import check_settings, setting
 from wmr.drivers.sim.world import FakeDriver, Schedule, SimWorld
-from wmr.drivers.ultrasonic_ring import DEFAULT_RING, RING_RADIUS_M, RingReadout
+from wmr.drivers.ultrasonic_ring import DEFAULT_RING, RING_RADIUS_M, RingReadout, check_ring
 
 
 @dataclass(frozen=True, slots=True)
@@ -30,12 +30,7 @@ class FakeRangeSettings:
 
     def __post_init__(self) -> None:
         check_settings(self)
-        check_rows("sensors", self.sensors, 5, "(x_m, y_m, yaw_rad, fov_rad, max_range_m)")
-        for i, row in enumerate(self.sensors):
-            if not 0.0 < row[3] < math.pi:
-                raise SettingError(f"sensors[{i}][3]", "a field of view > 0 and < 3.14159 rad", row[3])
-            if not row[4] > 0.0:
-                raise SettingError(f"sensors[{i}][4]", "a maximum range > 0 m", row[4])
+        check_ring(self.sensors)
 
 
 class FakeRangeSensors(RingReadout, FakeDriver):
