@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol, cast
 
 from wmr.drivers import registry
+from wmr.drivers.errors import DriverConfigError
 from wmr.drivers.interfaces import (
     Driver,
     DriverSet,
@@ -63,6 +64,8 @@ def build_devices(
     sim: SimHost | None = None,
 ) -> Devices:
     """The drivers of ``specs`` (kind -> spec), real ones opening their I/O through ``transports``."""
+    if "drives" not in specs:
+        raise DriverConfigError("a robot needs its wheel drives: the drivers have no 'drives'")
     made: dict[str, Driver] = {}
     try:
         for kind, spec in specs.items():

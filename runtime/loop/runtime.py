@@ -185,7 +185,7 @@ class Runtime:
                     self.estimator.reset(0.0, 0.0, 0.0, now_s)
                 return now_s
             if now_s > timeout_s:
-                what = "wheel drive feedback" if wheels is None else "a position fix"
+                what = "wheel drive feedback" if wheels is None else "position fix"
                 raise StartupError(f"no {what} within loop.startup_timeout_s = {timeout_s:g} s")
         return (self.clock() - t0_ns) / 1e9
 

@@ -94,17 +94,26 @@ class SerialCapture:
                     break
                 n = end
             return n
-        if now_ns < self.start_ns:
+        if now_ns < self.start_ns or not self.data:
             return 0
-        return min(len(self.data), int((now_ns - self.start_ns) / self.ns_per_byte) + 1)
+        # A millionth of a byte period of slack: byte i is due at a time rounded to whole ns.
+        return min(len(self.data), math.floor((now_ns - self.start_ns) / self.ns_per_byte + 1e-6) + 1)
 
-    def first_ns(self) -> int:
-        return self.chunks[0][0] if self.chunks else self.start_ns
+    @property
+    def timestamped(self) -> bool:
+        return self.ns_per_byte == 0.0
 
-    def last_ns(self) -> int:
-        if self.chunks:
-            return self.chunks[-1][0]
-        return self.start_ns + int(max(0, len(self.data) - 1) * self.ns_per_byte)
+    def first_ns(self) -> int | None:
+        """When the first byte arrives (None: a timestamped capture with no bytes at all)."""
+        if self.timestamped:
+            return self.chunks[0][0] if self.chunks else None
+        return self.start_ns
+
+    def last_ns(self) -> int | None:
+        """When the last byte has arrived (rounded up to a whole ns), None as for first_ns."""
+        if self.timestamped:
+            return self.chunks[-1][0] if self.chunks else None
+        return self.start_ns + math.ceil(max(0, len(self.data) - 1) * self.ns_per_byte)
 
 
 @dataclass(slots=True)
@@ -140,6 +149,26 @@ def _seconds(value: Any, where: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int | float) or not -MAX_UNIX_S < value < MAX_UNIX_S:
         raise CaptureError(f"{where}: expected a time in seconds, got {short(value)}")
     return round(float(value) * 1e9)
+
+
+def _line_rate_bytes_per_s(config_path: Path, kind: str) -> float:
+    """A raw capture's byte rate when the manifest gives none: the serial line's, 8N1 (ten bit times
+    a byte), at the baud rate the capture's configuration gives its driver (else the driver's default)."""
+    import yaml
+
+    from wmr.drivers import registry
+
+    baud: Any = None
+    try:
+        cfg = yaml.safe_load(read_text(config_path, MANIFEST_MAX_BYTES * 16, "configuration"))
+        settings = cfg["drivers"][kind]["settings"]
+        baud = settings.get("baudrate") if isinstance(settings, dict) else None
+    except (InputFileError, yaml.YAMLError, KeyError, TypeError):
+        pass  # the configuration's own errors are reported when the replay reads it
+    if isinstance(baud, bool) or not isinstance(baud, int) or baud <= 0:
+        backend = {"position": "stargazer", "imu": "witmotion"}[kind]
+        baud = registry.settings_type(kind, backend)().baudrate
+    return float(baud) / 10.0
 
 
 def _file_in(directory: Path, name: str, where: str) -> Path:
@@ -233,23 +262,23 @@ def load_capture(directory: Path) -> Capture:
             if start is None:
                 raise CaptureError(f"{where}: a raw capture (.bin) needs start_unix_s (it has no timestamps)")
             rate = spec.get("bytes_per_s")
-            serial[kind] = SerialCapture(raw, _seconds(start, f"{where}.start_unix_s"), 0.0)
-            if rate is not None:
-                if isinstance(rate, bool) or not isinstance(rate, int | float) or not 1 <= rate <= 1e9:
-                    raise CaptureError(f"{where}.bytes_per_s: expected a rate of 1 to 1e9, got {short(rate)}")
-                serial[kind].ns_per_byte = 1e9 / float(rate)
+            if rate is None:
+                rate = _line_rate_bytes_per_s(config_path, kind)
+            elif isinstance(rate, bool) or not isinstance(rate, int | float) or not 1 <= rate <= 1e9:
+                raise CaptureError(f"{where}.bytes_per_s: expected a rate of 1 to 1e9, got {short(rate)}")
+            serial[kind] = SerialCapture(raw, _seconds(start, f"{where}.start_unix_s"), 1e9 / float(rate))
         else:
             try:
                 data, chunks = _serial_log(path)
             except InputFileError as exc:
                 raise CaptureError(str(exc)) from None
             serial[kind] = SerialCapture(data, chunks=chunks)
-    starts = [t for t in (frame_ns[:1] + [s.first_ns() for s in serial.values()])]
-    ends = [t for t in (frame_ns[-1:] + [s.last_ns() for s in serial.values()])]
+    starts = frame_ns[:1] + [t for s in serial.values() if (t := s.first_ns()) is not None]
+    ends = frame_ns[-1:] + [t for s in serial.values() if (t := s.last_ns()) is not None]
     if not starts:
         raise CaptureError(f"{manifest_path}: no input at all (no can, no serial capture)")
-    start_ns = _seconds(m["start_unix_s"], "start_unix_s") if "start_unix_s" in m else min(starts)
-    end_ns = _seconds(m["end_unix_s"], "end_unix_s") if "end_unix_s" in m else max(ends)
+    start_ns = _seconds(m["start_unix_s"], f"{manifest_path}: start_unix_s") if "start_unix_s" in m else min(starts)
+    end_ns = _seconds(m["end_unix_s"], f"{manifest_path}: end_unix_s") if "end_unix_s" in m else max(ends)
     if end_ns <= start_ns:
         raise CaptureError(f"{manifest_path}: the capture ends before it starts")
     return Capture(directory, config_path, frames, frame_ns, serial, start_ns, end_ns)
@@ -409,8 +438,6 @@ class CaptureTransportFactory(TransportFactory):
         sc = self.cap.serial.get(kind)
         if sc is None:
             raise OSError(f"the capture has no serial data for drivers.{kind or '?'} (port {port})")
-        if sc.ns_per_byte == 0.0 and not sc.chunks:
-            sc.ns_per_byte = 1e9 / (baudrate / 10.0)  # 8N1: ten bit times per byte
         ser = CaptureSerial(sc, self.clock, self.started)
         self.serials[kind] = ser
         return ser

@@ -449,11 +449,6 @@ def test_a_failing_backend_stops_the_emulators_already_started(host: SimHost) ->
     assert host.emulators == {} and _emulator_threads() == []
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="build_devices: specs without 'drives' raise a bare KeyError after the other backends "
-    "were built, outside the try that stops the host: emulators stay running (threads, ptys)",
-)
 def test_specs_without_drives_are_a_config_error_and_stop_the_emulators(host: SimHost) -> None:
     specs = {"position": DriverConfig("position", "emulated", EmulatedStarGazerSettings())}
     try:

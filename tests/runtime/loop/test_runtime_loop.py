@@ -107,7 +107,7 @@ def test_startup_without_position_fix_fails_cleanly() -> None:
         cfg, drivers={**cfg.drivers, "position": dataclasses.replace(position, settings=blind)}
     )
     rt, world = sim_runtime(cfg)
-    with pytest.raises(StartupError, match="no a position fix|position fix"):
+    with pytest.raises(StartupError, match="no position fix within loop.startup_timeout_s"):
         rt.run(duration_s=1.0)
     assert world.torque == (0.0, 0.0)
 

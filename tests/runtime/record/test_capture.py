@@ -326,12 +326,6 @@ def test_a_bad_manifest_names_the_key_and_what_was_expected(
 @pytest.mark.parametrize(
     ("key", "value"), [("start_unix_s", "soon"), ("end_unix_s", [1]), ("start_unix_s", 1e12)]
 )
-@pytest.mark.xfail(
-    strict=True,
-    reason="load_capture: a bad top-level start_unix_s/end_unix_s is reported as "
-    "'start_unix_s: expected a time in seconds, ...' without the manifest's path (_seconds is "
-    "given the bare key, not f'{manifest_path}: start_unix_s')",
-)
 def test_a_bad_start_or_end_names_the_manifest(tmp_path: Path, key: str, value: object) -> None:
     d = _small(tmp_path, {**BASE, key: value})
     message = _error(d)
@@ -417,24 +411,11 @@ def test_inputs_past_their_bounds_or_not_regular_files_are_refused_unread(tmp_pa
     )
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="load_capture: an empty (or comments-only) timestamped serial capture has no chunks, so "
-    "SerialCapture.first_ns() returns start_ns = 0: the capture starts at the Unix epoch, not at its "
-    "first frame (a replay then fails the drives' start-up: 'no boot-up from node(s) [1, 2]')",
-)
 def test_an_empty_serial_log_does_not_move_the_start_to_the_epoch(tmp_path: Path) -> None:
     d = _small(tmp_path, {**BASE, "serial": {"imu": {"file": "imu.log"}}}, imu_log="# nothing captured\n")
     assert load_capture(d).start_ns == 1765620000_000000000
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="load_capture: a raw .bin without bytes_per_s has ns_per_byte 0 until the replay opens its "
-    "port, so its last byte counts at start_unix_s: the default end ignores its bytes (a capture of "
-    "that .bin alone is refused as 'the capture ends before it starts'), though bytes_per_s "
-    "defaults to the line rate and end_unix_s to the last byte",
-)
 def test_a_raw_capture_at_the_line_rate_ends_after_its_last_byte(tmp_path: Path) -> None:
     m = {
         "format": FORMAT,
@@ -446,12 +427,6 @@ def test_a_raw_capture_at_the_line_rate_ends_after_its_last_byte(tmp_path: Path)
     assert cap.end_ns > cap.start_ns
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="SerialCapture.available(last_ns()) misses the last byte of a raw capture whose byte "
-    "period is not a whole number of ns: last_ns() truncates (n-1)*ns_per_byte and available() "
-    "truncates again, so the byte due at the capture's default end is never delivered",
-)
 def test_a_raw_captures_last_byte_has_arrived_at_its_last_time(tmp_path: Path) -> None:
     m = {
         **BASE,
