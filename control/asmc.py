@@ -17,9 +17,10 @@ The held disturbance estimates and the adaptive gains live in the last Controlle
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from enum import Enum
 
+from wmr.control.checks import check_fields, finite_nonnegative
 from wmr.control.controller import ZERO_STATUS, ControllerStatus, ControlStep, fast_new
 from wmr.control.eso import Eso, ObserverUnstable
 from wmr.control.kinematic import KinematicLaw, KinematicOutput
@@ -58,21 +59,8 @@ class AsmcGains:
     anti_windup: bool = False
 
     def __post_init__(self) -> None:
-        for name in (
-            "lambda_v",
-            "lambda_w",
-            "mu_v",
-            "mu_w",
-            "eta",
-            "mu_min",
-            "mu_max",
-            "boundary_layer",
-            "integral_limit",
-            "leakage_per_s",
-        ):
-            v = getattr(self, name)
-            if not (isinstance(v, float | int) and math.isfinite(v) and v >= 0.0):
-                raise ValueError(f"ASMC gain {name} must be finite and >= 0, got {v!r}")
+        numbers = [f.name for f in fields(self) if f.name not in ("switching", "anti_windup")]
+        check_fields(self, finite_nonnegative, "finite and >= 0", "ASMC gain ", numbers)
         if self.lambda_v <= 0.0 or self.lambda_w <= 0.0:
             raise ValueError("ASMC lambda_v and lambda_w must be > 0")
         if not (self.mu_min <= min(self.mu_v, self.mu_w) and max(self.mu_v, self.mu_w) <= self.mu_max):

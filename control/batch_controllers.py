@@ -52,6 +52,8 @@ class BatchMeasurement(NamedTuple):
     """wmr.control.types.Measurement with arrays over the lanes; optionally the cosine and sine of
     phi_rad (computed when None)."""
 
+    # The fields of Measurement (as BatchReference's are Reference's), typed as arrays: declarations.
+
     x_m: Array
     y_m: Array
     phi_rad: Array
@@ -106,6 +108,8 @@ def heading_trig(m: BatchMeasurement, ref: BatchReference) -> tuple[Array, Array
 
 def kinematic_law(gains: KinematicGains, m: BatchMeasurement, ref: BatchReference) -> BatchKinematic:
     """KinematicLaw.compute over the lanes: zeta_c of (13), zeta_c_dot of (14) with q_e_dot of (12)."""
+    # Mirrors KinematicLaw.compute line by line on purpose (same operations, same order: the batch
+    # reproduces the scalar runs); the scalar hot path stays plain floats, no shared array code.
     k1, k2, k3 = gains.k1, gains.k2, gains.k3
     c, s, cpe, spe = heading_trig(m, ref)
     dx = ref.x_m - m.x_m
@@ -169,6 +173,7 @@ class BatchLinearEso:
 class BatchAsmc:
     """wmr.control.asmc.AsmcController over the lanes; ESO-ASMC when given an observer bandwidth."""
 
+    # The parameters of BatchPlant and AsmcController (shape, robot, gains): a signature, not logic.
     def __init__(
         self,
         shape: tuple[int, ...],
@@ -184,6 +189,7 @@ class BatchAsmc:
         self.observers = None if bw is None else (BatchLinearEso(bw, shape), BatchLinearEso(bw, shape))
         self.name = "asmc" if bw is None else "eso-asmc"
         self.standard_law = True
+        # The constants of AsmcController.__init__, mirrored on purpose (dynamic() is its _dynamic).
         p = params
         self._m11, self._m22 = p.m11, p.m22
         self._md = p.mass_kg * p.centroid_offset_m

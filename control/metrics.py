@@ -243,6 +243,7 @@ def settling_time(t: Array, e: Array, after_s: float, band_m: float = SETTLING_B
     return float(t[last + 1]) - t_after
 
 
+@np.errstate(over="ignore", invalid="ignore")  # a diverged run: inf/nan, reported, not warned
 def rejection_metrics(
     t: Array,
     x: Array,
@@ -264,23 +265,6 @@ def rejection_metrics(
     why the run failed ("" when it did not: cut short, a non-finite command). Diverged: a
     ``failure``, any non-finite state or torque, or a tracking error beyond divergence_bound_m.
     """
-    with np.errstate(over="ignore", invalid="ignore"):  # a diverged run: inf/nan, reported, not warned
-        return _rejection(t, x, y, x_d, y_d, tau_r, tau_l, twin, slip_end_s, state, failure)
-
-
-def _rejection(
-    t: Array,
-    x: Array,
-    y: Array,
-    x_d: Array,
-    y_d: Array,
-    tau_r: Array,
-    tau_l: Array,
-    twin: tuple[Array, Array] | None,
-    slip_end_s: float,
-    state: tuple[Array, ...],
-    failure: str,
-) -> RejectionMetrics:
     e = position_error(x, y, x_d, y_d)
     reason = failure
     if not reason:

@@ -7,7 +7,9 @@ Skidding and Slipping via Extended State Observer", Energies 2019, 12(17), 3305,
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
+
+from wmr.control.checks import check_fields
 
 
 @dataclass(frozen=True, slots=True)
@@ -26,13 +28,9 @@ class RobotParams:
     centroid_offset_m: float = 0.18
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if not math.isfinite(value):
-                raise ValueError(f"{f.name} must be finite, got {value!r}")
-        for name in ("mass_kg", "inertia_kgm2", "wheel_radius_m", "half_track_m"):
-            if getattr(self, name) <= 0.0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        check_fields(self, math.isfinite, "finite")
+        positive = ("mass_kg", "inertia_kgm2", "wheel_radius_m", "half_track_m")
+        check_fields(self, lambda v: v > 0.0, "> 0", names=positive)
         if self.wheel_inertia_kgm2 < 0.0 or self.centroid_offset_m < 0.0:
             raise ValueError("wheel_inertia_kgm2 and centroid_offset_m must be >= 0")
 
@@ -69,10 +67,7 @@ class KinematicGains:
     k3: float = 2.2
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if not (math.isfinite(v) and v > 0.0):
-                raise ValueError(f"kinematic gain {f.name} must be finite and > 0, got {v!r}")
+        check_fields(self, lambda v: math.isfinite(v) and v > 0.0, "finite and > 0", "kinematic gain ")
 
 
 @dataclass(frozen=True, slots=True)

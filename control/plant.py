@@ -171,7 +171,8 @@ class Plant:
             slm = slip(t + 0.5 * h)
             sl1 = slip(t + h)
             hh = 0.5 * h
-            # Unrolled RK4 over the 7 states (tuple comprehensions cost ~2x here).
+            # Unrolled RK4 over the 7 states, stage by stage, on purpose: the inner loop of every
+            # simulation (a loop over stages or tuple comprehensions cost ~2x here).
             x, y, p, a, c, v, w = s
             k1 = deriv(s, sl0, tr, tl)
             k2 = deriv(

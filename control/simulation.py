@@ -152,22 +152,26 @@ def simulate(setup: SimSetup, controller: TrackingController) -> SimResult:
                 break
     data = np.array(rows, dtype=np.float64)
     signals = {name: data[:, i].copy() for i, name in enumerate(SIGNALS)}
-    s = signals
-    with np.errstate(over="ignore", invalid="ignore"):  # a diverged run's metrics are inf/nan, not warnings
-        metrics = compute_metrics(
-            s["t"],
-            s["x"],
-            s["y"],
-            s["x_d"],
-            s["y_d"],
-            s["v_c"] - s["v"],
-            s["w_c"] - s["w"],
-            s["tau_r"],
-            s["tau_l"],
-            s["psi_r_dot"],
-            s["psi_l_dot"],
-        )
+    metrics = signal_metrics(signals)
     return SimResult(controller.name, dt, signals, metrics, invalid, nonfinite_torque, cut_short)
+
+
+@np.errstate(over="ignore", invalid="ignore")  # a diverged run's metrics are inf/nan, not warnings
+def signal_metrics(s: dict[str, Array]) -> TrackingMetrics:
+    """compute_metrics of a run's SIGNALS (the velocity error against the commanded zeta_c)."""
+    return compute_metrics(
+        s["t"],
+        s["x"],
+        s["y"],
+        s["x_d"],
+        s["y_d"],
+        s["v_c"] - s["v"],
+        s["w_c"] - s["w"],
+        s["tau_r"],
+        s["tau_l"],
+        s["psi_r_dot"],
+        s["psi_l_dot"],
+    )
 
 
 def twin_setup(setup: SimSetup, model: RobotParams) -> SimSetup:

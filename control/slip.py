@@ -19,6 +19,8 @@ from collections.abc import Iterable, Mapping
 from dataclasses import MISSING, dataclass, field, fields
 from typing import Any
 
+from wmr.control.checks import check_finite_init_fields as _check_finite
+from wmr.control.timed_csv import MAX_CSV_ROWS, check_timed_columns, parse_timed_csv
 from wmr.control.types import NO_SLIP, SlipProfile, SlipSample
 
 __all__ = [
@@ -37,8 +39,6 @@ __all__ = [
 ]
 
 _TWO_PI = 2.0 * math.pi
-#: Timed rows closer than this (s) are refused: a vanishing step is an infinite slope.
-MIN_STEP_S = 1e-6
 #: When the paper's slip counts as ended: its slowest channel, e^-t, is down to 1 % (t = ln 100).
 PAPER_SLIP_END_S = math.log(100.0)
 
@@ -47,14 +47,6 @@ def slip_active_until_s(profile: SlipProfile) -> float:
     """When ``profile``'s slip ends (its ``active_until_s``); a profile that does not say: never (inf)."""
     value = getattr(profile, "active_until_s", math.inf)
     return float(value) if isinstance(value, int | float) else math.inf
-
-
-def _check_finite(obj: Any) -> None:
-    """Reject NaN/inf in any numeric init field of a dataclass."""
-    for f in fields(obj):
-        value = getattr(obj, f.name) if f.init else None
-        if isinstance(value, float | int) and not math.isfinite(value):
-            raise ValueError(f"{f.name} must be finite, got {value!r}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -270,6 +262,9 @@ class RandomSlip:
         return SlipSample(u, tr, tl, du, dtr, dtl)
 
 
+_CSV_COLUMNS = ("t", "u", "theta_r", "theta_l")
+
+
 class CsvSlip:
     """Slip through timed points (t, u, theta_r, theta_l), linearly interpolated.
 
@@ -293,15 +288,7 @@ class CsvSlip:
             raise ValueError(f"t, u, theta_r, theta_l must have equal lengths, got {[len(c) for c in cols]}")
         if len(ts) < 2:
             raise ValueError(f"need at least 2 points, got {len(ts)}")
-        for label, col in zip(("t", "u", "theta_r", "theta_l"), cols, strict=True):
-            for i, v in enumerate(col):
-                if not math.isfinite(v):
-                    raise ValueError(f"{label}[{i}] must be finite, got {v!r}")
-        for i in range(1, len(ts)):
-            if not ts[i] - ts[i - 1] >= MIN_STEP_S:  # a vanishing step is an infinite slope
-                raise ValueError(
-                    f"t must increase by at least {MIN_STEP_S:g} s, got t[{i}]={ts[i]!r} after {ts[i - 1]!r}"
-                )
+        check_timed_columns(_CSV_COLUMNS, cols)
         self._name = name
         self._t = tuple(ts)
         self._v = tuple(zip(cols[1], cols[2], cols[3], strict=True))
@@ -341,56 +328,13 @@ class CsvSlip:
         return SlipSample(u + du * dt, tr + dtr * dt, tl + dtl * dt, du, dtr, dtl)
 
 
-#: Rows a CSV profile may have (a 100 Hz recording of over 16 minutes); more is refused, not read.
-MAX_CSV_ROWS = 100_000
-_CLIP_CHARS = 60
-
-
-def _clip(line: str) -> str:
-    """A bad line as echoed in an error: cut, so that a binary or huge line stays one short line."""
-    return repr(line) if len(line) <= _CLIP_CHARS else repr(line[:_CLIP_CHARS]) + "..."
-
-
 def parse_slip_csv(text: str, name: str = "csv", max_rows: int = MAX_CSV_ROWS) -> CsvSlip:
     """Parse CSV text with columns t,u,theta_r,theta_l (header optional; blank and '#' lines skipped).
 
     Raises ValueError naming the 1-based line of a bad row, a non-finite value, a non-increasing t,
     or the row past ``max_rows`` (the runtime also bounds the file's size; a bad line is echoed cut).
     """
-    header = ["t", "u", "theta_r", "theta_l"]
-    rows: list[list[float]] = []
-    seen_row = False
-    for lineno, raw in enumerate(text.splitlines(), start=1):
-        line = raw.strip()
-        if not line or line.startswith("#"):
-            continue
-        cells = [c.strip() for c in line.split(",")]
-        if not seen_row and [c.lower() for c in cells] == header:
-            seen_row = True
-            continue
-        seen_row = True
-        if len(cells) != 4:
-            raise ValueError(
-                f"line {lineno}: expected 4 columns t,u,theta_r,theta_l, got {len(cells)}: {_clip(line)}"
-            )
-        try:
-            row = [float(c) for c in cells]
-        except ValueError:
-            raise ValueError(
-                f"line {lineno}: expected numbers t,u,theta_r,theta_l, got {_clip(line)}"
-            ) from None
-        if not all(math.isfinite(v) for v in row):
-            raise ValueError(f"line {lineno}: values must be finite, got {_clip(line)}")
-        if rows and not row[0] - rows[-1][0] >= MIN_STEP_S:
-            raise ValueError(
-                f"line {lineno}: t must increase by at least {MIN_STEP_S:g} s, got {row[0]!r} after {rows[-1][0]!r}"
-            )
-        if len(rows) >= max_rows:
-            raise ValueError(f"line {lineno}: more than the limit of {max_rows} rows")
-        rows.append(row)
-    if len(rows) < 2:
-        raise ValueError(f"need at least 2 points, got {len(rows)}")
-    t, u, tr, tl = zip(*rows, strict=True)
+    t, u, tr, tl = parse_timed_csv(text, _CSV_COLUMNS, max_rows, 2)
     return CsvSlip(t, u, tr, tl, name)
 
 

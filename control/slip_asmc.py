@@ -33,9 +33,10 @@ gains. Per-tick cost: plain floats, 7.9 us median against ESO-ASMC's 3.6 us (ben
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 from wmr.control.asmc import AsmcController, AsmcGains
+from wmr.control.checks import check_fields, finite_nonnegative
 from wmr.control.controller import ControlStep
 from wmr.control.eso import Eso
 from wmr.control.kinematic import KinematicOutput, wrap_angle
@@ -83,10 +84,7 @@ class SlipCompensation:
     park_tolerance_m: float = 0.005
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if not (isinstance(v, float | int) and math.isfinite(v) and v >= 0.0):
-                raise ValueError(f"slip compensation {f.name} must be finite and >= 0, got {v!r}")
+        check_fields(self, finite_nonnegative, "finite and >= 0", "slip compensation ")
         if not 0.0 < self.max_skid_ratio < 1.0:
             raise ValueError(f"max_skid_ratio must be in (0, 1), got {self.max_skid_ratio!r}")
         if self.park_speed_mps <= 0.0 or self.stop_speed_mps <= 0.0:
@@ -96,6 +94,7 @@ class SlipCompensation:
 class SlipAsmcController(AsmcController):
     """ESO-ASMC on the wheel rates, commanded from the body's motion (module docstring)."""
 
+    # AsmcController's signature and its compensation: a signature, not logic.
     def __init__(
         self,
         params: RobotParams = PAPER_ROBOT,

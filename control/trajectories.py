@@ -14,6 +14,8 @@ from collections.abc import Iterable, Mapping
 from dataclasses import MISSING, dataclass, field, fields
 from typing import Any
 
+from wmr.control.checks import check_finite_init_fields as _check_finite
+from wmr.control.timed_csv import MAX_CSV_ROWS, check_timed_columns, parse_timed_csv
 from wmr.control.types import Reference, Trajectory
 
 __all__ = [
@@ -33,23 +35,19 @@ _TWO_PI = 2.0 * math.pi
 _HALF_PI = 0.5 * math.pi
 #: Below this speed (m/s) the heading of a spline is undefined and the knot heading is kept.
 _SPEED_EPS = 1e-9
-#: Timed points closer than this (s) are refused: a spline over a vanishing step is not a path.
-MIN_STEP_S = 1e-6
-
-
-def _check_finite(obj: Any) -> None:
-    """Reject NaN/inf in any float field of a dataclass (they would poison the controller silently)."""
-    for f in fields(obj):
-        if not f.init:
-            continue
-        value = getattr(obj, f.name)
-        if isinstance(value, float | int) and not math.isfinite(value):
-            raise ValueError(f"{f.name} must be finite, got {value!r}")
 
 
 def _check_positive(name: str, value: float) -> None:
     if not value > 0.0:
         raise ValueError(f"{name} must be > 0, got {value!r}")
+
+
+def _check_periodic(curve: FigureEight | Lemniscate) -> None:
+    """The checks of a closed curve of size a_m run once per period_s, and its rate _k = 2 pi / T."""
+    _check_finite(curve)
+    _check_positive("a_m", curve.a_m)
+    _check_positive("period_s", curve.period_s)
+    object.__setattr__(curve, "_k", _TWO_PI / curve.period_s)
 
 
 def _from_derivatives(
@@ -154,10 +152,7 @@ class FigureEight:
     _k: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        _check_finite(self)
-        _check_positive("a_m", self.a_m)
-        _check_positive("period_s", self.period_s)
-        object.__setattr__(self, "_k", _TWO_PI / self.period_s)
+        _check_periodic(self)
 
     @property
     def name(self) -> str:
@@ -185,6 +180,7 @@ class Lemniscate:
     [-pi/4, 5pi/4], so a fixed atan2 branch centred on pi/2 makes it continuous.
     """
 
+    # A closed curve of FigureEight's kind: its fields, and its checks in _check_periodic (declarations).
     a_m: float = 2.0
     period_s: float = 20.0
     phase_rad: float = _HALF_PI
@@ -193,10 +189,7 @@ class Lemniscate:
     _k: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        _check_finite(self)
-        _check_positive("a_m", self.a_m)
-        _check_positive("period_s", self.period_s)
-        object.__setattr__(self, "_k", _TWO_PI / self.period_s)
+        _check_periodic(self)
 
     @property
     def name(self) -> str:
@@ -270,15 +263,7 @@ class CsvTrajectory:
             raise ValueError(f"t, x, y must have equal lengths, got {len(ts)}, {len(xs)}, {len(ys)}")
         if len(ts) < 4:
             raise ValueError(f"need at least 4 points, got {len(ts)}")
-        for label, values in (("t", ts), ("x", xs), ("y", ys)):
-            for i, v in enumerate(values):
-                if not math.isfinite(v):
-                    raise ValueError(f"{label}[{i}] must be finite, got {v!r}")
-        for i in range(1, len(ts)):
-            if not ts[i] - ts[i - 1] >= MIN_STEP_S:
-                raise ValueError(
-                    f"t must increase by at least {MIN_STEP_S:g} s, got t[{i}]={ts[i]!r} after {ts[i - 1]!r}"
-                )
+        check_timed_columns(("t", "x", "y"), (ts, xs, ys))
         self._name = name
         self._t = tuple(ts)
         self._cx = tuple(_natural_spline(ts, xs))
@@ -337,56 +322,13 @@ class CsvTrajectory:
         return _from_derivatives(x, y, phi, xd, yd, xdd, ydd, 6.0 * dx, 6.0 * dy)
 
 
-#: Rows a CSV profile may have (a 100 Hz recording of over 16 minutes); more is refused, not read.
-MAX_CSV_ROWS = 100_000
-_CLIP_CHARS = 60
-
-
-def _clip(line: str) -> str:
-    """A bad line as echoed in an error: cut, so that a binary or huge line stays one short line."""
-    return repr(line) if len(line) <= _CLIP_CHARS else repr(line[:_CLIP_CHARS]) + "..."
-
-
 def parse_trajectory_csv(text: str, name: str = "csv", max_rows: int = MAX_CSV_ROWS) -> CsvTrajectory:
     """Parse CSV text with columns t,x,y (header optional; blank and '#' lines skipped).
 
     Raises ValueError naming the 1-based line of a bad row, a non-finite value, a non-increasing t,
     or the row past ``max_rows`` (the runtime also bounds the file's size; a bad line is echoed cut).
     """
-    ts: list[float] = []
-    xs: list[float] = []
-    ys: list[float] = []
-    seen_row = False
-    for lineno, raw in enumerate(text.splitlines(), start=1):
-        line = raw.strip()
-        if not line or line.startswith("#"):
-            continue
-        cells = [c.strip() for c in line.split(",")]
-        if not seen_row and [c.lower() for c in cells] == ["t", "x", "y"]:
-            seen_row = True
-            continue
-        seen_row = True
-        if len(cells) != 3:
-            raise ValueError(f"line {lineno}: expected 3 columns t,x,y, got {len(cells)}: {_clip(line)}")
-        try:
-            t, x, y = (float(c) for c in cells)
-        except ValueError:
-            raise ValueError(f"line {lineno}: expected numbers t,x,y, got {_clip(line)}") from None
-        if not (math.isfinite(t) and math.isfinite(x) and math.isfinite(y)):
-            raise ValueError(f"line {lineno}: values must be finite, got {_clip(line)}")
-        if ts and not t > ts[-1]:
-            raise ValueError(f"line {lineno}: t must be strictly increasing, got {t!r} after {ts[-1]!r}")
-        if ts and t - ts[-1] < MIN_STEP_S:
-            raise ValueError(
-                f"line {lineno}: t must increase by at least {MIN_STEP_S:g} s, got {t!r} after {ts[-1]!r}"
-            )
-        if len(ts) >= max_rows:
-            raise ValueError(f"line {lineno}: more than the limit of {max_rows} rows")
-        ts.append(t)
-        xs.append(x)
-        ys.append(y)
-    if len(ts) < 4:
-        raise ValueError(f"need at least 4 points, got {len(ts)}")
+    ts, xs, ys = parse_timed_csv(text, ("t", "x", "y"), max_rows, 4, say_strictly=True)
     return CsvTrajectory(ts, xs, ys, name)
 
 

@@ -92,6 +92,17 @@ def test_pose_error_in_robot_frame() -> None:
     assert out.v_c == pytest.approx(KinematicGains().k1 * 2.0)
 
 
+#: A time on the reference and the robot's offset from it, and its zeta.
+_POSE_OFFSETS = {
+    "t0": st.floats(0.0, 6.0),
+    "dx": st.floats(-1.0, 1.0),
+    "dy": st.floats(-1.0, 1.0),
+    "dphi": st.floats(-3.0, 3.0),
+    "v": st.floats(-1.5, 1.5),
+    "w": st.floats(-2.0, 2.0),
+}
+
+
 def _check_derivative(
     law: KinematicLaw,
     traj: Ellipse | UnitCircle,
@@ -119,14 +130,7 @@ def _check_derivative(
 
 
 @settings(max_examples=60)
-@given(
-    t0=st.floats(0.0, 6.0),
-    dx=st.floats(-1.0, 1.0),
-    dy=st.floats(-1.0, 1.0),
-    dphi=st.floats(-3.0, 3.0),
-    v=st.floats(-1.5, 1.5),
-    w=st.floats(-2.0, 2.0),
-)
+@given(**_POSE_OFFSETS)
 @example(t0=0.7, dx=0.3, dy=-0.2, dphi=0.9, v=0.4, w=0.5)
 def test_zeta_c_dot_matches_finite_difference_varying_speed(
     t0: float, dx: float, dy: float, dphi: float, v: float, w: float
@@ -135,14 +139,7 @@ def test_zeta_c_dot_matches_finite_difference_varying_speed(
 
 
 @settings(max_examples=30)
-@given(
-    t0=st.floats(0.0, 6.0),
-    dx=st.floats(-1.0, 1.0),
-    dy=st.floats(-1.0, 1.0),
-    dphi=st.floats(-3.0, 3.0),
-    v=st.floats(-1.5, 1.5),
-    w=st.floats(-2.0, 2.0),
-)
+@given(**_POSE_OFFSETS)
 def test_zeta_c_dot_matches_finite_difference_circle(
     t0: float, dx: float, dy: float, dphi: float, v: float, w: float
 ) -> None:

@@ -16,6 +16,14 @@ from wmr.control.slip import SinusoidSlip
 from wmr.control.types import SlipSample
 
 P = PAPER_ROBOT
+#: A heading, zeta and wheel torques for one step of the plant.
+_STEP_INPUTS = {
+    "phi": st.floats(-math.pi, math.pi),
+    "v": st.floats(-1.5, 1.5),
+    "w": st.floats(-2.0, 2.0),
+    "tr": st.floats(-20.0, 20.0),
+    "tl": st.floats(-20.0, 20.0),
+}
 
 
 class ConstantSlip(NamedTuple):
@@ -118,13 +126,7 @@ def test_unforced_spin_drifts_forward() -> None:
 
 
 @settings(max_examples=40, deadline=None)
-@given(
-    phi=st.floats(-math.pi, math.pi),
-    v=st.floats(-1.5, 1.5),
-    w=st.floats(-2.0, 2.0),
-    tr=st.floats(-20.0, 20.0),
-    tl=st.floats(-20.0, 20.0),
-)
+@given(**_STEP_INPUTS)
 def test_p_moves_as_unicycle_without_slip(phi: float, v: float, w: float, tr: float, tl: float) -> None:
     """x_p_dot = v cos phi, y_p_dot = v sin phi, phi_dot = w (checked over a short step at midpoint values)."""
     plant = Plant(PAPER_PLANT)
@@ -149,13 +151,7 @@ def test_p_moves_as_unicycle_without_slip(phi: float, v: float, w: float, tr: fl
 
 
 @settings(max_examples=40, deadline=None)
-@given(
-    phi=st.floats(-math.pi, math.pi),
-    v=st.floats(-1.5, 1.5),
-    w=st.floats(-2.0, 2.0),
-    tr=st.floats(-20.0, 20.0),
-    tl=st.floats(-20.0, 20.0),
-)
+@given(**_STEP_INPUTS)
 def test_zeta_dot_matches_reduced_dynamics(phi: float, v: float, w: float, tr: float, tl: float) -> None:
     """M_bar zeta_dot + V_bar zeta = T_bar tau, with the numpy matrices of wmr.control.model."""
     plant = Plant(PAPER_PLANT)

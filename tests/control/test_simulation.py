@@ -13,7 +13,7 @@ from wmr.control.eso import LinearEso
 from wmr.control.metrics import compute_metrics, position_error
 from wmr.control.params import PAPER_ROBOT
 from wmr.control.pi import PiController
-from wmr.control.simulation import SIGNALS, SimSetup, simulate
+from wmr.control.simulation import SIGNALS, SimSetup, signal_metrics, simulate
 from wmr.control.slip import NoSlip
 from wmr.control.types import Reference
 
@@ -89,19 +89,7 @@ def test_signals_layout(circle_runs: dict[str, Any]) -> None:
 
 def test_metrics_consistent_with_signals(circle_runs: dict[str, Any]) -> None:
     s = circle_runs["pi"].signals
-    m = compute_metrics(
-        s["t"],
-        s["x"],
-        s["y"],
-        s["x_d"],
-        s["y_d"],
-        s["v_c"] - s["v"],
-        s["w_c"] - s["w"],
-        s["tau_r"],
-        s["tau_l"],
-        s["psi_r_dot"],
-        s["psi_l_dot"],
-    )
+    m = signal_metrics(s)
     assert m == circle_runs["pi"].metrics
     e = np.hypot(s["x_d"] - s["x"], s["y_d"] - s["y"])
     assert m.rmse_m == pytest.approx(float(np.sqrt(np.mean(e**2))))
