@@ -45,6 +45,7 @@ from wmr.drivers.transport import TransportFactory
 _CYCLE_S = 0.01  # blocking phases: how long one RPDO/SYNC cycle waits for both TPDO1
 
 
+# Field declarations (alike in shape to other dataclasses, no logic).
 @dataclass(slots=True)
 class _Node:
     """What the master knows about one drive."""

@@ -14,6 +14,7 @@ from typing import Any
 from wmr.runtime.cli.dispatch import add_path_option
 
 
+# argparse declarations: alike in shape to the other subcommands', not shared logic.
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "certs",

@@ -150,6 +150,7 @@ def decode_can(
             yield rec
 
 
+# argparse declarations: alike in shape to the other subcommands', not shared logic.
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "decode",

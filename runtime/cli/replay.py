@@ -31,6 +31,7 @@ if TYPE_CHECKING:
 DEFAULT_TEST_DATA = Path(__file__).resolve().parents[1] / "tests" / "data" / "emulated-2s.mcap"
 
 
+# argparse declarations: alike in shape to the other subcommands', not shared logic.
 def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     r = sub.add_parser(
         "replay",

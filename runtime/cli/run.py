@@ -19,6 +19,7 @@ from wmr.runtime.loop.stop_signals import StopSignals
 from wmr.runtime.ports import robot_ports
 
 
+# argparse declarations: alike in shape to the other subcommands', not shared logic.
 def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "run",

@@ -52,6 +52,7 @@ def _plot(runs: list[Run], out_dir: Path) -> list[Path]:
     return written
 
 
+# argparse declarations: alike in shape to the other subcommands', not shared logic.
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "sim",

@@ -129,6 +129,7 @@ class TelemetryStage:
         self._countdown = self.every
         s = self.stats
         x, y, yaw = pose
+        # One keyword a field, written out: the publish stage's hot path (no dict or loop built per sample).
         node.offer_state(
             state_sample(
                 robot=self.cfg.robot_id,

@@ -155,7 +155,6 @@ def _line_rate_bytes_per_s(config_path: Path, kind: str) -> float:
     """A raw capture's byte rate when the manifest gives none: the serial line's, 8N1 (ten bit times
     a byte), at the baud rate the capture's configuration gives its driver (else the driver's default)."""
     import yaml
-
     from wmr.drivers import registry
 
     baud: Any = None
@@ -277,7 +276,9 @@ def load_capture(directory: Path) -> Capture:
     ends = frame_ns[-1:] + [t for s in serial.values() if (t := s.last_ns()) is not None]
     if not starts:
         raise CaptureError(f"{manifest_path}: no input at all (no can, no serial capture)")
-    start_ns = _seconds(m["start_unix_s"], f"{manifest_path}: start_unix_s") if "start_unix_s" in m else min(starts)
+    start_ns = (
+        _seconds(m["start_unix_s"], f"{manifest_path}: start_unix_s") if "start_unix_s" in m else min(starts)
+    )
     end_ns = _seconds(m["end_unix_s"], f"{manifest_path}: end_unix_s") if "end_unix_s" in m else max(ends)
     if end_ns <= start_ns:
         raise CaptureError(f"{manifest_path}: the capture ends before it starts")
@@ -348,6 +349,7 @@ class CaptureCanBus(can.BusABC):
             if not _matches(self._filters_, f):
                 continue
             self.received += 1
+            # python-can's Message by keyword (alike in shape to other keyword calls, not shared logic).
             return can.Message(
                 timestamp=f.t_s,
                 arbitration_id=f.arbitration_id,

@@ -253,6 +253,7 @@ class TickMsg:
     complete: bool
 
 
+# Record items: field declarations alike in shape (kind, phase, tick first), no logic.
 @dataclass(slots=True)
 class CanItem:
     kind: int

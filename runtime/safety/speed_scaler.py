@@ -54,6 +54,7 @@ class SpeedScaler:
         "tau",
     )
 
+    # Constructor parameters (a signature, not logic: alike in shape only to other signatures).
     def __init__(
         self,
         decel_mps2: float,

@@ -203,6 +203,7 @@ def encoding(name: str) -> zenoh.Encoding:
     return zenoh.Encoding.APPLICATION_JSON.with_schema(name)
 
 
+# A flat keyword signature and one dict literal on purpose: built every published tick, no loop or copy.
 def state_sample(
     *,
     robot: str,

@@ -412,6 +412,7 @@ def test_samples_are_finite_with_increasing_times(case: BackendCase, rig: Rig) -
 # time to act (Rig.settle: nothing on simulated time) before it looks at the world's torque.
 
 
+# Drive tests: each a written-out open/activate/command/write/settle script (alike in steps, not logic).
 @pytest.mark.parametrize("case", _cases("drives"))
 def test_drives_ignore_commands_until_active(case: BackendCase, rig: Rig) -> None:
     drives, world = rig.driver, rig.world

@@ -63,6 +63,7 @@ class SensorBoardEmulator(EmulatorThread):
     is ``interface``/``channel`` and the DBC ``dbc_path`` ("" = shipped), whatever settings say.
     """
 
+    # Keyword parameters, one a knob (a signature: alike in shape to other emulators', not logic).
     def __init__(
         self,
         world: SimWorld,

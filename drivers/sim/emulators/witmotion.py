@@ -62,6 +62,7 @@ class WitMotionEmulator(EmulatorThread):
     """A WT901 on ``path`` (a pty slave), measuring the robot of ``world``. Use as a context manager
     or call ``start()`` / ``stop()``."""
 
+    # Keyword parameters, one a knob (a signature: alike in shape to other emulators', not logic).
     def __init__(
         self,
         world: SimWorld,
