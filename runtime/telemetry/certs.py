@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from cryptography.x509 import GeneralName
 
-# configs/robot.yaml's names (tests/telemetry/test_telemetry_certs.py checks that they agree).
+# configs/robot.yaml's names (tests/runtime/telemetry/test_telemetry_certs.py checks that they agree).
 DEFAULT_ROBOT_ID = "wmr-1"
 DEFAULT_OPERATORS = ("operator-alice",)
 DEFAULT_VIEWERS = ("dashboard",)

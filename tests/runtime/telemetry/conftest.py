@@ -26,7 +26,7 @@ from wmr.runtime.telemetry.config import TelemetryConfig, client_config
 from wmr.runtime.telemetry.publisher import TelemetryNode
 
 HARD_TIMEOUT_S = 60.0
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 
 @pytest.fixture(autouse=True)

@@ -19,7 +19,7 @@ from wmr.runtime.telemetry.config import (
     zenoh_config_dict,
 )
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 SECURITY = ROOT / "docs" / "security.md"
 TELEMETRY = ROOT / "docs" / "telemetry.md"
 

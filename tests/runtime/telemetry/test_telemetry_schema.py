@@ -17,7 +17,7 @@ from wmr.drivers.interfaces import DriverHealth
 from wmr.runtime.telemetry.publisher import parse_command
 from wmr.runtime.telemetry.schema import STATE_SCHEMA, TELEMETRY_SCHEMA, dumps, schema_for, state_sample
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 DOC_SCHEMA = ROOT / "docs" / "telemetry.schema.json"
 
 

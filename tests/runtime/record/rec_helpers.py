@@ -8,7 +8,7 @@ from pathlib import Path
 
 import yaml
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 KEPT = ROOT / "tests" / "data" / "emulated-2s.mcap"
 WMR = [sys.executable, "-m", "wmr.runtime.cli.main"]
 

@@ -1,6 +1,6 @@
 """Mutual TLS and access control: operators command, viewers only read, strangers get nothing.
 
-The robot runs in its own process (tests/telemetry/robot_proc.py) with zenoh's log on (RUST_LOG), as
+The robot runs in its own process (tests/runtime/telemetry/robot_proc.py) with zenoh's log on (RUST_LOG), as
 it would under systemd, so that what zenoh itself reports about refused messages can be checked: an
 access-control refusal is dropped by zenoh before any application code sees it, and zenoh 1.x logs
 the decision only at trace level, from ``zenoh::net::routing::interceptor::access_control``
