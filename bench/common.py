@@ -7,12 +7,14 @@ The exit status is 0 when the target is met and 1 when it is not.
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import os
 import platform
 import sys
 from collections.abc import Sequence
+from datetime import UTC, datetime
 from typing import Any, TypedDict
 
 
@@ -80,6 +82,38 @@ def machine_description() -> dict[str, Any]:
         "nproc": os.cpu_count() or 0,
         "numpy": numpy.__version__,
     }
+
+
+def environment() -> dict[str, Any]:
+    """The ``python`` and ``machine`` entries of a benchmark's JSON result (unpack it in place)."""
+    return {"python": python_description(), "machine": machine_description()}
+
+
+def json_header(benchmark: str) -> dict[str, Any]:
+    """The first entries of a recording or replay benchmark's JSON: its name, the date, environment()."""
+    date = datetime.now(UTC).isoformat(timespec="seconds")
+    return {
+        "benchmark": benchmark,
+        "date": date,
+        "machine": machine_description(),
+        "python": python_description(),
+    }
+
+
+def environment_line(res: dict[str, Any], *, numpy: bool = False, platform: bool = True) -> str:
+    """The closing line of a report: python, [numpy,] CPU, nproc[, platform] of ``res``'s environment()."""
+    mach = res["machine"]
+    parts = [f"python {res['python']}", *([f"numpy {mach['numpy']}"] if numpy else [])]
+    parts += [mach["cpu"], f"nproc {mach['nproc']}", *([mach["platform"]] if platform else [])]
+    return ", ".join(parts)
+
+
+def parse_rates(ap: argparse.ArgumentParser, text: str) -> list[float]:
+    """``--rates``: loop rates in Hz separated by commas (an argparse error otherwise)."""
+    try:
+        return [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        ap.error(f"--rates: expected numbers separated by commas, got {text!r}")
 
 
 def print_table(headers: Sequence[str], rows: Sequence[Sequence[object]]) -> None:

@@ -51,9 +51,9 @@ from wmr.control.types import ZERO_TORQUE_INVALID, Measurement, Reference, Wheel
 from bench.common import (
     TimingStats,
     emit_json,
-    machine_description,
+    environment,
+    environment_line,
     print_table,
-    python_description,
     timing_stats,
     verdict,
 )
@@ -318,8 +318,7 @@ def run(steps: int, warmup: int, seed: int) -> dict[str, Any]:
         "warmup": warmup,
         "dt_s": DT_S,
         "seed": seed,
-        "python": python_description(),
-        "machine": machine_description(),
+        **environment(),
         "target_met": float_median <= TARGET_US,
     }
 
@@ -352,7 +351,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
         ]
         print_table(["controller", "median_us", "p90_us", "p99_us", "mean_us", "steps"], rows)
-        mach = res["machine"]
         print(f"speed-up of float over numpy (median): {res['speedup_vs_numpy']:.1f}x")
         print(
             f"max |torque float - numpy|: {res['max_abs_torque_diff']:.3g} N m "
@@ -361,10 +359,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(
             f"timer overhead (median of back-to-back reads, included above): {res['timer_overhead_ns']:.0f} ns"
         )
-        print(
-            f"python {res['python']}, numpy {mach['numpy']}, {mach['cpu']}, nproc {mach['nproc']}, "
-            f"{mach['platform']}"
-        )
+        print(environment_line(res, numpy=True))
     med = res["eso_asmc_float"]["median_us"]
     ok = res["target_met"] and res["torques_match"]
     parts = [f"ESO-ASMC float median {med:.2f} us {'<=' if res['target_met'] else '>'} {TARGET_US:g} us"]

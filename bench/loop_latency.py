@@ -49,7 +49,14 @@ from wmr.runtime.loop.realtime import freeze_heap, restore_gc
 from wmr.runtime.loop.scheduler import FixedRateScheduler
 from wmr.runtime.loop.timing import N_BINS, Histogram
 
-from bench.common import emit_json, machine_description, print_table, python_description, verdict
+from bench.common import (
+    emit_json,
+    environment,
+    environment_line,
+    parse_rates,
+    print_table,
+    verdict,
+)
 
 TARGET_RATIO = 1.5
 FIFO_PRIORITY = 80
@@ -327,8 +334,7 @@ def run(
         "kernel": f"{os.uname().release} {os.uname().version}",
         "absolute_sleep": HAVE_ABSOLUTE_SLEEP,
         "notes": list(setup.notes),
-        "python": python_description(),
-        "machine": machine_description(),
+        **environment(),
         "date_utc": datetime.now(UTC).strftime("%Y-%m-%d %H:%M:%S"),
     }
 
@@ -370,8 +376,7 @@ def _print_report(res: dict[str, Any]) -> None:
         print("cyclictest (rt-tests) is not on PATH: not measured; `apt-get install rt-tests` to compare")
     else:
         print(f"cyclictest {ct['version']} ({ct['path']}); e.g. {res['rates'][0]['cyclictest']['command']}")
-    mach = res["machine"]
-    print(f"python {res['python']}, {mach['cpu']}, nproc {mach['nproc']}, {mach['platform']}")
+    print(environment_line(res))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -384,10 +389,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--cyclictest", default="cyclictest", help="the cyclictest command (default: from PATH)")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     args = ap.parse_args(argv)
-    try:
-        rates = [float(x) for x in args.rates.split(",") if x.strip()]
-    except ValueError:
-        ap.error(f"--rates: expected numbers separated by commas, got {args.rates!r}")
+    rates = parse_rates(ap, args.rates)
     if not rates or any(not 1.0 <= r <= 100_000.0 for r in rates):
         ap.error("--rates must be between 1 and 100000 Hz")
     if args.seconds < 1:

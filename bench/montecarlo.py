@@ -31,7 +31,13 @@ from wmr.control.montecarlo import KINDS, run_setup, scalar_controller
 from wmr.control.simulation import simulate
 from wmr.runtime.cli.montecarlo import DT_S, run
 
-from bench.common import emit_json, machine_description, print_table, python_description, verdict
+from bench.common import (
+    emit_json,
+    environment,
+    environment_line,
+    print_table,
+    verdict,
+)
 
 TARGET_WALL_S = 60.0
 
@@ -71,8 +77,7 @@ def bench(runs: int, duration_s: float, jobs: int, sample: int, seed: int) -> di
         "target_wall_s": TARGET_WALL_S,
         "target_applies": runs == 1000 and duration_s == 20.0,
         "target_met": vec_wall <= TARGET_WALL_S * runs * duration_s / 20000.0,
-        "python": python_description(),
-        "machine": machine_description(),
+        **environment(),
     }
 
 
@@ -116,8 +121,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"speed-up {res['speedup']:.1f}x; vectorised CPU time {res['vectorised_cpu_s']:.1f} s; "
             f"load average {res['load_average_1min']:.2f}; diverged runs {res['diverged']}"
         )
-        mach = res["machine"]
-        print(f"python {res['python']}, numpy {mach['numpy']}, {mach['cpu']}, nproc {mach['nproc']}")
+        print(environment_line(res, numpy=True, platform=False))
     limit = TARGET_WALL_S * args.runs * args.duration / 20000.0
     cmp = "<=" if res["target_met"] else ">"
     msg = f"vectorised {res['vectorised_wall_s']:.1f} s {cmp} {limit:.1f} s (60 s per 1000 runs x 20 s)"

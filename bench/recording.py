@@ -36,7 +36,6 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Sequence
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -51,7 +50,7 @@ from wmr.runtime.record.recording import Recording
 from wmr.runtime.record.replay import Replayer
 from wmr.runtime.record.replay_config import replay_config
 
-from bench.common import emit_json, machine_description, print_table, python_description, verdict
+from bench.common import emit_json, json_header, print_table, verdict
 from bench.replay import record_emulated
 
 TARGET_ADDED_P99_US = 50.0
@@ -283,10 +282,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.json:
         emit_json(
             {
-                "benchmark": "recording",
-                "date": datetime.now(UTC).isoformat(timespec="seconds"),
-                "machine": machine_description(),
-                "python": python_description(),
+                **json_header("recording"),
                 "seconds": args.seconds,
                 "fed": pairs,
                 "emulated": emulated,
@@ -341,11 +337,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         print("tick p99 added (with - without), per pair: " + ", ".join(f"{d:+.0f} us" for d in deltas))
         print("tick mean added (with - without), per pair: " + ", ".join(f"{d:+.1f} us" for d in mean_deltas))
-    return verdict(
-        met,
-        f"recording adds {median_delta:+.0f} us to the tick p99 (median of {args.pairs} pairs), {dropped} inputs dropped",
-        json_mode=args.json,
-    )
+    msg = f"recording adds {median_delta:+.0f} us to the tick p99 (median of {args.pairs} pairs), {dropped} inputs dropped"
+    return verdict(met, msg, json_mode=args.json)
 
 
 if __name__ == "__main__":

@@ -27,7 +27,6 @@ import sys
 import tempfile
 import time
 from collections.abc import Sequence
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -35,7 +34,7 @@ from wmr.runtime.record.reader import read_recording
 from wmr.runtime.record.replay import Replayer
 from wmr.runtime.record.replay_config import replay_config
 
-from bench.common import emit_json, machine_description, print_table, python_description, verdict
+from bench.common import emit_json, json_header, print_table, verdict
 
 TARGET_SPEED = 20.0
 KEPT = Path(__file__).resolve().parents[1] / "tests" / "data" / "emulated-2s.mcap"
@@ -109,10 +108,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.json:
         emit_json(
             {
-                "benchmark": "replay",
-                "date": datetime.now(UTC).isoformat(timespec="seconds"),
-                "machine": machine_description(),
-                "python": python_description(),
+                **json_header("replay"),
                 "target_speed": TARGET_SPEED,
                 "fresh_recording": rec_summary,
                 "results": results,
@@ -149,11 +145,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             ],
             rows,
         )
-    return verdict(
-        met,
-        f"slowest recording replays at {worst:.1f}x real time (loop, best of {args.repeats})",
-        json_mode=args.json,
-    )
+    msg = f"slowest recording replays at {worst:.1f}x real time (loop, best of {args.repeats})"
+    return verdict(met, msg, json_mode=args.json)
 
 
 if __name__ == "__main__":

@@ -29,7 +29,13 @@ from wmr.control.slip import PaperSlip
 from wmr.control.trajectories import PAPER_CIRCLE, PAPER_LINE
 from wmr.control.types import Trajectory
 
-from bench.common import emit_json, machine_description, print_table, python_description, verdict
+from bench.common import (
+    emit_json,
+    environment,
+    environment_line,
+    print_table,
+    verdict,
+)
 
 TARGET_REALTIME_FACTOR = 50.0
 DT_S = 0.001
@@ -84,8 +90,7 @@ def run(duration_s: float, repeats: int) -> dict[str, Any]:
         "target_met": min_rtf >= TARGET_REALTIME_FACTOR,
         "dt_s": DT_S,
         "repeats": repeats,
-        "python": python_description(),
-        "machine": machine_description(),
+        **environment(),
     }
 
 
@@ -107,11 +112,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             for r in res["runs"]
         ]
         print_table(["scenario", "controller", "sim_s", "wall_s", "realtime_factor", "steps"], rows)
-        mach = res["machine"]
-        print(
-            f"python {res['python']}, numpy {mach['numpy']}, {mach['cpu']}, nproc {mach['nproc']}, "
-            f"{mach['platform']}"
-        )
+        print(environment_line(res, numpy=True))
     worst = min(res["runs"], key=lambda r: float(r["realtime_factor"]))
     cmp = ">=" if res["target_met"] else "<"
     msg = (

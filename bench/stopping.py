@@ -113,11 +113,8 @@ def main(argv: list[str] | None = None) -> int:
         r for r in rows if r["reaction"] == "touch" and r["floor"] == "dry" and r["speed_mps"] == 0.5
     )
     met = touch["distance_m"] is not None and touch["distance_m"] <= 0.10 and touch["time_s"] <= 0.5
-    return verdict(
-        met,
-        f"touch at 0.5 m/s, dry: {touch['distance_m']} m in {touch['time_s']} s (target <= 0.10 m, 0.5 s)",
-        json_mode=args.json,
-    )
+    msg = f"touch at 0.5 m/s, dry: {touch['distance_m']} m in {touch['time_s']} s (target <= 0.10 m, 0.5 s)"
+    return verdict(met, msg, json_mode=args.json)
 
 
 if __name__ == "__main__":

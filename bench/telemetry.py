@@ -47,9 +47,9 @@ from wmr.runtime.telemetry.schema import state_sample
 from bench.common import (
     TimingStats,
     emit_json,
-    machine_description,
+    environment,
+    environment_line,
     print_table,
-    python_description,
     timing_stats,
     verdict,
 )
@@ -58,9 +58,7 @@ TARGET_OFFER_P50_US = 100.0
 TARGET_OFFER_P99_US = 400.0
 TARGET_LATENCY_P99_US = 2000.0
 TARGET_DELIVERY = 0.999
-HEALTH = {
-    k: DriverHealth(messages=1000) for k in KINDS
-}
+HEALTH = {k: DriverHealth(messages=1000) for k in KINDS}
 
 
 def _free_port() -> int:
@@ -231,8 +229,7 @@ def run_all(samples: int, rate_hz: float) -> dict[str, Any]:
             "delivery_min": TARGET_DELIVERY,
         },
         "target_met": bool(met),
-        "python": python_description(),
-        "machine": machine_description(),
+        **environment(),
         "date_utc": datetime.now(UTC).strftime("%Y-%m-%d %H:%M:%S"),
     }
 
@@ -273,8 +270,7 @@ def _print_report(res: dict[str, Any]) -> None:
             for t in res["per_tick"]
         ],
     )  # fmt: skip
-    mach = res["machine"]
-    print(f"python {res['python']}, {mach['cpu']}, nproc {mach['nproc']}, {mach['platform']}")
+    print(environment_line(res))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -34,7 +34,14 @@ from wmr.runtime.loop.sdnotify import SdNotifier
 from wmr.runtime.loop.timing import STAGES
 from wmr.runtime.ports import robot_ports
 
-from bench.common import emit_json, machine_description, print_table, python_description, verdict
+from bench.common import (
+    emit_json,
+    environment,
+    environment_line,
+    parse_rates,
+    print_table,
+    verdict,
+)
 
 TARGET_RATE_HZ = 1000.0
 TARGET_P50_US = 100.0
@@ -94,8 +101,7 @@ def run_all(rates: Sequence[float], seconds: float) -> dict[str, Any]:
         },
         "target_met": bool(judged) and all(meets(r) for r in judged),
         "config": "configs/sim.yaml (embedded)",
-        "python": python_description(),
-        "machine": machine_description(),
+        **environment(),
         "date_utc": datetime.now(UTC).strftime("%Y-%m-%d %H:%M:%S"),
     }
 
@@ -116,8 +122,7 @@ def _print_report(res: dict[str, Any]) -> None:
             rows.append((f"  {name}", s["p50_us"], s["p99_us"], "", s["max_us"], s["mean_us"]))
         print_table(["stage", "p50_us", "p99_us", "p99.9_us", "max_us", "mean_us"], rows)
         print()
-    mach = res["machine"]
-    print(f"python {res['python']}, {mach['cpu']}, nproc {mach['nproc']}, {mach['platform']}")
+    print(environment_line(res))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -126,10 +131,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--rates", default="1000,500", help="comma-separated loop rates in Hz (default 1000,500)")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     args = ap.parse_args(argv)
-    try:
-        rates = [float(x) for x in args.rates.split(",") if x.strip()]
-    except ValueError:
-        ap.error(f"--rates: expected numbers separated by commas, got {args.rates!r}")
+    rates = parse_rates(ap, args.rates)
     if TARGET_RATE_HZ not in rates:
         ap.error(f"--rates must include {TARGET_RATE_HZ:g} (the rate the targets are for)")
     if any(not 10.0 <= r <= 2000.0 for r in rates):

@@ -72,6 +72,14 @@ class AsmcGains:
             raise ValueError("ASMC boundary_layer must be > 0 for saturation/tanh switching")
 
 
+def model_constants(p: RobotParams) -> tuple[float, float, float, float, float, float, float]:
+    """What the sliding stage reads of the model: M11, M22, m d, r / 2, b and the S2 rows s2v, s2w
+    (a_v = (tau_r + tau_l) s2v, a_w = (tau_r - tau_l) s2w); also BatchAsmc's."""
+    s2v = 1.0 / (p.wheel_radius_m * p.m11)
+    s2w = p.half_track_m / (p.wheel_radius_m * p.m22)
+    return p.m11, p.m22, p.mass_kg * p.centroid_offset_m, 0.5 * p.wheel_radius_m, p.half_track_m, s2v, s2w
+
+
 class AsmcController:
     """ASMC, or ESO-ASMC when given one observer per velocity channel (v, w)."""
 
@@ -87,14 +95,7 @@ class AsmcController:
         self.gains = gains if gains is not None else AsmcGains()
         self.observers = observers
         self.name = "eso-asmc" if observers is not None else "asmc"
-        p = params
-        self._m11, self._m22 = p.m11, p.m22
-        self._md = p.mass_kg * p.centroid_offset_m
-        self._half_r = 0.5 * p.wheel_radius_m
-        self._b = p.half_track_m
-        # S2 rows: a_v = (tau_r + tau_l) * s2v, a_w = (tau_r - tau_l) * s2w.
-        self._s2v = 1.0 / (p.wheel_radius_m * p.m11)
-        self._s2w = p.half_track_m / (p.wheel_radius_m * p.m22)
+        self._m11, self._m22, self._md, self._half_r, self._b, self._s2v, self._s2w = model_constants(params)
         self.reset()
 
     def reset(self, v_mps: float = 0.0, w_radps: float = 0.0) -> None:

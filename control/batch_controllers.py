@@ -22,7 +22,7 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
-from wmr.control.asmc import AsmcGains, Switching
+from wmr.control.asmc import AsmcGains, Switching, model_constants
 from wmr.control.batch_plant import Array
 from wmr.control.params import PAPER_ROBOT, KinematicGains, RobotParams
 from wmr.control.pi import PiGains
@@ -189,14 +189,7 @@ class BatchAsmc:
         self.observers = None if bw is None else (BatchLinearEso(bw, shape), BatchLinearEso(bw, shape))
         self.name = "asmc" if bw is None else "eso-asmc"
         self.standard_law = True
-        # The constants of AsmcController.__init__, mirrored on purpose (dynamic() is its _dynamic).
-        p = params
-        self._m11, self._m22 = p.m11, p.m22
-        self._md = p.mass_kg * p.centroid_offset_m
-        self._half_r = 0.5 * p.wheel_radius_m
-        self._b = p.half_track_m
-        self._s2v = 1.0 / (p.wheel_radius_m * p.m11)
-        self._s2w = p.half_track_m / (p.wheel_radius_m * p.m22)
+        self._m11, self._m22, self._md, self._half_r, self._b, self._s2v, self._s2w = model_constants(params)
         self.reset(np.zeros(shape), np.zeros(shape))
 
     def reset(self, v_mps: Array, w_radps: Array) -> None:
