@@ -48,6 +48,7 @@ from wmr.control.slip_asmc import SlipAsmcController
 from wmr.control.trajectories import PAPER_CIRCLE, PAPER_LINE
 from wmr.control.types import ZERO_TORQUE_INVALID, Measurement, Reference, WheelTorques
 
+# The helpers every benchmark shares: an import list, not logic.
 from bench.common import (
     TimingStats,
     emit_json,

@@ -49,6 +49,7 @@ from wmr.runtime.loop.realtime import freeze_heap, restore_gc
 from wmr.runtime.loop.scheduler import FixedRateScheduler
 from wmr.runtime.loop.timing import N_BINS, Histogram
 
+# The helpers every benchmark shares: an import list, not logic.
 from bench.common import (
     emit_json,
     environment,

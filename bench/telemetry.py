@@ -44,6 +44,7 @@ from wmr.runtime.telemetry.config import TelemetryConfig, client_config
 from wmr.runtime.telemetry.publisher import TelemetryNode
 from wmr.runtime.telemetry.schema import state_sample
 
+# The helpers every benchmark shares: an import list, not logic.
 from bench.common import (
     TimingStats,
     emit_json,

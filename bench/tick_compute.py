@@ -34,6 +34,7 @@ from wmr.runtime.loop.sdnotify import SdNotifier
 from wmr.runtime.loop.timing import STAGES
 from wmr.runtime.ports import robot_ports
 
+# The helpers every benchmark shares: an import list, not logic.
 from bench.common import (
     emit_json,
     environment,

@@ -151,6 +151,7 @@ class StepSlip:
 class SinusoidSlip:
     """Periodic slip, one frequency for all channels: value = offset + amp sin(2 pi f t + phase)."""
 
+    # Float fields with defaults, as the trajectories declare theirs: declarations, not logic.
     freq_hz: float
     u_amp: float = 0.0
     theta_r_amp: float = 0.0

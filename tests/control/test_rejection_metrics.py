@@ -18,6 +18,8 @@ from wmr.control.metrics import (
 from wmr.control.params import PAPER_PLANT, PAPER_ROBOT, PlantParams
 from wmr.control.plant import Plant
 from wmr.control.simulation import BODY_MOTION_LAG_S, SimSetup, simulate, twin_setup
+
+# The slip profiles under test (as test_slip.py imports them): an import list.
 from wmr.control.slip import (
     PAPER_SLIP_END_S,
     CsvSlip,
