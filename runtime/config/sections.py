@@ -12,7 +12,8 @@ A section is declared once (issue 12), either
 ``build(spec, section)`` reads every key in declared order (the first bad key is the one reported),
 rejects unknown keys, and constructs the object; a ValueError of the constructor (a cross-field
 check of a self-validating class) becomes a ConfigError at the section's path. ``read_key`` reads
-one declared key where a parser still sequences keys itself (cross-checks between them).
+one declared key (``keys_of``: a section's keys by name) where a parser still sequences keys itself
+(cross-checks between them, a default that depends on another key).
 ``section_from_dict`` is the same from a plain dict (a recording's JSON), ``section_to_dict`` the
 inverse, and ``live_keys`` lists the keys an operator may change while the loop runs.
 """
@@ -91,6 +92,11 @@ def spec_of(what: type[T] | Spec[T]) -> Spec[T]:
         return what
     spec: Spec[T] = _spec_of_class(typing.cast(type, what))
     return spec
+
+
+def keys_of(what: type | Spec[Any]) -> dict[str, SettingInfo]:
+    """A section's declared keys by name, for a parser that sequences them itself (``read_key``)."""
+    return {info.name: info for info in spec_of(what).keys}
 
 
 def without_units(spec: Spec[T]) -> Spec[T]:

@@ -15,10 +15,13 @@ from typing import Any
 
 from wmr.control.params import PAPER_ROBOT, RobotParams
 from wmr.control.simulation import SimSetup
+from wmr.control.slip import NoSlip
+from wmr.control.trajectories import PAPER_LINE
+from wmr.drivers.settings import setting
 from wmr.runtime.config.controller import ControllerConfig, check_observer_rate, parse_controller, parse_robot
 from wmr.runtime.config.plant import SCENARIO_INITIAL, parse_plant
 from wmr.runtime.config.profiles import parse_slip, parse_trajectory
-from wmr.runtime.config.sections import build, build_settings
+from wmr.runtime.config.sections import build, build_settings, declare, key, keys_of, read_key
 from wmr.runtime.config.tools import ConfigError, Section, load_checked, show
 from wmr.runtime.safety import SafetyConfig
 from wmr.runtime.sim.events import Event, parse_events
@@ -77,25 +80,51 @@ def check_loop_timeouts(dt_s: float, safety: SafetyConfig | None) -> None:
     check_stream_timeouts(dt_s, "dt_s", base.drivers, safety if safety is not None else base.safety)
 
 
-#: The actuator torque limit of the simulated robot unless a scenario says otherwise: the safety
-#: supervisor's default limit on the real robot (docs/safety.md), for every controller.
-DEFAULT_TORQUE_LIMIT_NM = SafetyConfig().torque_limit_nm
-
-
-def _torque_limit(sec: Section) -> float:
+def _torque_limit(sec: Section, name: str, default: float) -> float:
     """``plant.torque_limit_nm``: a number > 0, or ``none`` / ``null`` / ``.inf`` for no limit."""
-    if not sec.has("torque_limit_nm"):
-        return DEFAULT_TORQUE_LIMIT_NM
-    raw = sec.raw("torque_limit_nm")
+    if not sec.has(name):
+        return default  # not marked as read: an unknown key's message lists the keys read
+    raw = sec.raw(name)
     if raw is None or (isinstance(raw, str) and raw.strip().lower() == "none"):
         return math.inf
     if isinstance(raw, float) and raw == math.inf:
         return math.inf
+    info = _LIMITS[name]
     if isinstance(raw, str):
-        raise ConfigError(
-            sec.key_path("torque_limit_nm"), f"expected a number in N m or none, got {show(raw)}"
-        )
-    return sec.get_float("torque_limit_nm", gt=0.0, unit="N m")
+        raise ConfigError(sec.key_path(name), f"expected a number in {info.unit} or none, got {show(raw)}")
+    return float(read_key(sec, info._replace(parse=None), default))
+
+
+#: A scenario's defaults are SimSetup's (wmr.control), but for the actuator torque limit of the
+#: simulated robot: the safety supervisor's default limit on the real robot (docs/safety.md), for
+#: every controller. The keys below declare the bounds and units of SimSetup's fields.
+DEFAULT_TORQUE_LIMIT_NM = SafetyConfig().torque_limit_nm
+_SETUP = SimSetup(PAPER_LINE, NoSlip(), torque_limit_nm=DEFAULT_TORQUE_LIMIT_NM)
+#: The scenario's own ``duration_s`` and ``dt_s``.
+TIMING = declare(
+    SimSetup, _SETUP, duration_s=key(gt=0.0, max=3600.0, unit="s"), dt_s=key(gt=0.0, max=0.1, unit="s")
+)
+#: ``plant`` keys beyond the plant's own (read after them).
+PLANT_LIMITS = declare(
+    SimSetup,
+    _SETUP,
+    torque_limit_nm=key(gt=0.0, unit="N m", parse=_torque_limit),
+    max_substep_s=key(gt=0.0, max=0.01, unit="s"),
+)
+_TIMING, _LIMITS = keys_of(TIMING), keys_of(PLANT_LIMITS)
+
+
+@dataclass(frozen=True, slots=True)
+class ScenarioKeys:
+    """A scenario's own scalar keys besides TIMING (defaults that depend on the file or on other keys
+    are given when read)."""
+
+    name: str = setting("", doc="default: the file's name without .yaml")
+    description: str = setting("")
+    loop: bool = setting(False, doc="run through the runtime's loop; default: true when there are events")
+
+
+_KEYS = keys_of(ScenarioKeys)
 
 
 def parse_scenario(data: Any, path: Path) -> Scenario:
@@ -117,19 +146,17 @@ def parse_scenario(data: Any, path: Path) -> Scenario:
             "loop",
         )
     )
-    name = top.get_str("name", path.stem)
-    description = top.get_str("description", "")
-    duration = top.get_float("duration_s", 10.0, gt=0.0, max=3600.0, unit="s")
-    dt = top.get_float("dt_s", 0.001, gt=0.0, max=0.1, unit="s")
+    name = read_key(top, _KEYS["name"], path.stem)
+    description = read_key(top, _KEYS["description"])
+    duration = read_key(top, _TIMING["duration_s"])
+    dt = read_key(top, _TIMING["dt_s"])
     model = parse_robot(top.section("robot"))
     trajectory = parse_trajectory(top.section("trajectory"), path.parent)
     slip = parse_slip(top.section("slip"), path.parent)
 
     plant_sec = top.section("plant")
     physics = parse_plant(plant_sec, model, scenario=True, finish=False)
-    torque_limit = _torque_limit(plant_sec)
-    substep = plant_sec.get_float("max_substep_s", 0.001, gt=0.0, max=0.01, unit="s")
-    plant_sec.finish()
+    limits = build(PLANT_LIMITS, plant_sec)
 
     init_raw = top.raw("initial", {})
     if init_raw == "reference":
@@ -143,7 +170,7 @@ def parse_scenario(data: Any, path: Path) -> Scenario:
     controller = parse_controller(top.section("controller"))
     check_observer_rate(controller, dt, "controller.observer.bandwidth_radps")
     events = parse_events(top.get_list("events"), "events")
-    loop = top.get_bool("loop", bool(events))
+    loop = read_key(top, _KEYS["loop"], bool(events))
     if events and not loop:
         raise ConfigError(top.key_path("loop"), "false, but events run only in the loop")
     safety = build_settings(SafetyConfig, top.section("safety")) if top.has("safety") else None
@@ -160,8 +187,8 @@ def parse_scenario(data: Any, path: Path) -> Scenario:
         initial_pose=pose,
         initial_velocity=velocity,
         plant_params=physics,
-        torque_limit_nm=torque_limit,
-        max_substep_s=substep,
+        torque_limit_nm=limits.torque_limit_nm,
+        max_substep_s=limits.max_substep_s,
     )
     return Scenario(name, description, setup, model, controller, str(path), events, safety, loop)
 
