@@ -41,8 +41,7 @@ from wmr.runtime.config.runtime_config import RuntimeConfig, load_config
 from wmr.runtime.loop.clock import VirtualClock
 from wmr.runtime.loop.realtime import RealtimeConfig
 from wmr.runtime.loop.runtime import Runtime
-from wmr.runtime.loop.sdnotify import SdNotifier
-from wmr.runtime.ports import robot_ports, sim_host
+from wmr.runtime.ports import sim_host, virtual_time_ports
 
 from bench.common import emit_json, machine_description, print_table, verdict
 
@@ -90,15 +89,7 @@ def run(tau_s: float, seed: int, duration_s: float) -> dict[str, float]:
              truth.x_p_m, truth.y_p_m, ref.x_m, ref.y_m)
         )  # fmt: skip
 
-    ports = robot_ports(
-        cfg,
-        sim=host,
-        notifier=SdNotifier(None),
-        clock=clock,
-        sleep_until=clock.sleep_until,
-        tick_observers=[observe],
-    )
-    rt = Runtime(cfg, ports)
+    rt = Runtime(cfg, virtual_time_ports(cfg, host, clock, tick_observers=[observe]))
     rt.run(duration_s)
     a = np.array(rows)
     t, tr, tl, fixed, x, y, fx, fy, tx, ty, rx, ry = a.T

@@ -16,6 +16,7 @@ if TYPE_CHECKING:
     from wmr.drivers.sim.host import SimHost
     from wmr.drivers.transport import TransportFactory
     from wmr.runtime.config.runtime_config import RuntimeConfig
+    from wmr.runtime.loop.clock import VirtualClock
 
 
 def sim_host(cfg: RuntimeConfig) -> SimHost | None:
@@ -46,3 +47,14 @@ def robot_ports(
         return build_devices(cfg.drivers, transports=transports, sim=host)
 
     return Ports(devices, **kwargs)
+
+
+def virtual_time_ports(cfg: RuntimeConfig, host: SimHost | None, clock: VirtualClock, **kwargs: Any) -> Ports:
+    """Ports for a run of ``cfg`` on a virtual clock (scenarios, benchmarks, tests): time jumps to each
+    deadline instead of sleeping, nothing is told to systemd; ``host`` the simulated robot to run on
+    (None: made from ``cfg.sim``), ``kwargs`` other Ports fields."""
+    from wmr.runtime.loop.sdnotify import SdNotifier
+
+    return robot_ports(
+        cfg, sim=host, notifier=SdNotifier(None), clock=clock, sleep_until=clock.sleep_until, **kwargs
+    )

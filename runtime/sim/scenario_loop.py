@@ -27,8 +27,7 @@ from wmr.runtime.loop.clock import VirtualClock
 from wmr.runtime.loop.ports import TickObserver
 from wmr.runtime.loop.realtime import RealtimeConfig
 from wmr.runtime.loop.runtime import RunSummary, Runtime
-from wmr.runtime.loop.sdnotify import SdNotifier
-from wmr.runtime.ports import robot_ports, sim_host
+from wmr.runtime.ports import sim_host, virtual_time_ports
 from wmr.runtime.sim.events import EventOutcome, EventRunner
 from wmr.runtime.sim.scenario import Scenario
 
@@ -117,14 +116,7 @@ def run_in_loop(
     host = sim_host(cfg)
     assert host is not None, "a scenario runs the simulated robot"
     runner = EventRunner(scenario.events, stall=clock.stall, world=host.world)
-    ports = robot_ports(
-        cfg,
-        sim=host,
-        notifier=SdNotifier(None),
-        clock=clock,
-        sleep_until=clock.sleep_until,
-        tick_hooks=[runner],
-    )
+    ports = virtual_time_ports(cfg, host, clock, tick_hooks=[runner])
     rt = Runtime(cfg, ports)
     if trace is not None:
         ports.tick_observers.append(_trace(rt, host.world, trace))

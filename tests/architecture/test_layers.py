@@ -14,13 +14,8 @@ import ast
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
-FOLDERS = {
-    "control": "wmr.control",
-    "drivers": "wmr.drivers",
-    "runtime": "wmr.runtime",
-    "configs": "wmr.configs",
-}
+from arch_layout import FOLDERS, ROOT
+
 STDLIB = set(sys.stdlib_module_names)
 
 

@@ -13,14 +13,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
-
-ROOT = Path(__file__).resolve().parents[2]
-FOLDERS = {
-    "configs": "wmr.configs",
-    "control": "wmr.control",
-    "drivers": "wmr.drivers",
-    "runtime": "wmr.runtime",
-}
+from arch_layout import FOLDERS, ROOT
 
 
 def _python(code: str, cwd: Path) -> subprocess.CompletedProcess[str]:

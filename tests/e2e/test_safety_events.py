@@ -11,8 +11,7 @@ import pytest
 from wmr.runtime.cli.sim import run_one
 from wmr.runtime.loop.clock import VirtualClock
 from wmr.runtime.loop.runtime import Runtime
-from wmr.runtime.loop.sdnotify import SdNotifier
-from wmr.runtime.ports import robot_ports, sim_host
+from wmr.runtime.ports import sim_host, virtual_time_ports
 from wmr.runtime.sim.events import Event, EventRunner
 from wmr.runtime.sim.scenario import load_scenario
 from wmr.runtime.sim.scenario_loop import loop_config
@@ -75,9 +74,7 @@ def _run(
     host = sim_host(cfg)
     assert host is not None
     runner = EventRunner(events, stall=clock.stall, world=host.world)
-    rt = Runtime(
-        cfg, robot_ports(cfg, sim=host, notifier=SdNotifier(None), clock=clock, sleep_until=clock.sleep_until)
-    )
+    rt = Runtime(cfg, virtual_time_ports(cfg, host, clock))
     torques: list[tuple[float, float]] = []
     rt.hooks.append(runner)
     rt.hooks.append(lambda r, now: torques.append(host.world.torque))

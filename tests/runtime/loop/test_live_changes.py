@@ -10,8 +10,7 @@ from wmr.runtime.config.tools import ConfigError
 from wmr.runtime.loop.clock import VirtualClock
 from wmr.runtime.loop.live_changes import apply_gains, named_trajectory
 from wmr.runtime.loop.runtime import Runtime
-from wmr.runtime.loop.sdnotify import SdNotifier
-from wmr.runtime.ports import robot_ports
+from wmr.runtime.ports import virtual_time_ports
 from wmr.runtime.sim.scenario import load_scenario
 from wmr.runtime.sim.scenario_loop import loop_config
 
@@ -50,7 +49,7 @@ def test_gains_and_trajectory_commands_in_the_loop() -> None:
     scenario = dataclasses.replace(load_scenario("event-touch"), events=())
     cfg = loop_config(scenario, "eso-asmc")
     clock = VirtualClock()
-    rt = Runtime(cfg, robot_ports(cfg, notifier=SdNotifier(None), clock=clock, sleep_until=clock.sleep_until))
+    rt = Runtime(cfg, virtual_time_ports(cfg, None, clock))
     tokens: dict[str, int] = {}
 
     def operator(r: Runtime, now_s: float) -> None:

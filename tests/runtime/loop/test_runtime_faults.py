@@ -21,8 +21,7 @@ from wmr.runtime.cli.main import main
 from wmr.runtime.config.runtime_config import RuntimeConfig, load_config
 from wmr.runtime.loop.clock import VirtualClock
 from wmr.runtime.loop.runtime import Runtime
-from wmr.runtime.loop.sdnotify import SdNotifier
-from wmr.runtime.ports import robot_ports, sim_host
+from wmr.runtime.ports import sim_host, virtual_time_ports
 
 ROOT = Path(__file__).resolve().parents[3]
 FAULT_AT_S = 0.5
@@ -75,7 +74,7 @@ def _runtime() -> tuple[Runtime, dict[str, DriveJournal]]:
     cfg = _cfg()
     host = sim_host(cfg)
     assert host is not None
-    ports = robot_ports(cfg, sim=host, notifier=SdNotifier(None), clock=clock, sleep_until=clock.sleep_until)
+    ports = virtual_time_ports(cfg, host, clock)
     rt = Runtime(cfg, ports)
     journals: dict[str, DriveJournal] = {}
 

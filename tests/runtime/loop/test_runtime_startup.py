@@ -11,8 +11,7 @@ from wmr.drivers.sim.fake.drives import FakeWheelDrives
 from wmr.runtime.config.runtime_config import load_config
 from wmr.runtime.loop.clock import VirtualClock
 from wmr.runtime.loop.runtime import Runtime
-from wmr.runtime.loop.sdnotify import SdNotifier
-from wmr.runtime.ports import robot_ports
+from wmr.runtime.ports import virtual_time_ports
 
 
 def _runtime(autostart: bool = False) -> Runtime:
@@ -23,9 +22,7 @@ def _runtime(autostart: bool = False) -> Runtime:
         telemetry=dataclasses.replace(cfg.telemetry, enabled=False),
     )
     clock = VirtualClock()
-    return Runtime(
-        cfg, robot_ports(cfg, notifier=SdNotifier(None), clock=clock, sleep_until=clock.sleep_until)
-    )
+    return Runtime(cfg, virtual_time_ports(cfg, None, clock))
 
 
 def test_a_command_that_arrived_during_start_up_is_refused_not_applied_late() -> None:
