@@ -87,7 +87,8 @@ string error
 wmr/SerialItem[] items
 {_SEP}
 MSG: wmr/SerialItem
-uint8 kind               # 0 bytes, 1 read() returned nothing, 2 an exception (error: JSON)
+uint8 kind               # 0 bytes, 1 read() returned nothing (or, where: in_waiting, in_waiting
+                         # was 0 and nothing was read after it), 2 an exception (error: JSON)
 uint8 phase              # 0 startup, 1 tick, 2 after the tick
 int32 tick               # the tick (-1 in the start-up phase)
 int32 us                 # receive time: us after the tick's start (the log time of its /ticks

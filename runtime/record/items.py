@@ -5,7 +5,8 @@ writer thread (runtime/record/writer.py) encodes them. Every tuple starts ``(tag
 the stream (0 when none), the segment it happened in (runtime/record/format.py ``seg_*``) and the
 monotonic clock; then, by tag:
 
-- CAN_RX ``msg or None, timeout``; CAN_TX ``msg, timeout``; SER_RX ``data, size``; SER_TX ``data, None``
+- CAN_RX ``msg or None, timeout``; CAN_TX ``msg, timeout``; SER_RX ``data, size``; SER_TX ``data, None``;
+  SER_IDLE nothing more: a serial ``in_waiting`` that returned 0 (a poll that found nothing)
 - ERR ``exception, where ("recv", "send", "read", "write", "in_waiting"), the frame or bytes sent``
 - EVENT ``name ("open", "open_failed", "close", "set_filters", "reset_input_buffer"), params or error``
 - TICK ``tick, clock_ns, slept_until_ns, now_s, overrun_streak, missed_ticks``; END ``tick, tau_r, tau_l, state``
@@ -22,7 +23,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 if TYPE_CHECKING:
     from wmr.runtime.config.runtime_config import RuntimeConfig
 
-CAN_RX, CAN_TX, SER_RX, SER_TX, ERR, EVENT, TICK, END, CMD, CLOCK, GAP, CONFIG = range(12)
+CAN_RX, CAN_TX, SER_RX, SER_TX, ERR, EVENT, TICK, END, CMD, CLOCK, GAP, CONFIG, SER_IDLE = range(13)
 
 
 @dataclasses.dataclass(slots=True)

@@ -20,6 +20,7 @@ from wmr.runtime.loop.commands import Command
 from wmr.runtime.record import format as rf
 from wmr.runtime.record.mcapfile import MAGIC, Cut, McapContents, load
 from wmr.runtime.record.recording import (
+    NOTHING_WAITING,
     ErrorItem,
     Recording,
     RecordingError,
@@ -217,6 +218,8 @@ def _add_items(s: Stream, direction: str, m: Message, path: str) -> None:
                 target.setdefault(seg, []).append(
                     ErrorItem(_spec(si.error, path), "serial", si.where, si.data)
                 )
+            elif si.kind == rf.KIND_EMPTY and si.where == "in_waiting":
+                target.setdefault(seg, []).append(NOTHING_WAITING)
             else:
                 target.setdefault(seg, []).append(si.data)
                 if direction == "rx" and si.kind == rf.KIND_DATA:

@@ -15,7 +15,7 @@ from typing import Any, TypeVar
 import can
 from wmr.drivers.transport import REAL_DEVICES, SerialLike, TransportFactory
 from wmr.runtime.record.format import error_spec, jsonable
-from wmr.runtime.record.items import CAN_RX, CAN_TX, ERR, EVENT, SER_RX, SER_TX, ItemSink
+from wmr.runtime.record.items import CAN_RX, CAN_TX, ERR, EVENT, SER_IDLE, SER_RX, SER_TX, ItemSink
 
 _mono = time.monotonic_ns
 _T = TypeVar("_T")
@@ -83,24 +83,42 @@ class RecordingCanBus(can.BusABC):
 
 
 class RecordingSerial:
-    """A serial port that records what passes (in_waiting errors, read, write), then hands it on."""
+    """A serial port that records what passes (read, write, in_waiting errors and zeros), then hands it on.
+
+    An ``in_waiting`` of 0 that no ``read()`` follows is recorded (SER_IDLE, at the next ``in_waiting``
+    in the same segment): a driver that reads only when something is waiting (WitMotion) leaves no
+    other trace of a poll that found nothing, and a segment of many polls (the start-up) would
+    replay its reads at its first polls instead of at the polls that took them."""
 
     def __init__(self, inner: SerialLike, rec: ItemSink, sid: int) -> None:
         self._inner = inner
         self._rec = rec
         self._sid = sid
+        # The last in_waiting's 0 (its segment and time) until a read follows; -1: none. Two ints, not
+        # a tuple: an idle poll of a tick (the usual one) allocates nothing the GC tracks.
+        self._idle_seg = -1
+        self._idle_ns = 0
 
     @property
     def in_waiting(self) -> int:
+        rec = self._rec
+        if self._idle_seg >= 0:  # the last poll found nothing and did not read
+            if self._idle_seg == rec.seg:  # (in an earlier segment it was its last call there: implied)
+                rec.put((SER_IDLE, self._sid, self._idle_seg, self._idle_ns))
+            self._idle_seg = -1
         try:
-            return self._inner.in_waiting
+            n = self._inner.in_waiting
         except OSError as exc:
-            rec = self._rec
             rec.put((ERR, self._sid, rec.seg, _mono(), exc, "in_waiting", None))
             raise
+        if not n:
+            self._idle_seg = rec.seg
+            self._idle_ns = _mono()
+        return n
 
     def read(self, size: int = 1) -> bytes:
         rec = self._rec
+        self._idle_seg = -1  # a read after the in_waiting: the read tells what the poll found
         try:
             data = self._inner.read(size)
         except OSError as exc:

@@ -27,6 +27,10 @@ conversation is ``after`` the last tick).
 
 *Empty reads.* A ``recv()`` that returned None (or a ``read()`` that returned no bytes) is recorded
 unless it was the last call on its stream in its phase or tick: a replay returns nothing once a
+segment's recorded inputs are used up. So is a serial ``in_waiting`` that returned 0 with no
+``read()`` after it (``where: in_waiting``; a WitMotion poll that found nothing): in a segment of many
+polls (the start-up), a replay hands each recorded read to the poll that took it, not to the first.
+
 *Never blocking the loop.* The loop side (this module, and the transport wrappers of
 runtime/record/record_transport.py) only appends a tuple to a bounded deque (runtime/record/items.py:
 no encoding, no I/O, no lock). A writer thread (runtime/record/writer.py) encodes and writes, while

@@ -101,6 +101,18 @@ def make_error(spec: dict[str, Any], kind: str) -> BaseException:
     return OSError(str(spec.get("text", "")))
 
 
+class NothingWaiting:
+    """A recorded serial ``in_waiting`` that returned 0 with no read after it (the poll found nothing)."""
+
+    __slots__ = ()
+
+    def __repr__(self) -> str:
+        return "NOTHING_WAITING"
+
+
+NOTHING_WAITING = NothingWaiting()
+
+
 @dataclass(slots=True)
 class ErrorItem:
     exc_spec: dict[str, Any]

@@ -14,7 +14,7 @@ from typing import Any
 import can
 from wmr.drivers.transport import SerialLike, TransportFactory
 from wmr.runtime.record import format as rf
-from wmr.runtime.record.recording import ErrorItem, Mismatch, Recording, Stream, make_error
+from wmr.runtime.record.recording import NOTHING_WAITING, ErrorItem, Mismatch, Recording, Stream, make_error
 
 
 class Segments:
@@ -141,7 +141,10 @@ class ReplayCanBus(can.BusABC):
 
 class ReplaySerial:
     """A port serving its recorded reads: ``read()`` returns the next recorded chunk (split if the
-    driver asks for less), ``in_waiting`` its size; a recorded exception is raised again."""
+    driver asks for less), ``in_waiting`` its size; a recorded exception is raised again. A recorded
+    ``in_waiting`` of 0 (NOTHING_WAITING: a poll that found nothing and did not read) is served as
+    such by the ``in_waiting`` (or a ``read()``, as nothing) at its place, so that a segment of many
+    polls (the start-up) hands each recorded read to the poll that took it."""
 
     def __init__(self, cursor: StreamCursor) -> None:
         self._c = cursor
@@ -158,6 +161,9 @@ class ReplaySerial:
     @property
     def in_waiting(self) -> int:
         item = self._peek()
+        if item is NOTHING_WAITING:
+            self._c.next_rx()
+            return 0
         if isinstance(item, ErrorItem):
             if item.where == "in_waiting":
                 self._c.next_rx()
@@ -173,6 +179,9 @@ class ReplaySerial:
                 raise item.make()
             return b""
         if item is None:
+            return b""
+        if item is NOTHING_WAITING:
+            self._c.next_rx()
             return b""
         off = self._off
         if size < len(item) - off:

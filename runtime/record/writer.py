@@ -33,6 +33,7 @@ from wmr.runtime.record.items import (
     ERR,
     EVENT,
     GAP,
+    SER_IDLE,
     SER_RX,
     SER_TX,
     TICK,
@@ -251,8 +252,8 @@ class RecordWriter:
 
     def _handle(self, item: tuple[Any, ...]) -> None:
         tag, sid, seg, mono = item[0], item[1], item[2], item[3]
-        if tag in (CAN_RX, SER_RX):
-            empty = item[4] is None if tag == CAN_RX else not item[4]
+        if tag in (CAN_RX, SER_RX, SER_IDLE):
+            empty = tag == SER_IDLE or (item[4] is None if tag == CAN_RX else not item[4])
             pending = self._pending.pop(sid, None)
             if pending is not None and pending[2] == seg:
                 self._input(pending)
@@ -348,6 +349,8 @@ class RecordWriter:
             else:
                 ci = _can_item(msg, phase, tick, t_us, self._log_time(mono))
             self._add(sid, "rx", mono, ci)
+        elif tag == SER_IDLE:
+            self._add(sid, "rx", mono, rf.SerialItem(rf.KIND_EMPTY, phase, tick, 0, 0, "in_waiting"))
         else:
             data = bytes(item[4])
             kind = rf.KIND_DATA if data else rf.KIND_EMPTY

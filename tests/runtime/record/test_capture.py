@@ -18,6 +18,7 @@ from typing import Any
 
 import pytest
 import yaml
+from wmr.runtime.record import format as rf
 from wmr.runtime.record.capture import (
     CAN_LINE_MAX_BYTES,
     CAN_LOG_MAX_BYTES,
@@ -31,8 +32,9 @@ from wmr.runtime.record.capture import (
 )
 from wmr.runtime.record.export import export_can
 from wmr.runtime.record.reader import read_recording
-from wmr.runtime.record.recording import item_wall_ns
-from wmr.runtime.record.replay import replay_file
+from wmr.runtime.record.recording import NOTHING_WAITING, item_wall_ns
+from wmr.runtime.record.replay import Replayer, replay_file
+from wmr.runtime.record.replay_config import replay_config
 
 ROOT = Path(__file__).resolve().parents[3]
 # A 2 s recording of the emulated robot (tests/data/README.md): the same capture every run, where a
@@ -152,6 +154,40 @@ def test_record_out_of_a_capture_replay_writes_a_readable_recording(capture: Pat
     assert states.count("RUN") == r.states["RUN"]
     result = replay_file(out)  # the capture became a regression baseline
     assert result.identical, (result.first, result.mismatches)
+
+
+def test_record_out_replays_identically_when_the_imu_is_silent_after_the_start_up(
+    capture: Path, tmp_path: Path
+) -> None:
+    """The WitMotion driver polls ``in_waiting`` and reads only when something is waiting. The
+    start-up is one segment of many polls: without a record of the polls that found nothing, the
+    replay served the start-up's IMU reads at its first polls (the latest sample 0.04 s old instead
+    of the last poll's), and an IMU that then stays silent for a while went stale in the replay
+    only: DIVERGED on /ticks state, recorded RUN, replayed STOP."""
+    d = _copy(capture, tmp_path)
+    rec = read_recording(KEPT)
+    in_startup = sum(1 for seg, _ in rec.streams["witmotion_imu"].rx_times if seg == rf.SEG_STARTUP)
+    lines = (d / "imu.log").read_text(encoding="utf-8").splitlines()
+    head, chunks = lines[:1], lines[1:]  # the comment, then one chunk a line in the recorded order
+    last_s = float(chunks[in_startup - 1][1:].partition(")")[0])
+    silent = [c for c in chunks if last_s < float(c[1:].partition(")")[0]) <= last_s + 0.06]
+    assert len(silent) >= 5  # the IMU silent for 60 ms after its last start-up chunk
+    (d / "imu.log").write_text("\n".join(head + [c for c in chunks if c not in silent]) + "\n", "utf-8")
+    out = tmp_path / "baseline.mcap"
+    r = replay_capture_dir(d, record_out=out)
+    assert r.ended == "end of the capture" and r.ticks > 100, (r.ended, r.logs[-5:])
+    result = replay_file(out)
+    assert result.identical, (result.first, result.mismatches)
+
+    baseline = read_recording(out)
+    startup = baseline.streams["witmotion_imu"].rx[rf.SEG_STARTUP]
+    reads = [i for i in startup if isinstance(i, bytes)]
+    assert len(reads) == in_startup and NOTHING_WAITING in startup[: startup.index(reads[-1])]
+    # The same recording without those polls (as the recorder wrote it before): the replay diverges.
+    baseline.streams["witmotion_imu"].rx[rf.SEG_STARTUP] = reads
+    old = Replayer(baseline, replay_config(baseline, None)).run()
+    assert not old.identical and old.first is not None
+    assert (old.first.channel, old.first.expected, old.first.actual) == ("/ticks state", "RUN", "STOP")
 
 
 def test_a_capture_without_a_drivers_serial_data_does_not_start(
