@@ -178,34 +178,43 @@ def describe_settings(cls: type) -> tuple[SettingInfo, ...]:
     """The fields of a settings class with their kind, default, bounds, unit and doc."""
     kinds = _kinds(cls)
     hints = typing.get_type_hints(cls)
-    out = []
-    for f in dataclasses.fields(cls):
-        m = f.metadata
-        default: Any = f.default  # dataclasses.MISSING: a required field
-        factory: Any = f.default_factory
-        if default is dataclasses.MISSING and factory is not dataclasses.MISSING:
-            default = factory()
-        out.append(
-            SettingInfo(
-                f.name,
-                kinds[f.name],
-                default,
-                m.get("unit", ""),
-                m.get("min"),
-                m.get("max"),
-                m.get("gt"),
-                m.get("lt"),
-                m.get("choices"),
-                m.get("doc", ""),
-                m.get("length"),
-                bool(m.get("live", False)),
-                m.get("parse"),
-                hints[f.name],
-                bool(m.get("inline", False)),
-                m.get("spec"),
-            )
-        )
-    return tuple(out)
+    return tuple(_info(f, kinds[f.name], hints[f.name]) for f in dataclasses.fields(cls))
+
+
+def describe_setting(cls: type, name: str) -> SettingInfo:
+    """One declared field of a dataclass whose other fields need not be settings (a runtime record
+    with a few keys read from a file, e.g. a driver's ``backend`` and ``seed``)."""
+    hint = typing.get_type_hints(cls)[name]
+    kind = field_kind(hint)
+    if kind is None:
+        raise TypeError(f"{cls.__name__}.{name}: settings fields cannot be {hint!r}")
+    return _info(next(f for f in dataclasses.fields(cls) if f.name == name), kind, hint)
+
+
+def _info(f: dataclasses.Field[Any], kind: str, hint: Any) -> SettingInfo:
+    m = f.metadata
+    default: Any = f.default  # dataclasses.MISSING: a required field
+    factory: Any = f.default_factory
+    if default is dataclasses.MISSING and factory is not dataclasses.MISSING:
+        default = factory()
+    return SettingInfo(
+        f.name,
+        kind,
+        default,
+        m.get("unit", ""),
+        m.get("min"),
+        m.get("max"),
+        m.get("gt"),
+        m.get("lt"),
+        m.get("choices"),
+        m.get("doc", ""),
+        m.get("length"),
+        bool(m.get("live", False)),
+        m.get("parse"),
+        hint,
+        bool(m.get("inline", False)),
+        m.get("spec"),
+    )
 
 
 def check_settings(obj: Any) -> None:

@@ -22,11 +22,11 @@ from wmr.control.params import PlantParams, RobotParams
 from wmr.control.types import SlipProfile, Trajectory
 from wmr.drivers import registry
 from wmr.drivers.errors import DriverConfigError
-from wmr.drivers.settings import setting, subsection
+from wmr.drivers.settings import describe_setting, setting, subsection
 from wmr.runtime.config.controller import ControllerConfig, check_observer_rate, parse_controller, parse_robot
 from wmr.runtime.config.plant import SIM_INITIAL, parse_plant
 from wmr.runtime.config.profiles import parse_slip, parse_trajectory
-from wmr.runtime.config.sections import build, build_settings
+from wmr.runtime.config.sections import build, build_settings, read_key
 from wmr.runtime.config.tools import ConfigError, Section, load_checked
 from wmr.runtime.loop.realtime import RealtimeConfig
 from wmr.runtime.safety import SafetyConfig
@@ -47,6 +47,23 @@ TOP_LEVEL_KEYS = (
     "systemd",
 )
 _ROBOT_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
+
+
+def _robot_id(sec: Section, name: str, default: str) -> str:
+    value = sec.get_str(name, default)
+    if not _ROBOT_ID.fullmatch(value):
+        raise ConfigError(
+            sec.key_path(name),
+            f"expected 1-64 letters, digits, '-' or '_' (a zenoh key chunk), got {value!r}",
+        )
+    return value
+
+
+@dataclass(frozen=True, slots=True)
+class RobotIdentity:
+    """``robot_id`` (top level)."""
+
+    robot_id: str = setting("wmr", parse=_robot_id, doc="the robot's name in its zenoh keys and locks")
 
 
 def _absolute_dir(sec: Section, name: str, default: str) -> str:
@@ -86,10 +103,16 @@ class LoopConfig:
 
 @dataclass(frozen=True, slots=True)
 class DriverConfig:
+    """``drivers.<kind>``: ``backend``, ``seed`` and ``settings`` (the backend's settings class)."""
+
     kind: str
-    backend: str
+    backend: str  # one of registry.known_backends(kind), required
     settings: Any
-    seed: int = 0
+    seed: int = setting(
+        0,
+        min=0,
+        doc="seed of a fake driver's random numbers (noise, dropouts, outliers); ignored by the others",
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -100,7 +123,11 @@ class SimConfig:
     plant: PlantParams  # sim.plant: the true robot, its load and its floor
     initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     initial_velocity: tuple[float, float] = (0.0, 0.0)
-    devices: str = "fake"  # "fake": drivers read the plant; "emulated": real drivers talk to emulators
+    devices: str = setting(
+        "fake",
+        choices=("fake", "emulated"),
+        doc='"fake": drivers read the plant; "emulated": real drivers talk to device emulators',
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -215,6 +242,11 @@ def check_stream_timeouts(
                 _require_periods(f"{own}.consumer_heartbeat_ms ({consumer:g} s)", consumer, [*periods, hb])
 
 
+_ROBOT_ID_KEY = describe_setting(RobotIdentity, "robot_id")
+_SEED = describe_setting(DriverConfig, "seed")
+_DEVICES = describe_setting(SimConfig, "devices")
+
+
 def _parse_drivers(sec: Section) -> dict[str, DriverConfig]:
     out: dict[str, DriverConfig] = {}
     for kind in DRIVER_KINDS:
@@ -224,9 +256,8 @@ def _parse_drivers(sec: Section) -> dict[str, DriverConfig]:
             sec.raw(kind, None)
             continue
         d = sec.section(kind)
-        known = registry.known_backends(kind)
-        backend = d.get_str("backend", choices=known)
-        seed = d.get_int("seed", 0, min=0)
+        backend = d.get_str("backend", choices=registry.known_backends(kind))
+        seed = read_key(d, _SEED)
         try:
             settings_cls = registry.settings_type(kind, backend)
         except DriverConfigError as exc:
@@ -245,7 +276,7 @@ def _parse_drivers(sec: Section) -> dict[str, DriverConfig]:
 
 
 def _parse_sim(sec: Section, model: RobotParams, base_dir: Path) -> SimConfig:
-    devices = sec.get_str("devices", "fake", choices=("fake", "emulated"))
+    devices = read_key(sec, _DEVICES)
     slip = parse_slip(sec.section("slip"), base_dir)
     physics = parse_plant(sec.section("plant"), model)
     init = build(SIM_INITIAL, sec.section("initial"))
@@ -288,11 +319,7 @@ def _check_can_load(drivers: dict[str, DriverConfig], rate_hz: float) -> None:
 def parse_config(data: Any, path: Path) -> RuntimeConfig:
     top = Section(data, "")
     top.expect(TOP_LEVEL_KEYS)
-    robot_id = top.get_str("robot_id", "wmr")
-    if not _ROBOT_ID.fullmatch(robot_id):
-        raise ConfigError(
-            "robot_id", f"expected 1-64 letters, digits, '-' or '_' (a zenoh key chunk), got {robot_id!r}"
-        )
+    robot_id = read_key(top, _ROBOT_ID_KEY)
     model = parse_robot(top.section("robot"))
     loop = build(LoopConfig, top.section("loop"))
     traj_sec = top.section("trajectory")
