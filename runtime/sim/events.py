@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from wmr.drivers.registry import KINDS
+from wmr.drivers.settings import describe_setting, setting
+from wmr.runtime.config.sections import read_key
 from wmr.runtime.config.tools import ConfigError, Section
 
 if TYPE_CHECKING:
@@ -73,10 +75,18 @@ class Event:
     ahead_m: float = math.nan  # obstacle: placed this far ahead of P along the heading
     x_m: float = math.nan  # ... or at this map point
     y_m: float = math.nan
-    radius_m: float = 0.2
-    approach_mps: float = 0.0  # obstacle moving towards where the robot was when it appeared
-    persistent: bool = False  # emcy: a fault reset cannot clear it (a broken power stage)
+    radius_m: float = setting(0.2, unit="m", gt=0.0, doc="obstacle: its radius")
+    approach_mps: float = setting(
+        0.0, unit="m/s", min=0.0, max=5.0, doc="obstacle: moving towards where the robot was when it appeared"
+    )
+    persistent: bool = setting(False, doc="emcy: a fault reset cannot clear it (a broken power stage)")
     payload: str = ""  # command: KEY=VALUE pairs (gains) or a name (trajectory), as `wmr cmd` takes them
+
+
+# The keys whose file default is the Event's own (the other keys' defaults depend on the kind).
+_RADIUS, _APPROACH, _PERSISTENT = (
+    describe_setting(Event, k) for k in ("radius_m", "approach_mps", "persistent")
+)
 
 
 def parse_events(raw: list[Any], path: str = "events") -> tuple[Event, ...]:
@@ -96,8 +106,8 @@ def parse_events(raw: list[Any], path: str = "events") -> tuple[Event, ...]:
                 ahead_m=sec.get_float("ahead_m", math.nan) if not has_point else math.nan,
                 x_m=sec.get_float("x_m") if has_point else math.nan,
                 y_m=sec.get_float("y_m") if has_point else math.nan,
-                radius_m=sec.get_float("radius_m", 0.2, gt=0.0, unit="m"),
-                approach_mps=sec.get_float("approach_mps", 0.0, min=0.0, max=5.0, unit="m/s"),
+                radius_m=read_key(sec, _RADIUS),
+                approach_mps=read_key(sec, _APPROACH),
             )
         elif kind in ("touch", "stall", "heartbeat_loss"):
             if kind == "heartbeat_loss" and not sec.has("duration_s"):
@@ -125,7 +135,7 @@ def parse_events(raw: list[Any], path: str = "events") -> tuple[Event, ...]:
                 at,
                 code=sec.get_int("code", 0x2310, min=0, max=0xFFFF),
                 device=sec.get_str("wheel", "right", choices=("right", "left")),
-                persistent=sec.get_bool("persistent", False),
+                persistent=read_key(sec, _PERSISTENT),
             )
         elif kind == "command":
             name = sec.get_str("command", choices=SCENARIO_COMMANDS)
