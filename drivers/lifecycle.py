@@ -42,7 +42,8 @@ class DriverLifecycle:
 
 class DeviceDriver(DriverLifecycle, Generic[S]):
     """A real device's driver: its name, settings, transports (given by the caller: recording,
-    replay; else the real devices) and health."""
+    replay; else the real devices; also the clock its blocking phases time themselves by,
+    ``_transports.monotonic()`` and ``.sleep()``) and health."""
 
     def __init__(self, name: str, settings: S, transports: TransportFactory | None) -> None:
         self.name = name

@@ -7,6 +7,13 @@ opens the real thing (``can.Bus``, ``serial.Serial``). ``wmr run --record`` give
 buses and ports record every frame and byte they pass (runtime/record/record_transport.py);
 ``wmr replay`` one whose buses and ports serve a recording back (runtime/record/replay_transport.py).
 
+The factory is also the drivers' own clock: ``monotonic()`` and ``sleep()`` time their blocking
+phases (the CiA 402 start-up, SDO and state-machine waits, the StarGazer's acknowledgements, the
+WitMotion configuration gap), so that a recording can keep the values the deadlines were measured
+against and a replay can give them back (docs/replay.md, "Deadlines the drivers time themselves").
+The default is the real clock (``time.monotonic()``, ``time.sleep()``); the loop's clock is another
+thing (the Ports), which the drivers never read.
+
 ``owner`` names the driver that opens the transport (``cia402``, ``stargazer``, ...): a recording
 keys its streams by it, because channel and port names differ from run to run (an emulated robot's
 virtual bus and pseudo-terminals) while the drivers that open them, and the order they do it in,
@@ -18,6 +25,7 @@ Exceptions are the libraries' own (``can.CanError``, ``serial.SerialException``,
 
 from __future__ import annotations
 
+import time
 from typing import TYPE_CHECKING, Any, Protocol
 
 if TYPE_CHECKING:
@@ -55,6 +63,14 @@ class TransportFactory:
 
         ser: SerialLike = serial.Serial(port=port, baudrate=baudrate, **kwargs)
         return ser
+
+    def monotonic(self) -> float:
+        """The drivers' clock for the deadlines of their blocking phases (s, any epoch)."""
+        return time.monotonic()
+
+    def sleep(self, seconds: float) -> None:
+        """A blocking phase's pause (a wait step, a pause between writes to a device)."""
+        time.sleep(seconds)
 
 
 #: The real devices: what a driver given no factory opens through. A constant (it holds no state and

@@ -28,7 +28,6 @@ Why not the ``canopen`` package (its Notifier thread, dropped error frames): doc
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -139,7 +138,7 @@ class Cia402Drives(DeviceDriver[Cia402Settings]):
         self._starting = True
         try:
             self._reconfigure_rebooted()
-            deadline = time.monotonic() + min(self.settings.startup_timeout_s, 0.5)
+            deadline = self._transports.monotonic() + min(self.settings.startup_timeout_s, 0.5)
             reset = self._drive_to(PS.SWITCHED_ON, deadline, True, False)
         except DriverError as exc:
             return f"fault reset failed: {exc}"
@@ -185,9 +184,8 @@ class Cia402Drives(DeviceDriver[Cia402Settings]):
         try:
             self._reconfigure_rebooted()
             self._cmd = (0.0, 0.0)
-            self._drive_to(
-                PS.OPERATION_ENABLED, time.monotonic() + self.settings.startup_timeout_s, True, True
-            )
+            deadline = self._transports.monotonic() + self.settings.startup_timeout_s
+            self._drive_to(PS.OPERATION_ENABLED, deadline, True, True)
         except DriverError as exc:
             self._target = self._stop_target
             self._fault = self._fault or str(exc)
@@ -216,7 +214,7 @@ class Cia402Drives(DeviceDriver[Cia402Settings]):
         self._send(p.sync())
         self._starting = True
         try:
-            deadline = time.monotonic() + self.settings.sdo_timeout_s
+            deadline = self._transports.monotonic() + self.settings.sdo_timeout_s
             if not self._drive_to(self._stop_target, deadline, True, False):
                 self.health.timeouts += 1
                 self.health.last_error = "deactivate: the drives did not confirm the stop"
@@ -434,7 +432,7 @@ class Cia402Drives(DeviceDriver[Cia402Settings]):
 
     def _startup(self) -> None:
         s = self.settings
-        deadline = time.monotonic() + s.startup_timeout_s
+        deadline = self._transports.monotonic() + s.startup_timeout_s
         self._starting = True
         try:
             for n in self._nodes:
@@ -481,11 +479,11 @@ class Cia402Drives(DeviceDriver[Cia402Settings]):
         """RPDO/SYNC cycles until both drives report ``target`` (fresh statuswords only)."""
         for n in self._nodes:
             n.state = PS.UNKNOWN
-        next_hb = time.monotonic()
+        next_hb = self._transports.monotonic()
         while True:
             if all(p.reached(n.state, target) for n in self._nodes):
                 return True
-            now = time.monotonic()
+            now = self._transports.monotonic()
             if now > deadline:
                 if not raise_on_timeout:
                     return False
@@ -510,7 +508,7 @@ class Cia402Drives(DeviceDriver[Cia402Settings]):
         """Blocking phases only: handle frames until ``done`` or the deadline."""
         bus = self._bus
         assert bus is not None
-        while (remaining := deadline - time.monotonic()) > 0.0:
+        while (remaining := deadline - self._transports.monotonic()) > 0.0:
             try:
                 msg = bus.recv(timeout=remaining)
             except can.CanError as exc:
@@ -531,7 +529,7 @@ class Cia402Drives(DeviceDriver[Cia402Settings]):
 
         for _ in range(retries + 1):
             self._send(req)
-            if self._pump(time.monotonic() + self.settings.sdo_timeout_s, answered):
+            if self._pump(self._transports.monotonic() + self.settings.sdo_timeout_s, answered):
                 return reply[0]
         self.health.timeouts += 1
         raise DriverTimeout(f"{self.name}: node {n.node_id}: no SDO answer for 0x{idx:04X}:{sub}")

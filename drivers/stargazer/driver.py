@@ -24,7 +24,6 @@ import errno
 import logging
 import math
 import os
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -319,14 +318,14 @@ class StarGazerSensor(DeviceDriver[StarGazerSettings]):
         )
 
     def _wait(self, done: Callable[[Message], bool], timeout_s: float) -> Message | None:
-        deadline = time.monotonic() + timeout_s
+        deadline = self._transports.monotonic() + timeout_s
         while True:
             for msg in self._read_blocking_step():
                 if done(msg):
                     return msg
-            if time.monotonic() >= deadline:
+            if self._transports.monotonic() >= deadline:
                 return None
-            time.sleep(_WAIT_STEP_S)
+            self._transports.sleep(_WAIT_STEP_S)
 
     def _read_blocking_step(self) -> list[Message]:
         assert self._ser is not None
@@ -349,7 +348,7 @@ class StarGazerSensor(DeviceDriver[StarGazerSettings]):
         try:
             for i in range(len(frame)):
                 if i and pause > 0.0:
-                    time.sleep(pause)
+                    self._transports.sleep(pause)
                 self._ser.write(frame[i : i + 1])
         except (serial.SerialException, OSError) as exc:
             raise DriverError(f"StarGazer: writing to {self.settings.port} failed: {exc}") from exc

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -361,7 +360,7 @@ class WitMotionImu(DeviceDriver[WitMotionSettings]):
             except _SERIAL_ERRORS as exc:
                 raise DriverOpenError(f"{self.name}: configuration write to {cfg.port}: {exc}") from exc
             if cfg.config_gap_s > 0.0:
-                time.sleep(cfg.config_gap_s)
+                self._transports.sleep(cfg.config_gap_s)
 
     def _close_port(self) -> None:
         port, self._port = self._port, None
