@@ -33,30 +33,29 @@ has its bursts spread evenly, so fixes and samples arrive at invented times. Use
 captures where you can. Nothing is compared (there is nothing to compare against): the replay
 reports what the stack did (ticks, safety states, torques). ``--record-out FILE.mcap`` records that
 run as a wmr recording, which ``wmr replay FILE.mcap`` then reproduces bit for bit (a baseline).
+
+The inputs, the virtual clock and the buses and ports serving them (the drivers' own clock
+included): runtime/record/capture_transport.py.
 """
 
 from __future__ import annotations
 
-import bisect
 import dataclasses
 import io
 import json
 import math
 import sys
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import can
 from wmr.drivers.candump import LoggedFrame, ParseError, parse_line
 from wmr.drivers.errors import DriverError
-from wmr.drivers.transport import SerialLike, TransportFactory
 from wmr.runtime.boundedio import InputFileError, MiB, read_bytes, read_text, short, text_lines
-from wmr.runtime.config.runtime_config import RuntimeConfig
 from wmr.runtime.log import Log
 from wmr.runtime.ports import robot_ports
+from wmr.runtime.record.capture_transport import Capture, CaptureTransportFactory, SerialCapture, VirtualTime
 
 FORMAT = "wmr-capture/1"
 # Bounds on what a capture's files may be (docs/replay.md): memory and time stay bounded whatever they hold.
@@ -74,57 +73,6 @@ class CaptureError(Exception):
 
 
 # ---------------------------------------------------------------------------------------- inputs
-
-
-@dataclass(slots=True)
-class SerialCapture:
-    """Bytes and when each arrives: raw by byte rate, or timestamped chunks."""
-
-    data: bytes
-    start_ns: int = 0
-    ns_per_byte: float = 0.0  # raw: byte i at start_ns + i * ns_per_byte
-    chunks: list[tuple[int, int]] = field(default_factory=list)  # timestamped: (arrival ns, end offset)
-
-    def available(self, now_ns: int) -> int:
-        """How many bytes have arrived by now_ns."""
-        if self.chunks:
-            n = 0
-            for t, end in self.chunks:
-                if t > now_ns:
-                    break
-                n = end
-            return n
-        if now_ns < self.start_ns or not self.data:
-            return 0
-        # A millionth of a byte period of slack: byte i is due at a time rounded to whole ns.
-        return min(len(self.data), math.floor((now_ns - self.start_ns) / self.ns_per_byte + 1e-6) + 1)
-
-    @property
-    def timestamped(self) -> bool:
-        return self.ns_per_byte == 0.0
-
-    def first_ns(self) -> int | None:
-        """When the first byte arrives (None: a timestamped capture with no bytes at all)."""
-        if self.timestamped:
-            return self.chunks[0][0] if self.chunks else None
-        return self.start_ns
-
-    def last_ns(self) -> int | None:
-        """When the last byte has arrived (rounded up to a whole ns), None as for first_ns."""
-        if self.timestamped:
-            return self.chunks[-1][0] if self.chunks else None
-        return self.start_ns + math.ceil(max(0, len(self.data) - 1) * self.ns_per_byte)
-
-
-@dataclass(slots=True)
-class Capture:
-    directory: Path
-    config_path: Path
-    frames: list[LoggedFrame]
-    frame_ns: list[int]
-    serial: dict[str, SerialCapture]
-    start_ns: int
-    end_ns: int
 
 
 def _read_yaml(path: Path) -> dict[str, Any]:
@@ -283,166 +231,6 @@ def load_capture(directory: Path) -> Capture:
     if end_ns <= start_ns:
         raise CaptureError(f"{manifest_path}: the capture ends before it starts")
     return Capture(directory, config_path, frames, frame_ns, serial, start_ns, end_ns)
-
-
-# ---------------------------------------------------------------------------------------- transports
-
-
-class VirtualTime:
-    """The capture's clock (ns since the epoch of its timestamps), shared by the loop and the devices."""
-
-    def __init__(self, start_ns: int) -> None:
-        self.now_ns = start_ns
-        self.ended = False  # the replay reached the end of the capture: blocking waits fail at once
-
-    def __call__(self) -> int:
-        return self.now_ns
-
-    def sleep_until(self, deadline_ns: int) -> None:
-        if deadline_ns > self.now_ns:
-            self.now_ns = deadline_ns
-
-
-def _matches(filters: list[dict[str, Any]] | None, f: LoggedFrame) -> bool:
-    if not filters:
-        return True
-    for flt in filters:
-        mask = int(flt.get("can_mask", 0))
-        if (f.arbitration_id & mask) == (int(flt.get("can_id", 0)) & mask):
-            ext = flt.get("extended")
-            if ext is None or bool(ext) == f.is_extended:
-                return True
-    return False
-
-
-class CaptureCanBus(can.BusABC):
-    """The capture's frames, each once the clock has passed its time; sends go nowhere."""
-
-    def __init__(self, cap: Capture, clock: VirtualTime, filters: list[dict[str, Any]] | None) -> None:
-        self._filters_: list[dict[str, Any]] | None = None
-        super().__init__(channel="capture")
-        self._cap = cap
-        self._t = clock
-        self._pos = bisect.bisect_left(cap.frame_ns, clock.now_ns)  # frames before the open: not received
-        self._filters_ = filters
-        self._is_filtered = True  # filters apply here, like the kernel's on SocketCAN
-        self.sent = 0
-        self.received = 0
-
-    def _apply_filters(self, filters: Any) -> None:
-        self._filters_ = filters
-
-    def recv(self, timeout: float | None = None) -> can.Message | None:
-        cap, t = self._cap, self._t
-        while self._pos < len(cap.frames):
-            ns = cap.frame_ns[self._pos]
-            if ns > t.now_ns:
-                wait = math.inf if timeout is None else timeout * 1e9
-                if timeout and ns <= t.now_ns + wait:
-                    t.now_ns = ns  # a blocking recv waits for it
-                else:
-                    if timeout:
-                        t.now_ns += int(wait)
-                    return None
-            f = cap.frames[self._pos]
-            self._pos += 1
-            if not _matches(self._filters_, f):
-                continue
-            self.received += 1
-            # python-can's Message by keyword (alike in shape to other keyword calls, not shared logic).
-            return can.Message(
-                timestamp=f.t_s,
-                arbitration_id=f.arbitration_id,
-                is_extended_id=f.is_extended,
-                is_remote_frame=f.is_remote,
-                is_error_frame=f.is_error,
-                is_fd=f.is_fd,
-                data=f.data,
-                dlc=len(f.data),
-                check=False,
-            )
-        if timeout and t.ended:
-            # Nothing more will come: the shutdown's waits fail now instead of spinning on the drivers'
-            # own (real-time) deadlines.
-            raise can.CanOperationError("end of the capture")
-        if timeout:
-            t.now_ns += int(timeout * 1e9)
-        return None
-
-    def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        self.sent += 1
-
-
-class CaptureSerial:
-    """The captured bytes of one port, each once the clock has passed its time; writes go nowhere.
-
-    Before the loop starts (the drivers' open handshakes poll the port), a read that finds nothing
-    moves the clock on by ``wait_ns``: the time such a poll would have waited."""
-
-    def __init__(self, capture: SerialCapture, clock: VirtualTime, started: Callable[[], bool]) -> None:
-        self._c = capture
-        self._t = clock
-        self._pos = capture.available(clock.now_ns)  # bytes before the open: nobody read them
-        self._started = started
-        self.wait_ns = 2_000_000
-        self.written = 0
-
-    @property
-    def in_waiting(self) -> int:
-        return max(0, self._c.available(self._t.now_ns) - self._pos)
-
-    def read(self, size: int = 1) -> bytes:
-        n = min(size, self.in_waiting)
-        if n <= 0:
-            if not self._started():
-                self._t.now_ns += self.wait_ns
-            return b""
-        out = self._c.data[self._pos : self._pos + n]
-        self._pos += n
-        return out
-
-    def write(self, data: bytes) -> int | None:
-        self.written += len(data)
-        return len(data)
-
-    def flush(self) -> None:
-        return None
-
-    def reset_input_buffer(self) -> None:
-        self._pos = max(self._pos, self._c.available(self._t.now_ns))
-
-    def close(self) -> None:
-        return None
-
-
-class CaptureTransportFactory(TransportFactory):
-    def __init__(
-        self, cap: Capture, cfg: RuntimeConfig, clock: VirtualTime, started: Callable[[], bool]
-    ) -> None:
-        self.cap = cap
-        self.clock = clock
-        self.started = started
-        self.ports = {
-            str(getattr(d.settings, "port", "")): kind
-            for kind, d in cfg.drivers.items()
-            if hasattr(d.settings, "port")
-        }
-        self.buses: list[CaptureCanBus] = []
-        self.serials: dict[str, CaptureSerial] = {}
-
-    def open_can_bus(self, interface: str, channel: str, *, owner: str = "", **kwargs: Any) -> can.BusABC:
-        bus = CaptureCanBus(self.cap, self.clock, kwargs.get("can_filters"))
-        self.buses.append(bus)
-        return bus
-
-    def open_serial(self, port: str, baudrate: int, *, owner: str = "", **kwargs: Any) -> SerialLike:
-        kind = self.ports.get(port, "")
-        sc = self.cap.serial.get(kind)
-        if sc is None:
-            raise OSError(f"the capture has no serial data for drivers.{kind or '?'} (port {port})")
-        ser = CaptureSerial(sc, self.clock, self.started)
-        self.serials[kind] = ser
-        return ser
 
 
 # ---------------------------------------------------------------------------------------- replay
