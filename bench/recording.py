@@ -18,7 +18,9 @@ What is measured:
    included), and wake latency (how late the pacing sleep returned). The figure is B's tick p99
    minus A's, per pair, and its median over the pairs (and the same for the mean).
 2. The loop-side cost of one recorded call, timed alone: ``RecordingCanBus.recv`` over a bus that
-   returns a frame at once, against that bus alone (200 000 calls each, garbage collector off).
+   returns a frame at once, against that bus alone (200 000 calls each, garbage collector off); the
+   same for ``send``, the loop clock and the drivers' clock (``RecordingTransportFactory.monotonic``,
+   called in the drivers' blocking phases only, so not in the per-tick estimate).
 3. With ``--emulated``, an A/B on the emulated robot itself, ``wmr run`` as it is (emulator threads
    in the process advance the plant and share the GIL: much noisier), from the runtime's histograms.
 
@@ -40,6 +42,7 @@ from pathlib import Path
 from typing import Any
 
 import can
+from wmr.drivers.transport import REAL_DEVICES
 from wmr.runtime.config.runtime_config import RuntimeConfig
 from wmr.runtime.loop.runtime import Runtime
 from wmr.runtime.loop.sdnotify import SdNotifier
@@ -216,6 +219,8 @@ def per_call_cost(tmp: Path, n: int = 200_000) -> dict[str, float]:
         rec_send = timed(lambda: wrapped.send(msg, 0.0))
         bare_clock = timed(time.monotonic_ns)
         rec_clock = timed(rec.clock)
+        bare_dclock = timed(REAL_DEVICES.monotonic)
+        rec_dclock = timed(rec.factory.monotonic)  # the drivers' clock (blocking phases only)
 
         def hook_and_observer() -> None:
             rec.on_tick_start(rt, 0.0)
@@ -233,6 +238,7 @@ def per_call_cost(tmp: Path, n: int = 200_000) -> dict[str, float]:
         "recv_added_ns": rec_recv - bare_recv,
         "send_added_ns": rec_send - bare_send,
         "clock_added_ns": rec_clock - bare_clock,
+        "driver_clock_added_ns": rec_dclock - bare_dclock,
         "hook_and_observer_ns": hooks,
     }
     # Calls per tick of the emulated robot at 500 Hz: ~14.5 recv (12.5 frames, one empty per bus),
@@ -333,7 +339,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(
             f"loop side, added per call: recv +{calls['recv_added_ns']:.0f} ns, send +{calls['send_added_ns']:.0f} ns, "
             f"clock +{calls['clock_added_ns']:.0f} ns, hook and observer {calls['hook_and_observer_ns']:.0f} ns; "
-            f"about {calls['estimated_per_tick_us']:.1f} us a tick"
+            f"about {calls['estimated_per_tick_us']:.1f} us a tick; drivers' clock (start-up only) "
+            f"+{calls['driver_clock_added_ns']:.0f} ns"
         )
         print("tick p99 added (with - without), per pair: " + ", ".join(f"{d:+.0f} us" for d in deltas))
         print("tick mean added (with - without), per pair: " + ", ".join(f"{d:+.1f} us" for d in mean_deltas))

@@ -14,6 +14,7 @@ gap markers, the summary) are JSON with a JSON schema.
 | ``/transport`` | json | open, open_failed, close, set_filters, reset_input_buffer |
 | ``/commands`` | json | tick in which the loop took operator commands |
 | ``/clock/startup`` | json | recording: the loop clock's values before tick 0 |
+| ``/clock/drivers`` | json | segment (up to 256 values): the drivers' own clock's values, in order |
 | ``/recorder/gap`` | json | gap: inputs dropped because the writer fell behind |
 | ``/recorder/summary`` | json | recording (last message): counts, drops, how the run ended |
 """
@@ -34,6 +35,10 @@ RECORDING_MAX_BYTES = 2 * 1024 * 1024 * 1024
 TOPIC_CONFIG = "/config"
 TOPIC_TICKS = "/ticks"
 TOPIC_CLOCK = "/clock/startup"
+# The drivers' own clock (TransportFactory.monotonic: their blocking phases' deadlines), in call order
+# per segment. Added within format version 1: optional, older readers skip it (a replay of a file
+# without it reads the real clock, as before).
+TOPIC_DRIVER_CLOCK = "/clock/drivers"
 TOPIC_COMMANDS = "/commands"
 TOPIC_TRANSPORT = "/transport"
 TOPIC_GAP = "/recorder/gap"
@@ -108,6 +113,15 @@ JSON_SCHEMAS: dict[str, dict[str, Any]] = {
     "wmr.TransportEvent": {"type": "object"},
     "wmr.Commands": {"type": "object"},
     "wmr.StartupClock": {"type": "object", "properties": {"values_ns": {"type": "array"}}},
+    "wmr.DriverClock": {
+        "type": "object",
+        "description": "values (s) the drivers' own clock returned in one segment, in call order",
+        "properties": {
+            "phase": {"type": "string"},
+            "tick": {"type": "integer"},
+            "values": {"type": "array"},
+        },
+    },
     "wmr.Gap": {
         "type": "object",
         "properties": {
@@ -126,6 +140,7 @@ TOPIC_SCHEMA = {
     TOPIC_CONFIG: "wmr.Config",
     TOPIC_TICKS: "wmr/Tick",
     TOPIC_CLOCK: "wmr.StartupClock",
+    TOPIC_DRIVER_CLOCK: "wmr.DriverClock",
     TOPIC_COMMANDS: "wmr.Commands",
     TOPIC_TRANSPORT: "wmr.TransportEvent",
     TOPIC_GAP: "wmr.Gap",

@@ -11,6 +11,7 @@ monotonic clock; then, by tag:
 - EVENT ``name ("open", "open_failed", "close", "set_filters", "reset_input_buffer"), params or error``
 - TICK ``tick, clock_ns, slept_until_ns, now_s, overrun_streak, missed_ticks``; END ``tick, tau_r, tau_l, state``
 - CMD ``[(name, args, source)], estop``; CLOCK ``values_ns``; CONFIG ``body``
+- DCLOCK ``value``: one value the drivers' clock returned (``TransportFactory.monotonic()``, s)
 - GAP ``first_seg, last_seg, dropped``
 """
 
@@ -23,7 +24,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 if TYPE_CHECKING:
     from wmr.runtime.config.runtime_config import RuntimeConfig
 
-CAN_RX, CAN_TX, SER_RX, SER_TX, ERR, EVENT, TICK, END, CMD, CLOCK, GAP, CONFIG, SER_IDLE = range(13)
+CAN_RX, CAN_TX, SER_RX, SER_TX, ERR, EVENT, TICK, END, CMD, CLOCK, GAP, CONFIG, SER_IDLE, DCLOCK = range(14)
 
 
 @dataclasses.dataclass(slots=True)

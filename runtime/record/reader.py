@@ -68,6 +68,7 @@ def _json(m: Message, off: int, topic: str, path: str) -> Any:
 def _assemble(ld: McapContents, path: str, size: int, cut: str) -> Recording:
     config: dict[str, Any] | None = None
     clock: list[int] = []
+    driver_clock: dict[int, list[float]] = {}
     ticks: dict[int, rf.TickMsg] = {}
     tick_log: dict[int, int] = {}
     streams: dict[str, Stream] = {}
@@ -115,6 +116,13 @@ def _assemble(ld: McapContents, path: str, size: int, cut: str) -> Recording:
                 config = _json(m, off, topic, path)
             elif topic == rf.TOPIC_CLOCK:
                 clock = [int(v) for v in _json(m, off, topic, path).get("values_ns", [])]
+            elif topic == rf.TOPIC_DRIVER_CLOCK:
+                dc = _json(m, off, topic, path)
+                seg = rf.phase_seg(rf.PHASES.index(str(dc["phase"])), int(dc["tick"]))
+                values = dc["values"]
+                if not isinstance(values, list):
+                    raise TypeError(f"values is {type(values).__name__}, not a list")
+                driver_clock.setdefault(seg, []).extend(float(v) for v in values)
             elif topic == rf.TOPIC_TRANSPORT:
                 ev = _json(m, off, topic, path)
                 s2 = streams.get(str(ev.get("stream", "")))
@@ -191,6 +199,7 @@ def _assemble(ld: McapContents, path: str, size: int, cut: str) -> Recording:
         len(ld.messages),
         created,
         cut,
+        driver_clock,
     )
     _build_messages(rec)
     return rec

@@ -2,7 +2,10 @@
 (runtime/record/recorder.py), then return it unchanged.
 
 Each call costs the loop one tuple appended (runtime/record/items.py); an exception the library
-raised is recorded and raised on, so that a replay raises it again at the same call.
+raised is recorded and raised on, so that a replay raises it again at the same call. So does each
+value of the drivers' own clock (``monotonic()``, the deadlines of their blocking phases): a replay
+gives them back in order (``/clock/drivers``), so a deadline that ran out in the recording runs out
+at the same call in the replay.
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ from typing import Any, TypeVar
 import can
 from wmr.drivers.transport import REAL_DEVICES, SerialLike, TransportFactory
 from wmr.runtime.record.format import error_spec, jsonable
-from wmr.runtime.record.items import CAN_RX, CAN_TX, ERR, EVENT, SER_IDLE, SER_RX, SER_TX, ItemSink
+from wmr.runtime.record.items import CAN_RX, CAN_TX, DCLOCK, ERR, EVENT, SER_IDLE, SER_RX, SER_TX, ItemSink
 
 _mono = time.monotonic_ns
 _T = TypeVar("_T")
@@ -155,7 +158,9 @@ class RecordingSerial:
 
 
 class RecordingTransportFactory(TransportFactory):
-    """Opens through ``inner`` (the real devices by default) and wraps what it opened."""
+    """Opens through ``inner`` (the real devices by default) and wraps what it opened; its clock is
+    ``inner``'s, every value recorded (its sleeps are ``inner``'s, not recorded: the values that
+    follow them are)."""
 
     def __init__(self, rec: ItemSink, inner: TransportFactory | None = None) -> None:
         self._rec = rec
@@ -176,6 +181,15 @@ class RecordingTransportFactory(TransportFactory):
             sid, params, lambda: self._inner.open_serial(port, baudrate, owner=owner, **kwargs)
         )
         return RecordingSerial(ser, self._rec, sid)
+
+    def monotonic(self) -> float:
+        t = self._inner.monotonic()
+        rec = self._rec
+        rec.put((DCLOCK, 0, rec.seg, _mono(), t))
+        return t
+
+    def sleep(self, seconds: float) -> None:
+        self._inner.sleep(seconds)
 
     def _opened(self, sid: int, params: dict[str, Any], open_it: Callable[[], _T]) -> _T:
         """``open_it()``, its success (with ``params``) or its failure recorded on stream ``sid``."""

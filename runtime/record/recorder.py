@@ -9,7 +9,9 @@ What is recorded (docs/replay.md has the layout and how to read it in Foxglove):
   recorded too where they matter to the driver's control flow (see "Empty reads" below), and so are
   the exceptions the libraries raised (a replay raises them again at the same call);
 - opens and closes of the buses and ports (``/transport``), operator commands as the loop took them
-  (``/commands``), the loop clock's values before the first tick (``/clock/startup``);
+  (``/commands``), the loop clock's values before the first tick (``/clock/startup``), the values of
+  the drivers' own clock (``TransportFactory.monotonic``: their blocking phases' deadlines) in call
+  order per segment (``/clock/drivers``);
 - each tick's start (its clock value, ``now_s``, the overrun streak and missed ticks the safety
   stage sees) and outputs (torques, safety state): ``/ticks``;
 - the configuration: the YAML text (attachment ``config.yaml`` and ``/config``), the software version,

@@ -2,7 +2,7 @@
 
 Kept apart from reading the file (runtime/record/reader.py) so that the replay, export-can and the
 tests share one definition of what a recording holds: streams of recorded calls per segment (the
-start-up, tick k, after tick k), the ticks, the commands, the gaps.
+start-up, tick k, after tick k), the ticks, the commands, the gaps, the drivers' clock.
 """
 
 from __future__ import annotations
@@ -48,6 +48,9 @@ class Recording:
     messages: int
     created_ns: int
     partial: str = ""  # why the file ends early (with --partial), else ""
+    # The drivers' own clock (TransportFactory.monotonic), per segment in call order (s); empty for a
+    # file without /clock/drivers (older recordings): their replay reads the real clock.
+    driver_clock: dict[int, list[float]] = field(default_factory=dict)
 
     @property
     def complete_ticks(self) -> int:

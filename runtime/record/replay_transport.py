@@ -4,10 +4,17 @@
 start-up, tick k, after tick k): frames, nothing, exceptions; and nothing once the segment's recorded
 inputs are used up. ``send()`` / ``write()`` go nowhere: they are kept for the comparison
 (runtime/record/compare.py); a recorded send error is raised again at the same send.
+
+The drivers' own clock (``monotonic()``) returns the recorded values likewise, in order per segment,
+and ``sleep()`` returns at once: a deadline that ran out in the recording runs out at the same call.
+Past the recorded values (a replay that diverged, or a file without ``/clock/drivers``) it reads the
+real clock, continuing from the last value it gave, and ``sleep()`` sleeps (as the drivers' own
+deadlines on the real clock need).
 """
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
@@ -220,6 +227,33 @@ class ReplayTransportFactory(TransportFactory):
         self.mism = mism
         self.cursors: list[StreamCursor] = []
         self._counts: dict[str, int] = {}
+        self._clock_seg = -1
+        self._clock_values: list[float] = []
+        self._clock_pos: dict[int, int] = {}
+        self._clock_offset = 0.0  # past the recorded values: real clock + offset (the last given value)
+        self.clock_fallbacks = 0  # driver-clock reads past the recorded values (real clock)
+        self._real_clock = not rec.driver_clock  # the last read was the real clock: sleeps are real
+
+    def monotonic(self) -> float:
+        seg = self.where.seg
+        if seg != self._clock_seg:
+            self._clock_seg = seg
+            self._clock_values = self.rec.driver_clock.get(seg, [])
+        pos = self._clock_pos.get(seg, 0)
+        values = self._clock_values
+        if pos < len(values):
+            self._clock_pos[seg] = pos + 1
+            v = values[pos]
+            self._clock_offset = v - time.monotonic()
+            self._real_clock = False
+            return v
+        self.clock_fallbacks += 1
+        self._real_clock = True
+        return time.monotonic() + self._clock_offset
+
+    def sleep(self, seconds: float) -> None:
+        if self._real_clock:
+            time.sleep(seconds)
 
     def _stream(self, kind: str, owner: str, fallback: str) -> StreamCursor:
         owner = owner or fallback

@@ -10,6 +10,9 @@ GIL when the loop wakes; before the first tick and when the loop has not slept f
 *Empty reads.* A ``recv()`` that returned None (or a ``read()`` that returned no bytes) is written
 unless it was the last call on its stream in its segment: a replay returns nothing once a segment's
 recorded inputs are used up, so the trailing one is implied.
+
+*The drivers' clock.* Its values (DCLOCK) are written per segment, in call order, up to 256 values a
+message (``/clock/drivers``), once the segment ends (at the next tick start, or the end).
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from wmr.runtime.record.items import (
     CLOCK,
     CMD,
     CONFIG,
+    DCLOCK,
     END,
     ERR,
     EVENT,
@@ -91,6 +95,7 @@ class RecordWriter:
         self._batches: dict[tuple[int, str], tuple[int, list[Any]]] = {}
         self._tick_mono: dict[int, int] = {}
         self._chunk_pending = 0
+        self._dclock: tuple[int, int, list[float]] | None = None  # (segment, mono, values) being batched
 
     def _run_writer(self) -> None:
         try:
@@ -174,6 +179,7 @@ class RecordWriter:
     def _finish_file(self) -> None:
         self._pending.clear()
         self._flush_batches()
+        self._flush_dclock()
         for k in sorted(self._tick_start):
             self._emit_tick(self._tick_start.pop(k), None)
         end = dict(self.loop.end)
@@ -250,8 +256,27 @@ class RecordWriter:
         for key in list(self._batches):
             self._flush_batch(key)
 
+    def _driver_clock(self, seg: int, mono: int, value: float) -> None:
+        dc = self._dclock
+        if dc is not None and (dc[0] != seg or len(dc[2]) >= 256):
+            self._flush_dclock()
+            dc = None
+        if dc is None:
+            dc = self._dclock = (seg, mono, [])
+        dc[2].append(value)
+
+    def _flush_dclock(self) -> None:
+        dc, self._dclock = self._dclock, None
+        if dc is not None:
+            phase, tick = rf.seg_phase(dc[0])
+            body = {"phase": rf.PHASES[phase], "tick": tick, "values": [rf.enc_float(v) for v in dc[2]]}
+            self._emit_json(rf.TOPIC_DRIVER_CLOCK, self._log_time(dc[1]), body)
+
     def _handle(self, item: tuple[Any, ...]) -> None:
         tag, sid, seg, mono = item[0], item[1], item[2], item[3]
+        if tag == DCLOCK:
+            self._driver_clock(seg, mono, float(item[4]))
+            return
         if tag in (CAN_RX, SER_RX, SER_IDLE):
             empty = tag == SER_IDLE or (item[4] is None if tag == CAN_RX else not item[4])
             pending = self._pending.pop(sid, None)
@@ -265,6 +290,7 @@ class RecordWriter:
         if tag in (TICK, END):
             self._pending.clear()  # trailing empty reads of the segment that ends: implied
             if tag == TICK:
+                self._flush_dclock()
                 self._tick_start[item[4]] = item
                 self._tick_mono[item[4]] = mono
                 self._tick_mono.pop(item[4] - 64, None)

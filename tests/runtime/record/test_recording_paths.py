@@ -106,8 +106,8 @@ class _FlakyBus(can.BusABC):
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self._n += 1
-        # Every 40th send once the loop runs: a send lost in the blocking start-up makes the driver
-        # wait out an SDO timeout on the wall clock, which a replay cannot reproduce (docs/replay.md).
+        # Every 40th send once the loop runs: the loop's sends are what this test is about (a send lost
+        # in the blocking start-up makes the driver wait out an SDO timeout: test_driver_clock.py).
         if self._n > 400 and self._n % 40 == 0:
             raise can.CanOperationError("Failed to transmit: No buffer space available", error_code=105)
         self._inner.send(msg, timeout)
