@@ -71,7 +71,12 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
     )
     c.add_argument("robot", metavar="ROBOT", help="robot_id")
     c.add_argument("cmd_name", metavar="COMMAND", help="|".join(COMMANDS))
-    c.add_argument("args", nargs="*", metavar="ARG", help="trajectory NAME, or gains KEY=VALUE ...")
+    c.add_argument(
+        "args",
+        nargs="*",
+        metavar="ARG",
+        help="trajectory NAME, gains KEY=VALUE ..., or path FILE (CSV x,y[,v], YAML or JSON)",
+    )
     _add_connection(c)
     c.add_argument("--timeout", type=float, default=2.0, metavar="S", help="wait for the answer (default 2)")
     c.add_argument("--json", action="store_true", help="print the robot's JSON reply")
@@ -103,12 +108,25 @@ def _connection(args: argparse.Namespace) -> tuple[list[str], str | None] | str:
     return endpoints, None
 
 
+class _UsageError(Exception):
+    """A command line that cannot be sent (exit 2)."""
+
+
 def _usage(prog: str, message: str) -> int:
     print(f"wmr {prog}: {message}", file=sys.stderr)
     return 2
 
 
 def _command_payload(command: str, args: Sequence[str]) -> str | None:
+    if command == "path":
+        if len(args) != 1:
+            return None
+        from wmr.runtime.cli.path_file import PathFileError, path_message
+
+        try:
+            return path_message(Path(args[0]))
+        except PathFileError as exc:
+            raise _UsageError(str(exc)) from None
     if command == "trajectory":
         return args[0] if len(args) == 1 else None
     if command == "gains":
@@ -121,9 +139,16 @@ def main_cmd(args: argparse.Namespace) -> int:
 
     if args.cmd_name not in COMMANDS:
         return _usage("cmd", f"unknown command {args.cmd_name!r}; one of {', '.join(COMMANDS)}")
-    payload = _command_payload(args.cmd_name, args.args)
+    try:
+        payload = _command_payload(args.cmd_name, args.args)
+    except _UsageError as exc:
+        return _usage("cmd", str(exc))
     if payload is None:
-        usage = {"trajectory": "trajectory NAME", "gains": "gains KEY=VALUE [KEY=VALUE ...]"}
+        usage = {
+            "trajectory": "trajectory NAME",
+            "gains": "gains KEY=VALUE [KEY=VALUE ...]",
+            "path": "path FILE",
+        }
         return _usage("cmd", f"usage: wmr cmd ROBOT {usage.get(args.cmd_name, args.cmd_name)}")
     if not (args.timeout > 0):
         return _usage("cmd", "--timeout must be > 0")

@@ -24,6 +24,7 @@ from wmr.drivers import registry
 from wmr.drivers.errors import DriverConfigError
 from wmr.drivers.settings import describe_setting, setting, subsection
 from wmr.runtime.config.controller import ControllerConfig, check_observer_rate, parse_controller, parse_robot
+from wmr.runtime.config.paths import PathsConfig
 from wmr.runtime.config.plant import SIM_INITIAL, parse_plant
 from wmr.runtime.config.profiles import parse_slip, parse_trajectory
 from wmr.runtime.config.sections import build, build_settings, read_key
@@ -45,6 +46,7 @@ TOP_LEVEL_KEYS = (
     "sim",
     "safety",
     "systemd",
+    "paths",
 )
 _ROBOT_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
@@ -154,6 +156,7 @@ class RuntimeConfig:
     systemd: SystemdConfig
     source: str
     telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
+    paths: PathsConfig = field(default_factory=PathsConfig)
 
     def summary(self) -> dict[str, object]:
         return {
@@ -351,6 +354,7 @@ def parse_config(data: Any, path: Path) -> RuntimeConfig:
         drivers = _emulated(drivers)
     safety = build_settings(SafetyConfig, top.section("safety"))
     systemd = build(SystemdConfig, top.section("systemd"))
+    paths = build(PathsConfig, top.section("paths"))
     telemetry = parse_telemetry(top.section("telemetry"), loop_rate_hz=loop.rate_hz, base_dir=path.parent)
     top.finish()
     check_stream_timeouts(loop.period_s, "loop.rate_hz", drivers, safety)
@@ -370,4 +374,5 @@ def parse_config(data: Any, path: Path) -> RuntimeConfig:
         systemd,
         str(path),
         telemetry,
+        paths,
     )

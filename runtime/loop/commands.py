@@ -11,7 +11,7 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-COMMANDS = ("start", "stop", "estop", "reset", "trajectory", "gains")
+COMMANDS = ("start", "stop", "estop", "reset", "trajectory", "gains", "path")
 
 
 @dataclass(frozen=True, slots=True)
@@ -20,6 +20,8 @@ class Command:
     args: tuple[tuple[str, str], ...] = ()
     source: str = ""
     token: int = 0  # lets the sender find the loop's answer
+    #: Work done for the loop off the tick (a planned path); the args alone say the same (a replay).
+    payload: object = None
 
 
 @dataclass(slots=True)
@@ -42,7 +44,9 @@ class CommandBox:
     #: Told what the loop took, when it took anything (a recording records it): a declared seam.
     on_take: Callable[[list[Command], bool], None] | None = None
 
-    def put(self, name: str, args: tuple[tuple[str, str], ...] = (), source: str = "") -> int:
+    def put(
+        self, name: str, args: tuple[tuple[str, str], ...] = (), source: str = "", payload: object = None
+    ) -> int:
         """Queue a command; returns its token, or 0 if the box is full (then it was refused)."""
         with self._lock:
             token = self._next_token
@@ -52,7 +56,7 @@ class CommandBox:
             elif len(self._items) >= self.capacity:
                 self.refused += 1
                 return 0
-            self._items.append(Command(name, args, source, token))
+            self._items.append(Command(name, args, source, token, payload))
             self._events[token] = threading.Event()
             return token
 

@@ -33,6 +33,7 @@ if TYPE_CHECKING:
     from wmr.runtime.loop.telemetry_stage import TelemetryStage
 from wmr.runtime.config.controller import build_controller, check_observer_rate
 from wmr.runtime.log import Throttle
+from wmr.runtime.loop.path_stage import LoopView, PathStage
 from wmr.runtime.loop.ports import Ports
 from wmr.runtime.loop.realtime import apply_realtime, freeze_heap, restore_gc
 from wmr.runtime.loop.safety_stage import SafetyStage
@@ -40,6 +41,7 @@ from wmr.runtime.loop.scheduler import FixedRateScheduler
 from wmr.runtime.loop.sdnotify import SdNotifier
 from wmr.runtime.loop.shutdown import Steps, stop_drivers
 from wmr.runtime.loop.timing import STAGES, LoopStats
+from wmr.runtime.safety import SafetyState, Transition
 
 
 class StartupError(RuntimeError):
@@ -86,6 +88,7 @@ class Runtime:
         self.controller_config = cfg.controller
         self._last_zeta = (0.0, 0.0)
         self.trajectory = cfg.trajectory
+        self.paths = PathStage(cfg, self.log)  # paths from a planner or an operator (cmd/path)
         self.path_sample: Reference | None = None  # the trajectory at this tick's path time (traces)
         self.stop_reason = ""
         self._stop = False
@@ -206,8 +209,10 @@ class Runtime:
         )
         self.safety.trajectory = self.trajectory
         self.safety.on_change = self._apply_change
+        self.safety.transition_listeners.append(self._on_transition)
+        self.paths.view = self._path_view
         if self.telemetry is not None:
-            self.telemetry.attach(ds, self.safety.status)
+            self.telemetry.attach(ds, self.safety.status, self.paths.prepare)
             self.safety.transition_listeners.append(self.telemetry.on_transition)
         self._refuse_startup_commands()
         self.motion_start_s = start_s
@@ -296,6 +301,7 @@ class Runtime:
         period_ns = sched.period_ns
         hooks = self.hooks
         streak_of = self.ports.overrun_streak
+        progress = self.paths.progress
         tick_observers = self.tick_observers
         telemetry = self.telemetry
         use_imu_yaw = cfg.estimator.use_imu_yaw
@@ -409,6 +415,10 @@ class Runtime:
                     ee = math.hypot(true_x - x, true_y - y)
                     self._est_err2 += ee * ee
                     self._est_n += 1
+            if progress.plan is not None:  # a path runs: its end, when it comes
+                ended = progress.on_tick(safety.scaler.tau, x, y)
+                if ended:
+                    self._emit(ended)
             if telemetry is not None:
                 telemetry.tick(
                     stats.ticks,
@@ -421,6 +431,8 @@ class Runtime:
                     (cmd.right_nm, cmd.left_nm),
                     (tau_r, tau_l),
                     safety.output,
+                    progress,
+                    safety.scaler.tau,
                 )
                 if telemetry.link_lost():
                     self.commands.put("stop", source="operator link lost")
@@ -475,17 +487,43 @@ class Runtime:
                     gc.collect(0)
         return now_s
 
-    def _apply_change(self, name: str, args: tuple[tuple[str, str], ...]) -> tuple[bool, list[str]]:
-        """An operator's trajectory or gains change, between ticks (validated like the config file)."""
+    def _path_view(self) -> LoopView:
+        """What planning a path needs of the loop (read from the command thread: plain attributes)."""
+        est = self.estimator
+        tau = self.safety.scaler.tau if self.safety is not None else 0.0
+        return self.trajectory, tau, est.x, est.y, est.v_slip, est.u_skid
+
+    def _emit(self, events: list[tuple[str, dict[str, object]]]) -> None:
+        """Path events: the log and the telemetry's event stream."""
+        for name, fields in events:
+            self.log("info", name, **fields)
+            if self.telemetry is not None and self.telemetry.node is not None:
+                self.telemetry.node.offer_event(name, "info", **fields)
+
+    def _on_transition(self, tr: Transition) -> None:
+        if tr.to_state in (SafetyState.ESTOP, SafetyState.FAULT) and self.paths.progress.plan is not None:
+            self._emit(self.paths.progress.abort(f"safety {tr.to_state.value}: {'; '.join(tr.reasons)}"))
+
+    def _apply_change(
+        self, name: str, args: tuple[tuple[str, str], ...], payload: object = None
+    ) -> tuple[bool, list[str]]:
+        """An operator's trajectory, path or gains change, between ticks (validated like the config file)."""
         from wmr.runtime.config.tools import ConfigError
         from wmr.runtime.loop.live_changes import apply_gains, named_trajectory
 
         safety = self.safety
         assert safety is not None
+        if name == "path":
+            ok, reasons, trajectory, events = self.paths.accept(args, payload, self._path_view())
+            if trajectory is not None:
+                self.trajectory = safety.trajectory = trajectory
+            self._emit(events)
+            return ok, reasons
         try:
             if name == "trajectory":
                 kind = dict(args).get("name", "")
                 self.trajectory = named_trajectory(kind)
+                self._emit(self.paths.progress.abort(f"replaced by trajectory {kind}"))
                 safety.trajectory = self.trajectory
                 safety.scaler.reset(0.0, 0.0)
                 safety.reanchor(self.estimator.x, self.estimator.y, back_s=0.0, ahead_s=60.0)

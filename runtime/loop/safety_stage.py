@@ -80,7 +80,9 @@ class SafetyStage:
         self.autostart = False  # keep asking for a start until the first RUN (set by the runtime)
         # Live changes (trajectory, gains): the runtime applies them between ticks; returns (ok, reasons).
         self.transition_listeners: list[Callable[[Transition], None]] = []  # telemetry events
-        self.on_change: Callable[[str, tuple[tuple[str, str], ...]], tuple[bool, list[str]]] | None = None
+        self.on_change: (
+            Callable[[str, tuple[tuple[str, str], ...], object], tuple[bool, list[str]]] | None
+        ) = None
         self._next_autostart_s = 0.0
 
     # ------------------------------------------------------------------ start of tick
@@ -111,8 +113,8 @@ class SafetyStage:
                 ok, reasons = sup.command_start()
             elif c.name == "reset":
                 ok, reasons = self._reset(now_s)
-            elif c.name in ("trajectory", "gains") and self.on_change is not None:
-                ok, reasons = self.on_change(c.name, c.args)
+            elif c.name in ("trajectory", "gains", "path") and self.on_change is not None:
+                ok, reasons = self.on_change(c.name, c.args, c.payload)
             else:
                 ok, reasons = False, [f"command {c.name!r} is not handled by the safety stage"]
             self.box.answer(c.token, ok, "; ".join(reasons) if reasons else "accepted")

@@ -20,6 +20,7 @@ from wmr.runtime import __version__
 from wmr.runtime.config.runtime_config import RuntimeConfig
 from wmr.runtime.log import Log
 from wmr.runtime.loop.commands import CommandBox
+from wmr.runtime.loop.paths import PathProgress
 from wmr.runtime.loop.timing import LoopStats
 from wmr.runtime.safety import SafetyOutput, Transition
 from wmr.runtime.telemetry.publisher import TelemetryError, TelemetryNode
@@ -52,10 +53,18 @@ class TelemetryStage:
         self._countdown = 0
         self._stop_sent = False
 
-    def attach(self, drivers: DriverSet, safety_status: Callable[[], dict[str, object]]) -> None:
-        """The opened drivers and the supervisor's status, once they exist (the status reply shows them)."""
+    def attach(
+        self,
+        drivers: DriverSet,
+        safety_status: Callable[[], dict[str, object]],
+        path_handler: Callable[[str], tuple[tuple[tuple[str, str], ...], object] | str] | None = None,
+    ) -> None:
+        """The opened drivers, the supervisor's status (the status reply shows them) and the handler
+        that plans the paths sent to cmd/path, once they exist."""
         self.drivers = drivers
         self._safety_status = safety_status
+        if self.node is not None:
+            self.node.path_handler = path_handler
 
     def open(self) -> None:
         """Open the node; TelemetryError when it cannot and ``telemetry.required``, else a warning."""
@@ -117,6 +126,8 @@ class TelemetryStage:
         cmd: tuple[float, float],
         tau: tuple[float, float],
         out: SafetyOutput,
+        paths: PathProgress | None = None,
+        path_time_s: float = 0.0,
     ) -> None:
         node = self.node
         if node is None:
@@ -165,6 +176,7 @@ class TelemetryStage:
                 overruns=s.overruns,
                 missed_ticks=s.missed_ticks,
                 mono_ns=time.monotonic_ns(),
+                path=paths.state(path_time_s) if paths is not None and paths.plan is not None else None,
             )
         )
 

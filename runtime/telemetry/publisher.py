@@ -106,6 +106,10 @@ def parse_command(key: str, payload: str) -> tuple[str, tuple[tuple[str, str], .
     if name not in COMMANDS:
         return f"unknown command {name!r}; known: {', '.join(COMMANDS)}"
     text = payload.strip()
+    if name == "path":  # JSON: checked and planned by the runtime's path handler, off the loop
+        if not text:
+            return "path needs a JSON path message as payload (docs/telemetry.md, cmd/path)"
+        return name, (("json", text),)
     if name == "trajectory":
         if not _NAME.fullmatch(text):
             return f"trajectory needs a name (1-64 of A-Z a-z 0-9 _ . -) as payload, got {text!r}"
@@ -145,6 +149,8 @@ class TelemetryNode:
         self.cfg = cfg
         self.robot_id = robot_id
         self.box = box
+        #: Turns a cmd/path message into (args, plan) for the box, or a refusal (set by the runtime).
+        self.path_handler: Callable[[str], tuple[tuple[tuple[str, str], ...], object] | str] | None = None
         self.status = status
         self.keys = keys(robot_id)
         self.drops = 0  # state samples whose put failed (zenoh's own DROP discards are not reported)
@@ -450,7 +456,18 @@ class TelemetryNode:
             self._reply_command(query, name, (), False, parsed)
             return
         name, args = parsed
-        token = self.box.put(name, args, source="zenoh")
+        plan: object = None
+        if name == "path":
+            prepared = (
+                self.path_handler(args[0][1])
+                if self.path_handler is not None
+                else "this robot takes no paths"
+            )
+            if isinstance(prepared, str):
+                self._reply_command(query, name, (), False, prepared)
+                return
+            args, plan = prepared
+        token = self.box.put(name, args, source="zenoh", payload=plan)
         if token == 0:
             self._reply_command(query, name, args, False, "command box full: the loop is not taking commands")
             return
@@ -471,7 +488,7 @@ class TelemetryNode:
             "schema": COMMAND_REPLY_SCHEMA,
             "robot": self.robot_id,
             "command": name,
-            "args": [list(a) for a in args],
+            "args": [list(a) for a in args if a[0] != "json"],  # a path message is not echoed back
             "accepted": accepted,
             "reason": reason,
         }

@@ -95,6 +95,18 @@ STATE_DEF = _obj(
             "additionalProperties": _DRIVER_HEALTH,
             "description": "health counters per driver kind",
         },
+        "path": {
+            **_obj(
+                {
+                    "path_id": {"type": "string"},
+                    "done_m": _NUM,
+                    "left_m": _NUM,
+                    "time_to_go_s": _NUM,
+                    "started": {"type": "boolean", "description": "false until the splice point is reached"},
+                }
+            ),
+            "description": "the path from cmd/path being followed (absent when none runs)",
+        },
     },
     required=(
         [
@@ -240,6 +252,7 @@ def state_sample(
     missed_ticks: int = 0,
     drivers: Mapping[str, DriverHealth] | None = None,
     mono_ns: int = 0,
+    path: Mapping[str, object] | None = None,
 ) -> dict[str, Any]:
     """One state sample (schema wmr.telemetry.state/1) from plain values; cheap, no serialisation.
 
@@ -284,6 +297,8 @@ def state_sample(
             }
             for k, h in drivers.items()
         }
+    if path is not None:
+        out["path"] = dict(path)
     return out
 
 

@@ -1,0 +1,120 @@
+"""The loop's side of paths (runtime/loop/paths.py): plan in the command thread, swap in the tick.
+
+``prepare`` runs in the thread that received ``cmd/path`` (zenoh's): it parses, checks and plans the
+path against a view of the loop (its trajectory, path time, the robot's estimated position and slip),
+to take over ``splice_lead_s`` ahead. ``accept`` runs between ticks: it swaps the trajectory when the
+plan still fits (made against the running trajectory, its splice point not yet passed), else plans
+again from the command's arguments, in the tick (a rare race, and every replay).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+from wmr.control.types import Trajectory
+from wmr.runtime.config.runtime_config import RuntimeConfig
+from wmr.runtime.log import Log
+from wmr.runtime.loop.paths import (
+    PathError,
+    PathPlan,
+    PathProgress,
+    command_args,
+    parse_path_message,
+    path_limits,
+    plan_request,
+    slip_speed_scale,
+)
+
+#: (trajectory, path time tau, estimated x, y, slip speed, skid speed): what planning needs of the loop.
+LoopView = tuple[Trajectory, float, float, float, float, float]
+Events = list[tuple[str, dict[str, object]]]
+
+
+class PathStage:
+    def __init__(self, cfg: RuntimeConfig, log: Log) -> None:
+        self.cfg = cfg.paths
+        self.limits = path_limits(cfg.paths, cfg.model, cfg.safety.wheel_speed_limit_radps)
+        self.progress = PathProgress(cfg.paths)
+        self.view: Callable[[], LoopView] | None = None  # set by the runtime once it runs
+        self._log = log
+
+    # ------------------------------------------------------------------ the command thread
+
+    def prepare(self, text: str) -> tuple[tuple[tuple[str, str], ...], PathPlan] | str:
+        """(args, plan) for the command box, or why the path is refused (nothing applied)."""
+        view = self.view
+        if view is None:
+            return "the loop is not running yet: send the path again"
+        req = parse_path_message(text, self.cfg)
+        if isinstance(req, str):
+            return req
+        trajectory, tau, x, y, v_slip, u_skid = view()
+        first = req.points[0]
+        distance = math.hypot(first[0] - x, first[1] - y)
+        if not distance <= self.cfg.max_start_distance_m:
+            return (
+                f"the path starts {distance:.2f} m from the robot: more than "
+                f"paths.max_start_distance_m = {self.cfg.max_start_distance_m:g} m"
+            )
+        t_splice = tau + self.cfg.splice_lead_s
+        try:
+            plan = plan_request(
+                req,
+                before=trajectory,
+                t_splice_s=t_splice,
+                limits=self.limits,
+                slip_speed_scale=slip_speed_scale(self.cfg, v_slip, u_skid),
+            )
+        except (PathError, ValueError) as exc:
+            return str(exc)
+        return command_args(text, t_splice), plan
+
+    # ------------------------------------------------------------------ the loop, between ticks
+
+    def accept(
+        self, args: tuple[tuple[str, str], ...], payload: object, view: LoopView
+    ) -> tuple[bool, list[str], Trajectory | None, Events]:
+        """(accepted, reasons, the trajectory to run, events) for a path command taken by the loop."""
+        trajectory, tau, _x, _y, v_slip, u_skid = view
+        given = dict(args)
+        try:
+            t_splice = float(given["t_splice_s"])
+            text = given["json"]
+        except (KeyError, ValueError):
+            return False, ["path: the command lacks its message or splice time"], None, []
+        if not tau < t_splice:
+            return False, ["path arrived after its splice point: send it again"], None, []
+        plan = payload if isinstance(payload, PathPlan) else None
+        if plan is None or plan.before is not trajectory or plan.t_splice_s != t_splice:
+            req = parse_path_message(text, self.cfg)
+            if isinstance(req, str):
+                return False, [req], None, []
+            try:  # in the tick: only for a replay, or a plan made against a trajectory since replaced
+                plan = plan_request(
+                    req,
+                    before=trajectory,
+                    t_splice_s=t_splice,
+                    limits=self.limits,
+                    slip_speed_scale=slip_speed_scale(self.cfg, v_slip, u_skid),
+                )
+            except (PathError, ValueError) as exc:
+                return False, [str(exc)], None, []
+        events = self.progress.start(plan)
+        p = plan.path
+        events.append(
+            (
+                "path_started",
+                {
+                    "path_id": plan.path_id,
+                    "length_m": p.length_m,
+                    "duration_s": p.duration_s,
+                    "points": plan.points,
+                },
+            )
+        )
+        reason = (
+            f"path {plan.path_id!r}: {plan.points} points, {p.length_m:.2f} m, {p.duration_s:.1f} s, "
+            f"from {t_splice - tau:.2f} s ahead"
+        )
+        return True, [reason], plan.spliced, events
