@@ -332,7 +332,29 @@ def parse_trajectory_csv(text: str, name: str = "csv", max_rows: int = MAX_CSV_R
     return CsvTrajectory(ts, xs, ys, name)
 
 
+@dataclass(frozen=True, slots=True)
+class Hold:
+    """Standing still at a pose: the reference of a robot that waits for a path (cmd/path) or a start."""
+
+    x0_m: float = 0.0
+    y0_m: float = 0.0
+    phi0_rad: float = 0.0
+    _ref: Reference = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        _check_finite(self)
+        object.__setattr__(self, "_ref", Reference(self.x0_m, self.y0_m, self.phi0_rad, 0.0, 0.0, 0.0, 0.0))
+
+    @property
+    def name(self) -> str:
+        return "hold"
+
+    def sample(self, t_s: float) -> Reference:
+        return self._ref
+
+
 _KINDS: dict[str, Any] = {
+    "hold": Hold,
     "line": Line,
     "circle": Circle,
     "figure-eight": FigureEight,

@@ -20,7 +20,7 @@ from wmr.runtime.config.tools import ConfigError, Section
 #: key -> (its subsection, its declaration).
 _LIVE = live_keys(ControllerConfig)
 GAIN_KEYS = tuple(sorted(_LIVE))
-TRAJECTORY_KINDS = ("line", "circle", "figure-eight", "lemniscate")
+TRAJECTORY_KINDS = ("line", "circle", "figure-eight", "lemniscate", "hold")
 
 
 def apply_gains(cfg: ControllerConfig, pairs: tuple[tuple[str, str], ...]) -> ControllerConfig:

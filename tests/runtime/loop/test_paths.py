@@ -176,3 +176,23 @@ def test_duplicate_points_with_their_speeds_are_planned() -> None:
     plan = plan_request(req, before=rest, t_splice_s=0.0, limits=limits, slip_speed_scale=1.0)
     assert plan.points == 3 and plan.path.length_m > 1.5
     assert isinstance(plan.spliced.sample(0.0), Reference)
+
+
+def test_a_robot_holding_its_pose_takes_a_path_from_rest() -> None:
+    """trajectory kind hold: the robot waits; the path starts at rest where it stands."""
+    from wmr.control.trajectories import Hold
+
+    cfg = _sim(Hold())
+    logs = io.StringIO()
+    sent: list[int | str] = []
+
+    def planner(rt: Runtime, now_s: float) -> None:
+        if now_s - rt.motion_start_s > 0.5 and not sent:
+            sent.append(_send(rt, {"path_id": "h", "points": [[0.5, 0.0], [1.5, 0.3], [2.0, 1.0]]}))
+
+    rt = Runtime(
+        cfg, virtual_time_ports(cfg, sim_host(cfg), VirtualClock(), tick_hooks=[planner], log=Log(logs))
+    )
+    rt.run(20.0)
+    assert sent and isinstance(sent[0], int), sent
+    assert "event=path_done path_id=h" in logs.getvalue(), logs.getvalue()
