@@ -127,6 +127,14 @@ def _command_payload(command: str, args: Sequence[str]) -> str | None:
             return path_message(Path(args[0]))
         except PathFileError as exc:
             raise _UsageError(str(exc)) from None
+    if command == "velocity":
+        if len(args) != 2:
+            return None
+        try:
+            v, w = float(args[0]), float(args[1])
+        except ValueError:
+            return None
+        return json.dumps({"v": v, "w": w, "seq": time.monotonic_ns()})  # one sender: increasing
     if command == "trajectory":
         return args[0] if len(args) == 1 else None
     if command == "gains":

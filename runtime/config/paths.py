@@ -1,5 +1,6 @@
-"""The ``paths`` section: how a path from a planner or an operator (``wmr/<id>/cmd/path``) is accepted
-and time-parameterised. Every key's type, unit, bounds and default stated once, here."""
+"""The ``paths`` section: how a path (``wmr/<id>/cmd/path``) or a velocity command (``cmd/velocity``)
+from a planner or an operator is accepted and limited. Every key's type, unit, bounds and default
+stated once, here."""
 
 from __future__ import annotations
 
@@ -41,4 +42,11 @@ class PathsConfig:
     )
     done_timeout_s: float = setting(
         5.0, unit="s", gt=0.0, doc="after the reference ends, how long the robot may take to get there"
+    )
+    w_max_radps: float = setting(1.0, unit="rad/s", gt=0.0, max=20.0, doc="velocity commands: top yaw rate")
+    alpha_max_radps2: float = setting(
+        2.0, unit="rad/s^2", gt=0.0, max=100.0, doc="velocity commands: yaw acceleration"
+    )
+    deadman_s: float = setting(
+        0.3, unit="s", gt=0.0, max=10.0, doc="velocity commands: older than this, the robot stops (ramped)"
     )

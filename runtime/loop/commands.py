@@ -11,7 +11,7 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-COMMANDS = ("start", "stop", "estop", "reset", "trajectory", "gains", "path")
+COMMANDS = ("start", "stop", "estop", "reset", "trajectory", "gains", "path", "velocity")
 
 
 @dataclass(frozen=True, slots=True)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
+from wmr.control.twist_reference import TwistLimits, TwistReference
 from wmr.control.types import Trajectory
 from wmr.runtime.config.runtime_config import RuntimeConfig
 from wmr.runtime.log import Log
@@ -29,6 +30,7 @@ from wmr.runtime.loop.paths import (
 #: (trajectory, path time tau, estimated x, y, slip speed, skid speed): what planning needs of the loop.
 LoopView = tuple[Trajectory, float, float, float, float, float]
 Events = list[tuple[str, dict[str, object]]]
+_DRIVING = "velocity commands are driving the robot: a path is taken once they stop (the dead-man time)"
 
 
 class PathStage:
@@ -37,6 +39,13 @@ class PathStage:
         self.limits = path_limits(cfg.paths, cfg.model, cfg.safety.wheel_speed_limit_radps)
         self.progress = PathProgress(cfg.paths)
         self.view: Callable[[], LoopView] | None = None  # set by the runtime once it runs
+        p = cfg.paths
+        self.twist_limits = TwistLimits(
+            p.v_max_mps, p.w_max_radps, p.a_max_mps2, p.alpha_max_radps2, p.deadman_s
+        )
+        self.twist: TwistReference | None = None  # while velocity commands drive the reference
+        self._seq = -1
+        self.velocity_dropped = 0  # out-of-order velocity commands
         self._log = log
 
     # ------------------------------------------------------------------ the command thread
@@ -50,6 +59,8 @@ class PathStage:
         if isinstance(req, str):
             return req
         trajectory, tau, x, y, v_slip, u_skid = view()
+        if self._driving(trajectory):
+            return _DRIVING
         first = req.points[0]
         distance = math.hypot(first[0] - x, first[1] - y)
         if not distance <= self.cfg.max_start_distance_m:
@@ -77,6 +88,8 @@ class PathStage:
     ) -> tuple[bool, list[str], Trajectory | None, Events]:
         """(accepted, reasons, the trajectory to run, events) for a path command taken by the loop."""
         trajectory, tau, _x, _y, v_slip, u_skid = view
+        if self._driving(trajectory):
+            return False, [_DRIVING], None, []
         given = dict(args)
         try:
             t_splice = float(given["t_splice_s"])
@@ -101,6 +114,7 @@ class PathStage:
             except (PathError, ValueError) as exc:
                 return False, [str(exc)], None, []
         events = self.progress.start(plan)
+        self.twist = None
         p = plan.path
         events.append(
             (
@@ -118,3 +132,30 @@ class PathStage:
             f"from {t_splice - tau:.2f} s ahead"
         )
         return True, [reason], plan.spliced, events
+
+    # ------------------------------------------------------------------ velocity commands
+
+    def _driving(self, trajectory: Trajectory) -> bool:
+        twist = self.twist
+        return twist is not None and trajectory is twist and not twist.at_rest
+
+    def velocity(
+        self, args: tuple[tuple[str, str], ...], view: LoopView
+    ) -> tuple[bool, list[str], Trajectory | None, Events]:
+        """A velocity command taken by the loop: the reference follows the commanded twist from here.
+
+        Out-of-order commands (a sequence number not above the last one) are dropped and counted."""
+        trajectory, tau = view[0], view[1]
+        given = dict(args)
+        v, w, seq = float(given["v"]), float(given["w"]), int(given["seq"])
+        if seq <= self._seq:
+            self.velocity_dropped += 1
+            return False, [f"velocity seq {seq} is not after {self._seq}: out of order, dropped"], None, []
+        self._seq = seq
+        twist, new, events = self.twist, None, []
+        if twist is None or trajectory is not twist:
+            twist = self.twist = TwistReference(trajectory.sample(tau), tau, self.twist_limits)
+            new = twist
+            events = self.progress.abort("replaced by velocity commands")
+        kept_v, kept_w = twist.command(v, w, tau)
+        return True, [f"velocity v={kept_v:g} m/s w={kept_w:g} rad/s (seq {seq})"], new, events

@@ -374,6 +374,9 @@ class Runtime:
                 body.update(dt, v, x, y, ys, est.v_slip, est.u_skid, w, math.nan, math.nan)
             t2 = clock()
             # reference: the trajectory at the path time tau, time-scaled by the supervisor's speed scale
+            twist = self.paths.twist
+            if twist is not None:  # velocity commands: the reference is their twist, integrated
+                twist.advance(safety.scaler.tau)
             ref, raw_ref = safety.reference(self.trajectory)
             self.path_sample = raw_ref
             t3 = clock()
@@ -513,8 +516,12 @@ class Runtime:
 
         safety = self.safety
         assert safety is not None
-        if name == "path":
-            ok, reasons, trajectory, events = self.paths.accept(args, payload, self._path_view())
+        if name in ("path", "velocity"):
+            view = self._path_view()
+            paths = self.paths
+            ok, reasons, trajectory, events = (
+                paths.accept(args, payload, view) if name == "path" else paths.velocity(args, view)
+            )
             if trajectory is not None:
                 self.trajectory = safety.trajectory = trajectory
             self._emit(events)
@@ -523,6 +530,7 @@ class Runtime:
             if name == "trajectory":
                 kind = dict(args).get("name", "")
                 self.trajectory = named_trajectory(kind)
+                self.paths.twist = None
                 self._emit(self.paths.progress.abort(f"replaced by trajectory {kind}"))
                 safety.trajectory = self.trajectory
                 safety.scaler.reset(0.0, 0.0)

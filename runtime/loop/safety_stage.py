@@ -113,11 +113,13 @@ class SafetyStage:
                 ok, reasons = sup.command_start()
             elif c.name == "reset":
                 ok, reasons = self._reset(now_s)
-            elif c.name in ("trajectory", "gains", "path") and self.on_change is not None:
+            elif c.name in ("trajectory", "gains", "path", "velocity") and self.on_change is not None:
                 ok, reasons = self.on_change(c.name, c.args, c.payload)
             else:
                 ok, reasons = False, [f"command {c.name!r} is not handled by the safety stage"]
             self.box.answer(c.token, ok, "; ".join(reasons) if reasons else "accepted")
+            if ok and c.name == "velocity":
+                continue  # a stream of them (teleoperation): only refusals are logged
             level = "info" if ok else "warn"
             self._say(level, "command", name=c.name, source=c.source, accepted=ok, reason="; ".join(reasons))
 

@@ -141,6 +141,22 @@ def test_paths_from_another_process_are_followed_replaced_and_refused(tmp_path: 
             done = watch.wait(lambda: watch.event("path_done", "b"), 60.0)
             assert done["fields"]["final_error_m"] <= 0.05
             final = watch.last_state()
+            # Velocity commands from this process at 20 Hz follow; then the sender dies (stops sending).
+            seq = 0
+            end = time.monotonic() + 3.0
+            while time.monotonic() < end:
+                seq += 1
+                out = send_command(
+                    session, ROBOT, "velocity", json.dumps({"v": 0.3, "w": 0.2, "seq": seq}), 2.0
+                )
+                assert out.accepted, out.reason
+                time.sleep(0.05)
+            driving = watch.last_state()
+            died = time.monotonic()
+            # Standstill within the dead-man time plus the stop from 0.3 m/s (0.6 s at 0.5 m/s^2) and the
+            # controller's settling.
+            watch.wait(lambda: abs(watch.last_state()["zeta"]["v_mps"]) < 0.02, 0.3 + 0.6 + 2.0)
+            stopped_after = time.monotonic() - died
         finally:
             session.close()
     finally:
@@ -164,3 +180,5 @@ def test_paths_from_another_process_are_followed_replaced_and_refused(tmp_path: 
     assert checked > 1000
     assert worst <= V_MAX * 1.001, worst
     assert final["error"]["position_m"] <= 0.05
+    assert abs(driving["zeta"]["v_mps"] - 0.3) < 0.05 and driving.get("path") is None
+    assert stopped_after <= 0.3 + 0.6 + 2.0
