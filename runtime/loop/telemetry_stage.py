@@ -14,6 +14,7 @@ from collections.abc import Callable
 from typing import Any
 
 from wmr.control.controller import ControllerStatus
+from wmr.control.estimator import PoseEstimator
 from wmr.control.types import Reference
 from wmr.drivers.interfaces import DriverSet
 from wmr.runtime import __version__
@@ -24,7 +25,7 @@ from wmr.runtime.loop.paths import PathProgress
 from wmr.runtime.loop.timing import LoopStats
 from wmr.runtime.safety import SafetyOutput, Transition
 from wmr.runtime.telemetry.publisher import TelemetryError, TelemetryNode
-from wmr.runtime.telemetry.schema import state_sample
+from wmr.runtime.telemetry.schema import odom_sample, state_sample
 
 
 class TelemetryStage:
@@ -58,11 +59,13 @@ class TelemetryStage:
         drivers: DriverSet,
         safety_status: Callable[[], dict[str, object]],
         path_handler: Callable[[str], tuple[tuple[tuple[str, str], ...], object] | str] | None = None,
+        estimator: PoseEstimator | None = None,
     ) -> None:
         """The opened drivers, the supervisor's status (the status reply shows them) and the handler
         that plans the paths sent to cmd/path, once they exist."""
         self.drivers = drivers
         self._safety_status = safety_status
+        self._estimator = estimator  # odometry's covariances
         if self.node is not None:
             self.node.path_handler = path_handler
 
@@ -179,6 +182,24 @@ class TelemetryStage:
                 path=paths.state(path_time_s) if paths is not None and paths.plan is not None else None,
             )
         )
+        est = self._estimator
+        if est is not None:  # at the state's rate: odometry for planners (nav_msgs/Odometry's fields)
+            p = est.covariance()
+            node.offer_odom(
+                odom_sample(
+                    robot=self.cfg.robot_id,
+                    t_s=now_s,
+                    mono_ns=time.monotonic_ns(),
+                    unix_s=time.time(),
+                    x=x,
+                    y=y,
+                    yaw=yaw,
+                    v=v,
+                    w=w,
+                    pose_cov=(p[0][:3], p[1][:3], p[2][:3]),
+                    twist_var=(p[4][4], p[5][5], p[3][3]),  # slip, skid and gyro bias: what v, w lack
+                )
+            )
 
     def _refresh(self, now_s: float) -> None:
         """Once a second: percentiles and the status the queryable answers with (zenoh threads read it)."""

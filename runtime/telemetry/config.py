@@ -228,6 +228,7 @@ def keys(robot_id: str) -> dict[str, str]:
     base = f"wmr/{robot_id}"
     return {
         "state": f"{base}/telemetry/state",
+        "odom": f"{base}/telemetry/odom",
         "events": f"{base}/telemetry/events",
         "status": f"{base}/status",
         "alive": f"{base}/alive",

@@ -51,6 +51,7 @@ from wmr.runtime.telemetry.config import TelemetryConfig, keys, zenoh_config
 from wmr.runtime.telemetry.schema import (
     COMMAND_REPLY_SCHEMA,
     EVENT_SCHEMA,
+    ODOM_SCHEMA,
     STATE_SCHEMA,
     STATUS_SCHEMA,
     dumps,
@@ -187,6 +188,7 @@ class TelemetryNode:
         self.offer_cost = Histogram("telemetry_offer_state")
         self._session: zenoh.Session | None = None
         self._state_pub: zenoh.Publisher | None = None
+        self._odom_pub: zenoh.Publisher | None = None
         self._event_pub: zenoh.Publisher | None = None
         self._decls: list[Any] = []
         self._events: queue.Queue[object] = queue.Queue(EVENT_QUEUE_CAPACITY)
@@ -230,6 +232,12 @@ class TelemetryNode:
                 congestion_control=zenoh.CongestionControl.DROP,
                 priority=zenoh.Priority.DATA_HIGH,
                 express=True,
+            )
+            self._odom_pub = session.declare_publisher(
+                k["odom"],
+                encoding=encoding(ODOM_SCHEMA),
+                congestion_control=zenoh.CongestionControl.DROP,
+                priority=zenoh.Priority.DATA_HIGH,
             )
             self._event_pub = session.declare_publisher(
                 k["events"],
@@ -284,11 +292,11 @@ class TelemetryNode:
             with contextlib.suppress(Exception):
                 d.undeclare()
         self._decls = []
-        for pub in (self._state_pub, self._event_pub):
+        for pub in (self._state_pub, self._odom_pub, self._event_pub):
             if pub is not None:
                 with contextlib.suppress(Exception):
                     pub.undeclare()  # type: ignore[no-untyped-call]
-        self._state_pub = self._event_pub = None
+        self._state_pub = self._odom_pub = self._event_pub = None
         with contextlib.suppress(Exception):
             session.close()  # type: ignore[no-untyped-call]
         log(
@@ -304,9 +312,11 @@ class TelemetryNode:
     def _forked(self) -> None:
         # In a forked child zenoh's threads are not there: forget the session without touching it, and
         # keep the zenoh objects referenced for good (dropping one runs its undeclare, which could hang).
-        _forked_leftovers.append((self._session, self._state_pub, self._event_pub, self._decls))
+        _forked_leftovers.append(
+            (self._session, self._state_pub, self._odom_pub, self._event_pub, self._decls)
+        )
         self._session = None
-        self._state_pub = self._event_pub = None
+        self._state_pub = self._odom_pub = self._event_pub = None
         self._decls = []
         self._event_thread = None
         with contextlib.suppress(Exception):
@@ -340,6 +350,17 @@ class TelemetryNode:
             return False
         self.states += 1
         self.offer_cost.record(time.perf_counter_ns() - t0)
+        return True
+
+    def offer_odom(self, sample: dict[str, Any]) -> bool:
+        """Publish one odometry sample (nav_msgs/Odometry's fields); False when it was not handed on."""
+        pub = self._odom_pub
+        if pub is None:
+            return False
+        try:
+            pub.put(dumps(sample)[0])
+        except Exception:  # never the loop's problem
+            return False
         return True
 
     def offer_event(self, event: str, level: str = "info", **fields: object) -> bool:

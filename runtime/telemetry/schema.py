@@ -27,7 +27,10 @@ STATE_SCHEMA = "wmr.telemetry.state/1"
 EVENT_SCHEMA = "wmr.telemetry.event/1"
 STATUS_SCHEMA = "wmr.status/1"
 COMMAND_REPLY_SCHEMA = "wmr.command.reply/1"
-SCHEMAS = (STATE_SCHEMA, EVENT_SCHEMA, STATUS_SCHEMA, COMMAND_REPLY_SCHEMA)
+ODOM_SCHEMA = "wmr.telemetry.odom/1"
+SCHEMAS = (STATE_SCHEMA, EVENT_SCHEMA, STATUS_SCHEMA, COMMAND_REPLY_SCHEMA, ODOM_SCHEMA)
+#: The variance given to what a planar robot does not estimate (z, roll, pitch): ROS's "unknown".
+UNKNOWN_VARIANCE = 1e6
 
 SAFETY_STATES = ("ok", "limited", "stopping", "stopped", "estop", "fault")  # what the runtime reports
 
@@ -173,9 +176,36 @@ COMMAND_REPLY_DEF = _obj(
     }
 )
 
+_COV36 = {"type": "array", "items": _NUM, "minItems": 36, "maxItems": 36, "description": "6x6, row-major"}
+ODOM_DEF = _obj(
+    {
+        "schema": {"const": ODOM_SCHEMA},
+        "robot": {"type": "string"},
+        "stamp": {**_obj({"unix_s": _NUM, "mono_ns": _COUNT}), "description": "when the tick ran"},
+        "t_s": _NUM,
+        "frame_id": {"type": "string", "description": "the pose's frame: map (REP-105)"},
+        "child_frame_id": {"type": "string", "description": "the twist's frame: base_link"},
+        "pose": _obj(
+            {
+                "position": _nums("x", "y", "z"),
+                "orientation": {**_nums("x", "y", "z", "w"), "description": "a quaternion (yaw only)"},
+                "covariance": {**_COV36, "description": "x, y, z, roll, pitch, yaw (6x6, row-major)"},
+            }
+        ),
+        "twist": _obj(
+            {
+                "linear": _nums("x", "y", "z"),
+                "angular": _nums("x", "y", "z"),
+                "covariance": {**_COV36, "description": "vx, vy, vz, wx, wy, wz (6x6, row-major)"},
+            }
+        ),
+    }
+)
+
 _DEFS: dict[str, Any] = {
     "number": {"type": ["number", "null"], "description": "null when not finite"},
     "state": STATE_DEF,
+    "odom": ODOM_DEF,
     "event": EVENT_DEF,
     "status": STATUS_DEF,
     "command_reply": COMMAND_REPLY_DEF,
@@ -185,6 +215,7 @@ _DEF_OF = {
     EVENT_SCHEMA: "event",
     STATUS_SCHEMA: "status",
     COMMAND_REPLY_SCHEMA: "command_reply",
+    ODOM_SCHEMA: "odom",
 }
 
 TELEMETRY_SCHEMA: dict[str, Any] = {
@@ -192,7 +223,7 @@ TELEMETRY_SCHEMA: dict[str, Any] = {
     "$id": "https://wmr-runtime.invalid/telemetry.schema.json",
     "title": "wmr-runtime telemetry payloads",
     "description": "One of: " + ", ".join(SCHEMAS) + " (the payload's 'schema' field says which).",
-    "oneOf": [{"$ref": f"#/$defs/{d}"} for d in ("state", "event", "status", "command_reply")],
+    "oneOf": [{"$ref": f"#/$defs/{d}"} for d in ("state", "event", "status", "command_reply", "odom")],
     "$defs": _DEFS,
 }
 
@@ -300,6 +331,58 @@ def state_sample(
     if path is not None:
         out["path"] = dict(path)
     return out
+
+
+def odom_sample(
+    *,
+    robot: str,
+    t_s: float,
+    mono_ns: int,
+    unix_s: float,
+    x: float,
+    y: float,
+    yaw: float,
+    v: float,
+    w: float,
+    pose_cov: Sequence[Sequence[float]],
+    twist_var: tuple[float, float, float],
+) -> dict[str, Any]:
+    """One odometry sample (wmr.telemetry.odom/1): nav_msgs/Odometry field for field (docs/telemetry.md).
+
+    ``pose_cov``: the 3x3 covariance of (x, y, yaw); ``twist_var``: the variances of (vx, vy, wz)."""
+    u = UNKNOWN_VARIANCE
+    c = pose_cov
+    pose = [
+        c[0][0], c[0][1], 0.0, 0.0, 0.0, c[0][2],
+        c[1][0], c[1][1], 0.0, 0.0, 0.0, c[1][2],
+        0.0, 0.0, u, 0.0, 0.0, 0.0,
+        0.0, 0.0, 0.0, u, 0.0, 0.0,
+        0.0, 0.0, 0.0, 0.0, u, 0.0,
+        c[2][0], c[2][1], 0.0, 0.0, 0.0, c[2][2],
+    ]  # fmt: skip
+    vx, vy, wz = twist_var
+    twist = [0.0] * 36
+    for i, value in ((0, vx), (7, vy), (14, u), (21, u), (28, u), (35, wz)):
+        twist[i] = value
+    half = 0.5 * yaw
+    return {
+        "schema": ODOM_SCHEMA,
+        "robot": robot,
+        "stamp": {"unix_s": unix_s, "mono_ns": mono_ns},
+        "t_s": t_s,
+        "frame_id": "map",
+        "child_frame_id": "base_link",
+        "pose": {
+            "position": {"x": x, "y": y, "z": 0.0},
+            "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(half), "w": math.cos(half)},
+            "covariance": pose,
+        },
+        "twist": {
+            "linear": {"x": v, "y": 0.0, "z": 0.0},
+            "angular": {"x": 0.0, "y": 0.0, "z": w},
+            "covariance": twist,
+        },
+    }
 
 
 def jsonable(value: Any) -> Any:

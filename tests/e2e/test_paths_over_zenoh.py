@@ -26,10 +26,12 @@ class _Watch:
     def __init__(self, session: Any) -> None:
         self.states: list[dict[str, Any]] = []
         self.events: list[dict[str, Any]] = []
+        self.odom: list[dict[str, Any]] = []
         self._lock = threading.Lock()
         self._subs = [
             session.declare_subscriber(f"wmr/{ROBOT}/telemetry/state", self._on(self.states)),
             session.declare_subscriber(f"wmr/{ROBOT}/telemetry/events", self._on(self.events)),
+            session.declare_subscriber(f"wmr/{ROBOT}/telemetry/odom", self._on(self.odom)),
         ]
 
     def _on(self, into: list[dict[str, Any]]) -> Any:
@@ -181,4 +183,15 @@ def test_paths_from_another_process_are_followed_replaced_and_refused(tmp_path: 
     assert worst <= V_MAX * 1.001, worst
     assert final["error"]["position_m"] <= 0.05
     assert abs(driving["zeta"]["v_mps"] - 0.3) < 0.05 and driving.get("path") is None
+    # Odometry for planners at the state's rate: valid against its schema, the same pose as the state.
+    import jsonschema
+    from wmr.runtime.telemetry.schema import ODOM_SCHEMA, schema_for
+
+    assert len(watch.odom) > 1000
+    validator = jsonschema.Draft202012Validator(schema_for(ODOM_SCHEMA))
+    odom = watch.odom[-1]
+    validator.validate(odom)
+    assert odom["frame_id"] == "map" and odom["child_frame_id"] == "base_link"
+    q = odom["pose"]["orientation"]
+    assert abs(q["z"] ** 2 + q["w"] ** 2 - 1.0) < 1e-9 and odom["pose"]["covariance"][0] > 0.0
     assert stopped_after <= 0.3 + 0.6 + 2.0
