@@ -157,12 +157,7 @@ def main_sim(args: argparse.Namespace) -> int:
         print(comparison_table(runs, with_paper=args.paper))
         for r in runs:
             for ev in r.events or []:
-                print(
-                    f"  event {ev['kind']:<14} at {ev['time_s']:6.2f} s -> {ev['state_entered'] or 'no reaction'}"
-                    f" after {ev['ticks_until_reaction']} ticks; standstill after "
-                    f"{ev['distance_until_standstill_m']} m; clearance {ev['min_obstacle_clearance_m']}"
-                    f"  [{r.controller}] {'; '.join(str(x) for x in ev['reasons'])}"  # type: ignore[attr-defined]
-                )
+                print(_event_line(ev, r.controller))
         if args.paper:
             print(
                 "\npaper = Table 3 of Gao et al. 2019 (simulation); docs/model.md explains the differences."
@@ -200,3 +195,19 @@ def _report_divergence(runs: list[Run]) -> int:
             )
             code = 1
     return code
+
+
+def _event_line(ev: dict[str, object], controller: str) -> str:
+    """One scripted event and what followed, for people: only what is known (no None)."""
+    head = f"  event {ev['kind']!s:<14} at {ev['time_s']:6.2f} s ->"
+    if ev.get("answer"):
+        return f"{head} {ev.get('command', '')} {ev['answer']}  [{controller}]"
+    parts = [str(ev["state_entered"] or "no reaction")]
+    if ev.get("ticks_until_reaction") is not None:
+        parts[0] += f" after {ev['ticks_until_reaction']} ticks"
+    if ev.get("distance_until_standstill_m") is not None:
+        parts.append(f"standstill after {ev['distance_until_standstill_m']} m")
+    if ev.get("min_obstacle_clearance_m") is not None:
+        parts.append(f"clearance {ev['min_obstacle_clearance_m']} m")
+    reasons = "; ".join(str(x) for x in ev.get("reasons") or [])  # type: ignore[attr-defined]
+    return f"{head} {'; '.join(parts)}  [{controller}] {reasons}".rstrip()

@@ -61,13 +61,9 @@ class PathStage:
         trajectory, tau, x, y, v_slip, u_skid = view()
         if self._driving(trajectory):
             return _DRIVING
-        first = req.points[0]
-        distance = math.hypot(first[0] - x, first[1] - y)
-        if not distance <= self.cfg.max_start_distance_m:
-            return (
-                f"the path starts {distance:.2f} m from the robot: more than "
-                f"paths.max_start_distance_m = {self.cfg.max_start_distance_m:g} m"
-            )
+        far = self._too_far(req.points[0], x, y)
+        if far:
+            return far
         t_splice = tau + self.cfg.splice_lead_s
         try:
             plan = plan_request(
@@ -87,7 +83,7 @@ class PathStage:
         self, args: tuple[tuple[str, str], ...], payload: object, view: LoopView
     ) -> tuple[bool, list[str], Trajectory | None, Events]:
         """(accepted, reasons, the trajectory to run, events) for a path command taken by the loop."""
-        trajectory, tau, _x, _y, v_slip, u_skid = view
+        trajectory, tau, x, y, v_slip, u_skid = view
         if self._driving(trajectory):
             return False, [_DRIVING], None, []
         given = dict(args)
@@ -103,6 +99,9 @@ class PathStage:
             req = parse_path_message(text, self.cfg)
             if isinstance(req, str):
                 return False, [req], None, []
+            far = self._too_far(req.points[0], x, y)
+            if far:
+                return False, [far], None, []
             try:  # in the tick: only for a replay, or a plan made against a trajectory since replaced
                 plan = plan_request(
                     req,
@@ -132,6 +131,15 @@ class PathStage:
             f"from {t_splice - tau:.2f} s ahead"
         )
         return True, [reason], plan.spliced, events
+
+    def _too_far(self, first: tuple[float, float], x: float, y: float) -> str:
+        distance = math.hypot(first[0] - x, first[1] - y)
+        if distance <= self.cfg.max_start_distance_m:
+            return ""
+        return (
+            f"the path starts {distance:.2f} m from the robot: more than "
+            f"paths.max_start_distance_m = {self.cfg.max_start_distance_m:g} m"
+        )
 
     # ------------------------------------------------------------------ velocity commands
 

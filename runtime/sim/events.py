@@ -9,6 +9,7 @@ distance travelled until standstill and, for obstacles, the minimum clearance.
 
 from __future__ import annotations
 
+import json
 import math
 import re
 from collections.abc import Callable
@@ -19,6 +20,7 @@ from wmr.drivers.registry import KINDS
 from wmr.drivers.settings import describe_setting, setting
 from wmr.runtime.config.sections import read_key
 from wmr.runtime.config.tools import ConfigError, Section
+from wmr.runtime.loop.paths import command_args
 
 if TYPE_CHECKING:
     from wmr.drivers.sim.world import SimWorld
@@ -26,7 +28,7 @@ if TYPE_CHECKING:
 
 EVENT_KINDS = ("obstacle", "touch", "silence", "garbage", "emcy", "heartbeat_loss", "stall", "command")
 DEVICES = KINDS
-SCENARIO_COMMANDS = ("start", "stop", "estop", "reset", "gains", "trajectory")
+SCENARIO_COMMANDS = ("start", "stop", "estop", "reset", "gains", "trajectory", "path", "velocity")
 STANDSTILL_MPS = 0.01
 #: After an event ends, how long a transition may still be its reaction.
 REACTION_WINDOW_S = 2.0
@@ -43,6 +45,8 @@ def cause_signatures(ev: Event) -> tuple[str, ...]:
             "reset": ("operator reset",),
             "gains": ("controller output invalid",),
             "trajectory": ("tracking error",),
+            "path": ("tracking error",),
+            "velocity": ("tracking error",),
         }[ev.command]
     if ev.kind in ("silence", "garbage"):
         label = {
@@ -137,6 +141,25 @@ def parse_events(raw: list[Any], path: str = "events") -> tuple[Event, ...]:
                 device=sec.get_str("wheel", "right", choices=("right", "left")),
                 persistent=read_key(sec, _PERSISTENT),
             )
+        elif kind == "command" and sec.raw("command", "") == "path":
+            sec.get_str("command")
+            body = {"path_id": sec.get_str("path_id", f"event{i}"), "points": sec.get_list("points")}
+            if sec.has("speeds"):
+                body["speeds"] = sec.get_list("speeds")
+            ev = Event(kind, at, command="path", payload=json.dumps(body))  # the robot checks it
+        elif kind == "command" and sec.raw("command", "") == "velocity":
+            sec.get_str("command")
+            # Sent at rate_hz for duration_s, then no more: a lost link (the dead-man stops the robot).
+            v = sec.get_float("v_mps", unit="m/s")
+            w = sec.get_float("w_radps", 0.0, unit="rad/s")
+            rate = sec.get_float("rate_hz", 20.0, gt=0.0, max=500.0, unit="Hz")
+            ev = Event(
+                kind,
+                at,
+                duration_s=sec.get_float("duration_s", 2.0, gt=0.0, max=600.0, unit="s"),
+                command="velocity",
+                payload=f"{v!r} {w!r} {rate!r}",
+            )
         elif kind == "command":
             name = sec.get_str("command", choices=SCENARIO_COMMANDS)
             payload = sec.get_str("payload", "") if name in ("gains", "trajectory") else ""
@@ -216,6 +239,9 @@ class EventRunner:
         default_factory=list
     )  # obstacle idx, ux, uy, speed
     _release: list[tuple[float, Callable[[], None]]] = field(default_factory=list)
+    # Velocity command streams: [next send (runtime s), end, period, v, w, outcome]; one seq for all.
+    _streams: list[list[Any]] = field(default_factory=list)
+    _seq: int = 0
 
     def __call__(self, rt: Runtime, now_s: float) -> None:
         t = now_s - rt.motion_start_s
@@ -234,6 +260,7 @@ class EventRunner:
             if t >= when:
                 action()
                 self._release.remove((when, action))
+        self._send_velocities(rt, now_s)
         self._move_obstacles(rt, t)
         self._measure(rt, t)
 
@@ -280,8 +307,27 @@ class EventRunner:
             rt.drivers.drives.inject_silence(now_s, duration)  # type: ignore[attr-defined]
         elif ev.kind == "stall":
             self.stall(ev.duration_s)
+        elif ev.kind == "command" and ev.command == "path":
+            # What the robot's command thread does (check, plan), here between ticks: a simulation.
+            assert rt.safety is not None
+            t_splice = rt.safety.scaler.tau + rt.cfg.paths.splice_lead_s
+            out.token = rt.commands.put("path", command_args(ev.payload, t_splice), source="scenario")
+        elif ev.kind == "command" and ev.command == "velocity":
+            v, w, rate = (float(f) for f in ev.payload.split())
+            self._streams.append([now_s, now_s + ev.duration_s, 1.0 / rate, v, w, out])
         elif ev.kind == "command":
             out.token = rt.commands.put(ev.command, _command_args(ev), source="scenario")
+
+    def _send_velocities(self, rt: Runtime, now_s: float) -> None:
+        """The teleoperation streams' commands that are due; a stream past its end sends no more."""
+        for stream in self._streams:
+            next_s, end_s, period, v, w, out = stream
+            if next_s <= now_s < end_s:
+                self._seq += 1
+                args = (("v", repr(v)), ("w", repr(w)), ("seq", str(self._seq)))
+                token = rt.commands.put("velocity", args, source="scenario")
+                out.token = out.token or token
+                stream[0] = next_s + period * max(1, math.floor((now_s - next_s) / period) + 1)
 
     def _credit(self, rt: Runtime, out: EventOutcome, t: float) -> None:
         """The first transition since the event whose reasons name the event's cause; none within the

@@ -162,3 +162,21 @@ def test_plot_writes_pngs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
     assert main(["sim", "--scenario", "icy-patch-line", "--controller", "all", "--plot", str(tmp_path)]) == 0
     assert (tmp_path / "icy-patch-line.png").stat().st_size > 10_000
     assert (tmp_path / "icy-patch-line-disturbance.png").exists()
+
+
+def test_the_path_and_teleoperation_scenarios() -> None:
+    """Shipped: a path replaced halfway, a teleoperation whose link is lost, a refused path (issue 13)."""
+    from wmr.runtime.sim.scenario import load_scenario
+    from wmr.runtime.sim.scenario_loop import run_in_loop
+
+    summary, outcomes, _ = run_in_loop(load_scenario("path-refused"), "eso-asmc")
+    answers = [o.command_answer for o in outcomes]
+    assert answers[0].startswith("refused: the path starts") and "max_start_distance_m" in answers[0]
+    assert answers[1].startswith("accepted: path 'near'")
+    assert summary.metrics is not None and summary.metrics.final_error_m < 0.05
+    summary, outcomes, _ = run_in_loop(load_scenario("teleop-link-lost"), "eso-asmc")
+    assert outcomes[0].command_answer.startswith("accepted: velocity")
+    assert summary.metrics is not None and summary.metrics.final_error_m < 0.05
+    summary, outcomes, _ = run_in_loop(load_scenario("path-replaced-halfway"), "eso-asmc")
+    assert [o.command_answer.split(":")[0] for o in outcomes] == ["accepted", "accepted"]
+    assert summary.metrics is not None and summary.metrics.final_error_m < 0.05
