@@ -12,6 +12,7 @@ from wmr.runtime.cli import replay as replay_cli
 from wmr.runtime.cli import run as run_cli
 from wmr.runtime.cli import sim as sim_cli
 from wmr.runtime.cli import telemetry as telemetry_cli
+from wmr.runtime.cli import teleop as teleop_cli
 from wmr.runtime.cli.dispatch import run_parser
 
 
@@ -27,6 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim_cli.add_parser(sub)
     decode_cli.add_parser(sub)
     telemetry_cli.add_parsers(sub)
+    teleop_cli.add_parser(sub, telemetry_cli.add_connection)
     replay_cli.add_parsers(sub)  # replay, export-can
     certs_cli.add_parser(sub)
     return parser

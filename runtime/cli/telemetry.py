@@ -28,7 +28,7 @@ REFRESH_S = 0.2  # live view: ~5 Hz on a terminal
 PLAIN_REFRESH_S = 1.0  # not a terminal: a block of lines a second
 
 
-def _add_connection(p: argparse.ArgumentParser) -> None:
+def add_connection(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--connect",
         action="append",
@@ -51,7 +51,7 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
         "sample (--json); --record FILE.mcap writes an MCAP file (Foxglove); --plot FILE.mcap draws one.",
     )
     t.add_argument("--robot", default="all", metavar="ID", help="robot_id to watch, or 'all' (default)")
-    _add_connection(t)
+    add_connection(t)
     t.add_argument(
         "--json", action="store_true", help="one JSON line per sample (state and events) on stdout"
     )
@@ -77,13 +77,13 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
         metavar="ARG",
         help="trajectory NAME, gains KEY=VALUE ..., or path FILE (CSV x,y[,v], YAML or JSON)",
     )
-    _add_connection(c)
+    add_connection(c)
     c.add_argument("--timeout", type=float, default=2.0, metavar="S", help="wait for the answer (default 2)")
     c.add_argument("--json", action="store_true", help="print the robot's JSON reply")
     c.set_defaults(func=main_cmd)
 
 
-def _connection(args: argparse.Namespace) -> tuple[list[str], str | None] | str:
+def connection(args: argparse.Namespace) -> tuple[list[str], str | None] | str:
     """(endpoints, error): the endpoints to use, or a usage error message."""
     from wmr.runtime.telemetry.subscriber import DEFAULT_CONNECT, DEFAULT_CONNECT_TLS
 
@@ -112,7 +112,7 @@ class _UsageError(Exception):
     """A command line that cannot be sent (exit 2)."""
 
 
-def _usage(prog: str, message: str) -> int:
+def usage_error(prog: str, message: str) -> int:
     print(f"wmr {prog}: {message}", file=sys.stderr)
     return 2
 
@@ -146,23 +146,23 @@ def main_cmd(args: argparse.Namespace) -> int:
     from wmr.runtime.telemetry.subscriber import TelemetryClientError, open_client, send_command
 
     if args.cmd_name not in COMMANDS:
-        return _usage("cmd", f"unknown command {args.cmd_name!r}; one of {', '.join(COMMANDS)}")
+        return usage_error("cmd", f"unknown command {args.cmd_name!r}; one of {', '.join(COMMANDS)}")
     try:
         payload = _command_payload(args.cmd_name, args.args)
     except _UsageError as exc:
-        return _usage("cmd", str(exc))
+        return usage_error("cmd", str(exc))
     if payload is None:
         usage = {
             "trajectory": "trajectory NAME",
             "gains": "gains KEY=VALUE [KEY=VALUE ...]",
             "path": "path FILE",
         }
-        return _usage("cmd", f"usage: wmr cmd ROBOT {usage.get(args.cmd_name, args.cmd_name)}")
+        return usage_error("cmd", f"usage: wmr cmd ROBOT {usage.get(args.cmd_name, args.cmd_name)}")
     if not (args.timeout > 0):
-        return _usage("cmd", "--timeout must be > 0")
-    conn = _connection(args)
+        return usage_error("cmd", "--timeout must be > 0")
+    conn = connection(args)
     if isinstance(conn, str):
-        return _usage("cmd", conn)
+        return usage_error("cmd", conn)
     endpoints, _ = conn
     try:
         session = open_client(
@@ -208,15 +208,15 @@ def _plot(args: argparse.Namespace) -> int:
 def main_telemetry(args: argparse.Namespace) -> int:
     if args.plot is not None:
         if args.record is not None:
-            return _usage("telemetry", "--plot reads a recording; it does not go with --record")
+            return usage_error("telemetry", "--plot reads a recording; it does not go with --record")
         return _plot(args)
     if args.out is not None:
-        return _usage("telemetry", "--out goes with --plot")
+        return usage_error("telemetry", "--out goes with --plot")
     if args.duration is not None and not (args.duration > 0):
-        return _usage("telemetry", "--duration must be > 0")
-    conn = _connection(args)
+        return usage_error("telemetry", "--duration must be > 0")
+    conn = connection(args)
     if isinstance(conn, str):
-        return _usage("telemetry", conn)
+        return usage_error("telemetry", conn)
     endpoints, _ = conn
     from wmr.runtime.telemetry.subscriber import FleetSubscriber, TelemetryClientError
 
