@@ -250,3 +250,27 @@ def _state(robot: str, tick: int) -> dict[str, Any]:
         robot=robot, t_s=tick / 50, tick=tick, x=z, y=z, yaw=z, x_d=z, y_d=z, phi_d=z, v_d=z, w_d=z, x_e=z,
         y_e=z, phi_e=z, v=z, w=z, v_c=z, w_c=z, tau_cmd_r=z, tau_cmd_l=z, tau_r=z, tau_l=z,
     )  # fmt: skip
+
+
+def test_paths_and_velocity_commands_are_operators_only(robot: Robot, pki: Pki) -> None:
+    """cmd/path and cmd/velocity sit under the same access control as the other commands (issue 13)."""
+    before = len(robot.box())
+    path = '{"path_id": "p", "points": [[0, 0], [1, 0]]}'
+    velocity = '{"v": 0.2, "w": 0.0, "seq": 1}'
+    for who in ("viewer", "stranger"):
+        s = open_client((robot.endpoint,), **_tls(pki, who), timeout_s=3.0)
+        try:
+            for name, payload in (("path", path), ("velocity", velocity)):
+                out = send_command(s, "r1", name, payload, timeout_s=0.5)
+                assert not out.accepted and out.reply is None, (who, name, out.reason)
+        finally:
+            s.close()
+    time.sleep(0.3)
+    assert len(robot.box()) == before, "a refused sender's command reached the CommandBox"
+    s = open_client((robot.endpoint,), **_tls(pki, "operator"), timeout_s=3.0)
+    try:
+        out = send_command(s, "r1", "velocity", velocity, timeout_s=2.0)  # reaches the robot (its box)
+    finally:
+        s.close()
+    assert out.reply is not None
+    assert wait_until(lambda: any(c["name"] == "velocity" for c in robot.box()), 2.0)
