@@ -47,6 +47,7 @@ bench: $(STAMP)
 	-$(BIN)/python -m bench.stopping
 	-$(BIN)/python -m bench.rejection
 	-$(BIN)/python -m bench.estimator_smoothing
+	-$(BIN)/python -m bench.paths
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache .typing
