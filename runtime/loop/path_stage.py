@@ -20,6 +20,7 @@ from wmr.runtime.loop.paths import (
     PathError,
     PathPlan,
     PathProgress,
+    PathRequest,
     command_args,
     parse_path_message,
     path_limits,
@@ -65,17 +66,8 @@ class PathStage:
         if far:
             return far
         t_splice = tau + self.cfg.splice_lead_s
-        try:
-            plan = plan_request(
-                req,
-                before=trajectory,
-                t_splice_s=t_splice,
-                limits=self.limits,
-                slip_speed_scale=slip_speed_scale(self.cfg, v_slip, u_skid),
-            )
-        except (PathError, ValueError) as exc:
-            return str(exc)
-        return command_args(text, t_splice), plan
+        plan = self._plan(req, trajectory, t_splice, v_slip, u_skid)
+        return plan if isinstance(plan, str) else (command_args(text, t_splice), plan)
 
     # ------------------------------------------------------------------ the loop, between ticks
 
@@ -102,16 +94,11 @@ class PathStage:
             far = self._too_far(req.points[0], x, y)
             if far:
                 return False, [far], None, []
-            try:  # in the tick: only for a replay, or a plan made against a trajectory since replaced
-                plan = plan_request(
-                    req,
-                    before=trajectory,
-                    t_splice_s=t_splice,
-                    limits=self.limits,
-                    slip_speed_scale=slip_speed_scale(self.cfg, v_slip, u_skid),
-                )
-            except (PathError, ValueError) as exc:
-                return False, [str(exc)], None, []
+            # In the tick: only for a replay, or a plan made against a trajectory since replaced.
+            replanned = self._plan(req, trajectory, t_splice, v_slip, u_skid)
+            if isinstance(replanned, str):
+                return False, [replanned], None, []
+            plan = replanned
         events = self.progress.start(plan)
         self.twist = None
         p = plan.path
@@ -131,6 +118,20 @@ class PathStage:
             f"from {t_splice - tau:.2f} s ahead"
         )
         return True, [reason], plan.spliced, events
+
+    def _plan(
+        self, req: PathRequest, trajectory: Trajectory, t_splice: float, v_slip: float, u_skid: float
+    ) -> PathPlan | str:
+        try:
+            return plan_request(
+                req,
+                before=trajectory,
+                t_splice_s=t_splice,
+                limits=self.limits,
+                slip_speed_scale=slip_speed_scale(self.cfg, v_slip, u_skid),
+            )
+        except (PathError, ValueError) as exc:
+            return str(exc)
 
     def _too_far(self, first: tuple[float, float], x: float, y: float) -> str:
         distance = math.hypot(first[0] - x, first[1] - y)
