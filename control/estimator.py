@@ -387,6 +387,11 @@ class PoseEstimator:
         p = self._p
         return p[0], p[6], p[11], p[15], p[18], p[20]
 
+    def pose_covariance(self) -> tuple[float, float, float, float, float, float]:
+        """(xx, xy, x-yaw, yy, y-yaw, yaw-yaw) of the covariance, read from its packed upper triangle."""
+        p = self._p
+        return p[0], p[1], p[2], p[6], p[7], p[11]
+
     def covariance(self) -> tuple[tuple[float, ...], ...]:
         """The full 6x6 covariance (rows), state order STATE_NAMES."""
         return tuple(tuple(row) for row in unpack(self._p))

@@ -6,7 +6,7 @@ and every tool that just lists backends, must not import (or even have) the othe
 Construction convention, by where a backend's device lives:
 - real devices: ``Cls(settings, transports=...)``, their buses and ports opened through the given
   ``TransportFactory`` (the real devices by default; recording and replay pass their own);
-- ``fake`` (``SIM_BACKENDS``): ``Cls(settings, world, seed=seed)``, reading the simulated world;
+- ``fake`` (``WORLD_BACKENDS``): ``Cls(settings, world, seed=seed)``, reading the simulated world;
 - ``emulated`` (``EMULATED_BACKENDS``): ``make(settings, host, transports)``, a factory that starts the
   device's emulator on the simulated robot (a ``SimHost``) and returns the real driver connected to it.
 To add a backend, add a row to BACKENDS.
@@ -125,8 +125,6 @@ BACKENDS: dict[tuple[str, str], tuple[str, str]] = {
 WORLD_BACKENDS: frozenset[tuple[str, str]] = frozenset(k for k in BACKENDS if k[1] == "fake")
 #: Backends whose device is an emulator on the simulated robot.
 EMULATED_BACKENDS: frozenset[tuple[str, str]] = frozenset(k for k in BACKENDS if k[1] == "emulated")
-#: Every backend that needs the simulated robot.
-SIM_BACKENDS: frozenset[tuple[str, str]] = WORLD_BACKENDS | EMULATED_BACKENDS
 
 
 def known_kinds() -> list[str]:
@@ -187,12 +185,15 @@ def create(
         )
     make = _load(driver_ref)
     key = (kind, backend)
-    if key in SIM_BACKENDS and sim is None and (world is None or key in EMULATED_BACKENDS):
-        what = "a SimWorld" if key in WORLD_BACKENDS else "a SimHost"
-        raise DriverConfigError(f"{kind} backend {backend!r} runs on the simulated world: give it {what}")
+    refused = f"{kind} backend {backend!r} runs on the simulated world: give it"
     if key in WORLD_BACKENDS:
-        driver = make(settings, sim.world if sim is not None else world, seed=seed)
+        world = sim.world if sim is not None else world
+        if world is None:
+            raise DriverConfigError(f"{refused} a SimWorld")
+        driver = make(settings, world, seed=seed)
     elif key in EMULATED_BACKENDS:
+        if sim is None:
+            raise DriverConfigError(f"{refused} a SimHost")
         driver = make(settings, sim, transports if transports is not None else REAL_DEVICES)
     else:
         driver = make(settings, transports=transports)

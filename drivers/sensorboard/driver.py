@@ -189,11 +189,12 @@ class _Subscription:
 class _BoardLink:
     """One python-can bus shared by the drivers of one board (see the module doc)."""
 
-    _links: ClassVar[dict[LinkKey, _BoardLink]] = {}
+    # Shared within one robot's transports (its drivers), never across robots on the same channel name.
+    _links: ClassVar[dict[tuple[TransportFactory, LinkKey], _BoardLink]] = {}
     _links_lock: ClassVar[threading.Lock] = threading.Lock()
 
     def __init__(self, key: LinkKey, bus: can.BusABC, transports: TransportFactory) -> None:
-        self.transports = transports  # the factory that opened the bus: links are shared within one
+        self.transports = transports  # the factory that opened the bus
         self.key = key
         self.bus = bus
         self.frames = 0  # frames read from the bus
@@ -213,12 +214,10 @@ class _BoardLink:
     ) -> tuple[_BoardLink, _Subscription]:
         key = (settings.interface, settings.channel, resolve_dbc_path(settings.dbc_path))
         with cls._links_lock:
-            link = cls._links.get(key)
-            if link is not None and link.transports is not transports:
-                link = None  # another robot's link (its own transports) on the same channel name
+            link = cls._links.get((transports, key))
             if link is None:
                 link = cls(key, _open_bus(settings, decoder, transports), transports)
-                cls._links[key] = link
+                cls._links[(transports, key)] = link
             sub = _Subscription(
                 frozenset((i, decoder.is_extended(i)) for i in ids), health, settings.max_frames_per_poll
             )
@@ -233,8 +232,8 @@ class _BoardLink:
             self._reroute()
             if self._subs:
                 return
-            if self._links.get(self.key) is self:
-                del self._links[self.key]
+            if self._links.get((self.transports, self.key)) is self:
+                del self._links[(self.transports, self.key)]
         try:
             self.bus.shutdown()
         except (can.CanError, OSError) as exc:
@@ -314,7 +313,10 @@ def _open_bus(
 def shared_links() -> dict[LinkKey, int]:
     """The open board links and how many drivers use each (diagnostics, tests)."""
     with _BoardLink._links_lock:
-        return {k: link.users for k, link in _BoardLink._links.items()}
+        out: dict[LinkKey, int] = {}
+        for link in _BoardLink._links.values():
+            out[link.key] = out.get(link.key, 0) + link.users
+        return out
 
 
 # ------------------------------------------------------------------ the drivers

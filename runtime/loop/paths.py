@@ -93,6 +93,22 @@ def _is_number(v: object) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool)
 
 
+def velocity_args(text: str) -> tuple[str, tuple[tuple[str, str], ...]] | str:
+    """``{"v": m/s, "w": rad/s, "seq": n}``: finite numbers, seq a non-negative integer (drops out of order)."""
+    try:
+        msg = json.loads(text, parse_constant=_no_constant)
+    except (ValueError, RecursionError):
+        return 'velocity needs {"v": m/s, "w": rad/s, "seq": n} (JSON) as payload'
+    if not isinstance(msg, dict) or set(msg) - {"v", "w", "seq"} or not {"v", "w", "seq"} <= set(msg):
+        return 'velocity: expected exactly {"v": ..., "w": ..., "seq": ...}'
+    v, w, seq = msg["v"], msg["w"], msg["seq"]
+    if not all(_is_number(x) and math.isfinite(x) for x in (v, w)):
+        return "velocity: v and w must be finite numbers"
+    if not (isinstance(seq, int) and _is_number(seq) and 0 <= seq < 2**63):
+        return "velocity: seq must be an integer >= 0"
+    return "velocity", (("v", repr(float(v))), ("w", repr(float(w))), ("seq", str(seq)))
+
+
 def path_limits(cfg: PathsConfig, model: RobotParams, wheel_speed_limit_radps: float) -> PathLimits:
     return PathLimits(
         v_max_mps=cfg.v_max_mps,
@@ -218,4 +234,5 @@ __all__ = [
     "path_limits",
     "plan_request",
     "slip_speed_scale",
+    "velocity_args",
 ]

@@ -184,7 +184,8 @@ class TelemetryStage:
         )
         est = self._estimator
         if est is not None:  # at the state's rate: odometry for planners (nav_msgs/Odometry's fields)
-            p = est.covariance()
+            xx, xy, xa, yy, ya, aa = est.pose_covariance()
+            _, _, _, gyro_var, slip_var, skid_var = est.covariance_diag()
             node.offer_odom(
                 odom_sample(
                     robot=self.cfg.robot_id,
@@ -196,8 +197,8 @@ class TelemetryStage:
                     yaw=yaw,
                     v=v,
                     w=w,
-                    pose_cov=(p[0][:3], p[1][:3], p[2][:3]),
-                    twist_var=(p[4][4], p[5][5], p[3][3]),  # slip, skid and gyro bias: what v, w lack
+                    pose_cov=((xx, xy, xa), (xy, yy, ya), (xa, ya, aa)),
+                    twist_var=(slip_var, skid_var, gyro_var),  # what the encoders' v and the gyro's w lack
                 )
             )
 

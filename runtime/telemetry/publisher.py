@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import atexit
 import contextlib
-import json
 import math
 import os
 import queue
@@ -46,6 +45,7 @@ from typing import TYPE_CHECKING, Any
 
 from wmr.runtime.log import Throttle, log
 from wmr.runtime.loop.commands import COMMANDS, CommandBox
+from wmr.runtime.loop.paths import velocity_args
 from wmr.runtime.loop.timing import Histogram
 from wmr.runtime.telemetry.config import TelemetryConfig, keys, zenoh_config
 from wmr.runtime.telemetry.schema import (
@@ -113,7 +113,7 @@ def parse_command(key: str, payload: str) -> tuple[str, tuple[tuple[str, str], .
             return "path needs a JSON path message as payload (docs/telemetry.md, cmd/path)"
         return name, (("json", text),)
     if name == "velocity":
-        return _velocity_args(text)
+        return velocity_args(text)
     if name == "trajectory":
         if not _NAME.fullmatch(text):
             return f"trajectory needs a name (1-64 of A-Z a-z 0-9 _ . -) as payload, got {text!r}"
@@ -138,26 +138,6 @@ def parse_command(key: str, payload: str) -> tuple[str, tuple[tuple[str, str], .
     if text:
         return f"{name} takes no payload, got {text[:40]!r}"
     return name, ()
-
-
-def _not_a_number(name: str) -> Any:
-    raise ValueError(f"{name} is not a number here")
-
-
-def _velocity_args(text: str) -> tuple[str, tuple[tuple[str, str], ...]] | str:
-    """``{"v": m/s, "w": rad/s, "seq": n}``: finite numbers, seq a non-negative integer (drops out of order)."""
-    try:
-        msg = json.loads(text, parse_constant=_not_a_number)
-    except (ValueError, RecursionError):
-        return 'velocity needs {"v": m/s, "w": rad/s, "seq": n} (JSON) as payload'
-    if not isinstance(msg, dict) or set(msg) - {"v", "w", "seq"} or not {"v", "w", "seq"} <= set(msg):
-        return 'velocity: expected exactly {"v": ..., "w": ..., "seq": ...}'
-    v, w, seq = msg["v"], msg["w"], msg["seq"]
-    if not all(isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in (v, w)):
-        return "velocity: v and w must be finite numbers"
-    if not (isinstance(seq, int) and not isinstance(seq, bool) and 0 <= seq < 2**63):
-        return "velocity: seq must be an integer >= 0"
-    return "velocity", (("v", repr(float(v))), ("w", repr(float(w))), ("seq", str(seq)))
 
 
 class TelemetryNode:

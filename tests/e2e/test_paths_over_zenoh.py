@@ -59,7 +59,12 @@ class _Watch:
             if got:
                 return got
             time.sleep(0.02)
-        raise AssertionError(f"timed out after {timeout_s} s")
+        with self._lock:  # what the robot said meanwhile: the events and its last state
+            seen = [(e["event"], e["fields"]) for e in self.events][-10:]
+            last = self.states[-1] if self.states else {}
+        raise AssertionError(
+            f"timed out after {timeout_s} s; events {seen}; safety {last.get('safety')}, path {last.get('path')}"
+        )
 
 
 def _ahead(state: dict[str, Any], turn: float) -> list[list[float]]:
