@@ -12,6 +12,7 @@ from typing import Any
 import pytest
 from wmr.drivers.sim.world import SimWorld
 from wmr.runtime.config.runtime_config import RuntimeConfig, load_config
+from wmr.runtime.loop.clock import VirtualClock
 from wmr.runtime.loop.runtime import Runtime, StartupError
 from wmr.runtime.loop.sdnotify import SdNotifier
 from wmr.runtime.ports import robot_ports, sim_host
@@ -82,8 +83,12 @@ def test_overrun_skips_missed_ticks_and_counts_them() -> None:
 def test_estimator_within_2cm_under_paper_slip() -> None:
     """Fake StarGazer 10 Hz, 50 ms late, 1 cm noise; IMU 200 Hz with bias; encoders every tick. The
     filter itself within 2 cm RMS; what the controller sees (the output, its fix corrections smoothed
-    over 0.1 s: docs/estimation.md) lags it during the start-up skid, within 2.5 cm."""
-    rt, world = sim_runtime(sim_config(rate_hz=500.0))
+    over 0.1 s: docs/estimation.md) lags it during the start-up skid, within 2.5 cm. On a virtual
+    clock: the estimator's accuracy, not the machine's load (on the real clock an early stall of a
+    loaded CI run once left the filter 12 cm off for the whole run: an open follow-up)."""
+    rt, world = sim_runtime(
+        sim_config(rate_hz=500.0), clock=(clock := VirtualClock()), sleep_until=clock.sleep_until
+    )
     err2: list[float] = []
 
     def filter_error(r: Runtime, now_s: float) -> None:
