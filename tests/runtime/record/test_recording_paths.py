@@ -63,7 +63,8 @@ def test_a_writer_that_falls_behind_drops_counts_and_marks_the_gap(
 ) -> None:
     cfg = _cfg(tmp_path)
     path = tmp_path / "gap.mcap"
-    rec = _StallingRecorder(path, cfg, buffer_items=400)
+    # Room for ~60 ms of inputs: a loaded machine's own writer lag fits, the 0.4 s stall does not.
+    rec = _StallingRecorder(path, cfg, buffer_items=1200)
     _record(path, cfg, 2.0, rec)  # long enough after the stall for the writer to catch up on a slow machine
     s = rec.close()
     assert rec.stalled
