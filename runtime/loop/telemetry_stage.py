@@ -25,7 +25,7 @@ from wmr.runtime.loop.paths import PathProgress
 from wmr.runtime.loop.timing import LoopStats
 from wmr.runtime.safety import SafetyOutput, Transition
 from wmr.runtime.telemetry.publisher import TelemetryError, TelemetryNode
-from wmr.runtime.telemetry.schema import odom_sample, state_sample
+from wmr.runtime.telemetry.schema import odom_sample, state_sample, wrap_pi
 
 
 class TelemetryStage:
@@ -143,6 +143,7 @@ class TelemetryStage:
         self._countdown = self.every
         s = self.stats
         x, y, yaw = pose
+        yaw = wrap_pi(yaw)  # every published angle in (-pi, pi]: the reference's heading too (below)
         # One keyword a field, written out: the publish stage's hot path (no dict or loop built per sample).
         node.offer_state(
             state_sample(
@@ -154,7 +155,7 @@ class TelemetryStage:
                 yaw=yaw,
                 x_d=ref.x_m,
                 y_d=ref.y_m,
-                phi_d=ref.phi_rad,
+                phi_d=wrap_pi(ref.phi_rad),
                 v_d=ref.v_mps,
                 w_d=ref.w_radps,
                 x_e=status.x_e,

@@ -19,6 +19,8 @@ import sys
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
+from wmr.runtime.safety.inputs import SafetyState
+
 if TYPE_CHECKING:
     import zenoh
     from wmr.drivers.interfaces import DriverHealth
@@ -32,7 +34,8 @@ SCHEMAS = (STATE_SCHEMA, EVENT_SCHEMA, STATUS_SCHEMA, COMMAND_REPLY_SCHEMA, ODOM
 #: The variance given to what a planar robot does not estimate (z, roll, pitch): ROS's "unknown".
 UNKNOWN_VARIANCE = 1e6
 
-SAFETY_STATES = ("ok", "limited", "stopping", "stopped", "estop", "fault")  # what the runtime reports
+#: The supervisor's state names, what ``safety.state`` carries (one source: runtime/safety/inputs.py).
+SAFETY_STATES = tuple(s.value for s in SafetyState)
 
 _NUM: dict[str, Any] = {"$ref": "#/$defs/number"}
 
@@ -78,7 +81,7 @@ STATE_DEF = _obj(
         "gains": {**_nums("mu_v", "mu_w"), "description": "adaptive switching gains"},
         "safety": _obj(
             {
-                "state": {"type": "string", "description": "one of " + ", ".join(SAFETY_STATES)},
+                "state": {"enum": list(SAFETY_STATES), "description": "the safety supervisor's state"},
                 "reasons": {"type": "array", "items": {"type": "string"}},
             }
         ),
@@ -239,6 +242,19 @@ def schema_for(name: str) -> dict[str, Any]:
     }
 
 
+def wrap_pi(a: float) -> float:
+    """An angle in (-pi, pi], as every published angle is (pose yaw, reference heading; docs/telemetry.md).
+    The controller keeps the reference's heading unwrapped; only what leaves the robot is wrapped.
+    Not finite: returned as it is (published as null)."""
+    if not math.isfinite(a):
+        return a
+    r = math.remainder(a, _TWO_PI)  # [-pi, pi]
+    return r + _TWO_PI if r <= -math.pi else r
+
+
+_TWO_PI = 2.0 * math.pi
+
+
 def encoding(name: str) -> zenoh.Encoding:
     """``application/json`` with the schema named (``Encoding.APPLICATION_JSON.with_schema``)."""
     import zenoh
@@ -275,7 +291,7 @@ def state_sample(
     d_w: float = 0.0,
     mu_v: float = 0.0,
     mu_w: float = 0.0,
-    safety: str = "ok",
+    safety: str = "RUN",
     reasons: Sequence[str] = (),
     wake_p99_us: float = math.nan,
     compute_p99_us: float = math.nan,

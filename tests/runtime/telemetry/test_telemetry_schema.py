@@ -25,7 +25,7 @@ def sample(**changes: Any) -> dict[str, Any]:
     values: dict[str, Any] = dict(
         robot="r1", t_s=1.5, tick=750, x=0.1, y=-0.2, yaw=0.3, x_d=0.15, y_d=-0.1, phi_d=0.31, v_d=1.0, w_d=-1.0,
         x_e=0.05, y_e=0.1, phi_e=0.01, v=0.9, w=-0.95, v_c=1.02, w_c=-1.01, tau_cmd_r=3.0, tau_cmd_l=2.5,
-        tau_r=3.0, tau_l=2.5, d_v=0.4, d_w=-0.2, mu_v=1.6, mu_w=1.4, safety="ok", reasons=(),
+        tau_r=3.0, tau_l=2.5, d_v=0.4, d_w=-0.2, mu_v=1.6, mu_w=1.4, safety="RUN", reasons=(),
         wake_p99_us=220.0, compute_p99_us=140.0, overruns=2, missed_ticks=1, mono_ns=123,
     )  # fmt: skip
     values.update(changes)
@@ -45,7 +45,7 @@ def test_docs_schema_is_the_code_schema() -> None:
 
 def test_state_sample_validates_and_round_trips() -> None:
     health = {"drives": DriverHealth(messages=10, dropped=1), "imu": DriverHealth()}
-    s = sample(drivers=health, reasons=("torque limited",), safety="limited")
+    s = sample(drivers=health, reasons=("obstacle 0.8 m ahead",), safety="SLOW")
     text, cleaned = dumps(s)
     assert not cleaned
     back = json.loads(text)
@@ -59,7 +59,7 @@ def test_state_sample_validates_and_round_trips() -> None:
         "timeouts": 0,
         "errors": 0,
     }
-    assert back["safety"] == {"state": "limited", "reasons": ["torque limited"]}
+    assert back["safety"] == {"state": "SLOW", "reasons": ["obstacle 0.8 m ahead"]}
 
 
 def test_non_finite_numbers_become_null() -> None:
