@@ -233,6 +233,21 @@ class Plant:
         self.t = t
         self._slip_at = (t, sl0)
 
+    def zeta_dot(
+        self, t_s: float, phi_rad: float, v_mps: float, w_radps: float, tau_r_nm: float, tau_l_nm: float
+    ) -> tuple[float, float]:
+        """(v_dot, w_dot) of the plant at time t in state (phi, v, w) under drive torques tau held: the
+        derivative ``step`` integrates (the load torque and rolling resistance added, the slip at t).
+        For analysis (the true lumped disturbance, control/disturbance.py); ``step`` does not call it."""
+        tr, tl = self.load_torque(t_s)
+        tr += tau_r_nm
+        tl += tau_l_nm
+        if self._rr_nm > 0.0:
+            tr -= self._rr_nm * math.tanh((v_mps + self._b * w_radps) / self._r / 0.05)
+            tl -= self._rr_nm * math.tanh((v_mps - self._b * w_radps) / self._r / 0.05)
+        d = self._deriv((0.0, 0.0, phi_rad, 0.0, 0.0, v_mps, w_radps), self.slip.sample(t_s), tr, tl)
+        return d[5], d[6]
+
     def load_torque(self, t_s: float) -> tuple[float, float]:
         """The matched disturbance on each wheel at t: a constant plus a sinusoidal ripple (N m)."""
         ripple = math.sin(self._ripple_w * t_s)

@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 from wmr.control.metrics import RejectionMetrics, TrackingMetrics
 from wmr.control.simulation import SimResult
 from wmr.runtime.sim.scenario import Scenario
@@ -47,6 +48,7 @@ class Run:
     mode: str = "pure"  # "pure" or "loop"
     rejection: RejectionMetrics | None = None
     twin_wall_s: float = 0.0
+    trace: dict[str, np.ndarray] | None = None  # a loop run: its truth trace (for plots; TRACE_COLUMNS)
 
     @property
     def diverged(self) -> bool:

@@ -155,7 +155,7 @@ def _run_loop(s: Scenario, kind: str, telemetry: str, with_twin: bool) -> Run:
     rejection = _rejection(s, tr, twin_xy, failure)
     if summary is None or summary.metrics is None:  # cut short by the plant: what the trace says
         return Run(s, kind, _trace_metrics(tr), int(tr["t"].size), s.setup.dt_s, wall, mode="loop",
-                   rejection=rejection, twin_wall_s=twin_wall)  # fmt: skip
+                   rejection=rejection, twin_wall_s=twin_wall, trace=tr)  # fmt: skip
     state = str(summary.safety["state"]) if summary.safety is not None else None
     return Run(
         s,
@@ -170,6 +170,7 @@ def _run_loop(s: Scenario, kind: str, telemetry: str, with_twin: bool) -> Run:
         mode="loop",
         rejection=rejection,
         twin_wall_s=twin_wall,
+        trace=tr,
     )
 
 

@@ -9,7 +9,8 @@ endpoint (``wmr sim --telemetry [ENDPOINT]``); asked for, a node that cannot ope
 
 Besides the runtime's own summary (its metrics are on the estimated pose, as on the robot), every
 tick's simulated truth is traced (``LoopTrace``): the true position of P, the reference the
-controller was given and the applied torque, for the rejection metrics (control/metrics.py).
+controller was given and the applied torque, for the rejection metrics (control/metrics.py), and what
+the plots need besides (TRACE_COLUMNS).
 """
 
 from __future__ import annotations
@@ -28,12 +29,19 @@ from wmr.runtime.loop.ports import TickObserver
 from wmr.runtime.loop.realtime import RealtimeConfig
 from wmr.runtime.loop.runtime import RunSummary, Runtime
 from wmr.runtime.ports import sim_host, virtual_time_ports
+from wmr.runtime.safety.inputs import SafetyState
 from wmr.runtime.sim.events import EventOutcome, EventRunner
 from wmr.runtime.sim.scenario import Scenario
 
 #: Trace columns: run time (from motion start), true P (x, y), heading, v, w, reference (x, y), applied
 #: torque, and the plant's own time (it started with the runtime, before motion: the slip's clock).
+#: For plots (runtime/sim/plot_data.py): the reference rates as the controller got them (scaled by the
+#: supervisor), the controller's status (zeta_c, D_hat, mu_hat), the torque the simulated drives hold
+#: (for the true lumped disturbance) and the supervisor's state (its index in SAFETY_STATES).
 TRACE_COLUMNS = ("t", "x", "y", "phi", "v", "w", "x_d", "y_d", "tau_r", "tau_l", "t_plant")
+TRACE_COLUMNS += ("v_d", "w_d", "v_c", "w_c", "d_hat_v", "d_hat_w", "mu_v", "mu_w")
+TRACE_COLUMNS += ("tau_plant_r", "tau_plant_l", "safety_state")
+SAFETY_STATES = tuple(s.value for s in SafetyState)
 
 
 def loop_config(scenario: Scenario, kind: str, telemetry: str = "") -> RuntimeConfig:
@@ -94,14 +102,24 @@ def _trace(rt: Runtime, world: SimWorld, trace: LoopTrace) -> TickObserver:
     """A tick observer tracing the truth (the world was advanced to now_s at the tick's start) beside
     the tick's reference (the trajectory's sample at the path time, ``Runtime.path_sample``)."""
     append = trace.rows.append
+    codes = {name: float(i) for i, name in enumerate(SAFETY_STATES)}
+    nan = math.nan
 
     def observe(tick: int, now_s: float, tau_r: float, tau_l: float, state: str) -> None:
         ref = rt.path_sample
         st = world.state()
-        xd, yd = (ref.x_m, ref.y_m) if ref is not None else (math.nan, math.nan)
+        if ref is not None:
+            xd, yd = ref.x_m, ref.y_m
+            scale = rt.safety.scaler.scale if rt.safety is not None else 1.0
+            vd, wd = scale * ref.v_mps, scale * ref.w_radps
+        else:
+            xd = yd = vd = wd = nan
+        v_c, w_c, _, _, _, d_v, d_w, mu_v, mu_w = rt.controller.status
+        held_r, held_l = world.torque
         append((
             now_s - rt.motion_start_s, st.x_p_m, st.y_p_m, st.phi_rad, st.v_mps, st.w_radps, xd, yd,
-            tau_r, tau_l, st.t_s,
+            tau_r, tau_l, st.t_s, vd, wd, v_c, w_c, d_v, d_w, mu_v, mu_w, held_r, held_l,
+            codes.get(state, nan),
         ))  # fmt: skip
 
     return observe
