@@ -354,12 +354,14 @@ class Hold:
 
 
 _KINDS: dict[str, Any] = {
-    "hold": Hold,
     "line": Line,
     "circle": Circle,
     "figure-eight": FigureEight,
     "lemniscate": Lemniscate,
+    "hold": Hold,
 }
+#: The kinds ``make_trajectory`` builds (a configuration's ``trajectory.kind`` also takes ``csv``).
+TRAJECTORY_KINDS = tuple(_KINDS)
 
 
 def make_trajectory(kind: str, params: Mapping[str, float]) -> Trajectory:

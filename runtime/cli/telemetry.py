@@ -75,7 +75,7 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
         "args",
         nargs="*",
         metavar="ARG",
-        help="trajectory NAME, gains KEY=VALUE ..., or path FILE (CSV x,y[,v], YAML or JSON)",
+        help="trajectory KIND [KEY=VALUE ...], gains KEY=VALUE ..., or path FILE (CSV x,y[,v], YAML or JSON)",
     )
     add_connection(c)
     c.add_argument("--timeout", type=float, default=2.0, metavar="S", help="wait for the answer (default 2)")
@@ -135,8 +135,8 @@ def _command_payload(command: str, args: Sequence[str]) -> str | None:
         except ValueError:
             return None
         return json.dumps({"v": v, "w": w, "seq": time.monotonic_ns()})  # one sender: increasing
-    if command == "trajectory":
-        return args[0] if len(args) == 1 else None
+    if command == "trajectory":  # KIND [KEY=VALUE ...]: the robot checks them as its config file
+        return " ".join(args) if args and "=" not in args[0] else None
     if command == "gains":
         return " ".join(args) if args and all("=" in a for a in args) else None
     return "" if not args else None
@@ -153,7 +153,7 @@ def main_cmd(args: argparse.Namespace) -> int:
         return usage_error("cmd", str(exc))
     if payload is None:
         usage = {
-            "trajectory": "trajectory NAME",
+            "trajectory": "trajectory KIND [KEY=VALUE ...]",
             "gains": "gains KEY=VALUE [KEY=VALUE ...]",
             "path": "path FILE",
         }

@@ -1,4 +1,4 @@
-"""Changes an operator may make while the loop runs (``wmr cmd ROBOT trajectory NAME | gains K=V ...``).
+"""Changes an operator may make while the loop runs (``wmr cmd ROBOT trajectory KIND [K=V ...] | gains K=V ...``).
 
 Both are validated exactly like the configuration file (same parser, same key paths in the refusal)
 and take effect between ticks. A new trajectory is re-anchored at its point closest to the robot;
@@ -7,9 +7,12 @@ new gains rebuild the controller, restarted from the measured state (bumpless).
 
 from __future__ import annotations
 
+import math
+import re
 from collections.abc import Mapping
 from typing import Any
 
+from wmr.control.trajectories import TRAJECTORY_KINDS as _MADE
 from wmr.control.trajectories import make_trajectory
 from wmr.control.types import Trajectory
 from wmr.runtime.config.controller import ControllerConfig, parse_controller
@@ -20,7 +23,13 @@ from wmr.runtime.config.tools import ConfigError, Section
 #: key -> (its subsection, its declaration).
 _LIVE = live_keys(ControllerConfig)
 GAIN_KEYS = tuple(sorted(_LIVE))
-TRAJECTORY_KINDS = ("line", "circle", "figure-eight", "lemniscate", "hold")
+#: What ``trajectory`` takes: every kind of the configuration's ``trajectory`` section, with its
+#: parameters (docs/scenarios.md, "trajectories"), but ``csv``: a file on the robot (send its points
+#: with ``cmd/path`` instead, ``wmr cmd ROBOT path FILE``).
+TRAJECTORY_KINDS = _MADE
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
+_PARAM = re.compile(r"[a-z][a-z0-9_]{0,63}")
+_VALUE = re.compile(r"[A-Za-z0-9_.+-]{1,64}")
 
 
 def apply_gains(cfg: ControllerConfig, pairs: tuple[tuple[str, str], ...]) -> ControllerConfig:
@@ -43,8 +52,44 @@ def apply_gains(cfg: ControllerConfig, pairs: tuple[tuple[str, str], ...]) -> Co
     return parse_controller(Section(tree, "controller"), cfg.kind)
 
 
+def trajectory_args(text: str) -> tuple[tuple[str, str], ...] | str:
+    """A ``trajectory`` payload, ``KIND [KEY=VALUE ...]`` (spaces or commas between), as the command's
+    args ``(("name", KIND), (KEY, VALUE), ...)``, or why not. The syntax only: ``live_trajectory``
+    checks the kind, the keys and the values."""
+    items = [t for t in re.split(r"[\s,]+", text.strip()) if t]
+    if not items or not _NAME.fullmatch(items[0]):
+        return f"trajectory needs a name (its kind: 1-64 of A-Z a-z 0-9 _ . -) as payload, got {text[:80]!r}"
+    args = [("name", items[0])]
+    for item in items[1:]:
+        key, sep, value = item.partition("=")
+        if not sep or not _PARAM.fullmatch(key) or not _VALUE.fullmatch(value):
+            return f"trajectory: expected KEY=VALUE after the kind (e.g. radius_m=2), got {item[:80]!r}"
+        args.append((key, value))
+    return tuple(args)
+
+
+def live_trajectory(args: tuple[tuple[str, str], ...]) -> tuple[str, Trajectory]:
+    """The trajectory a ``trajectory`` command's args give, and how its answer names it. Refused
+    (ConfigError) as the configuration's ``trajectory`` section would refuse the same kind and keys."""
+    kind = args[0][1] if args and args[0][0] == "name" else ""
+    params: dict[str, float] = {}
+    for key, text in args[1:]:
+        try:
+            value = float(text)
+        except ValueError:
+            raise ConfigError(f"trajectory.{key}", f"expected a number, got {text!r}") from None
+        if not math.isfinite(value) or key in params:
+            why = "given twice" if key in params else f"expected a finite number, got {text!r}"
+            raise ConfigError(f"trajectory.{key}", why)
+        params[key] = value
+    said = " ".join([kind, *(f"{k}={v}" for k, v in args[1:])])
+    return said, named_trajectory(kind, params)
+
+
 def named_trajectory(name: str, params: Mapping[str, float] | None = None) -> Trajectory:
     """A trajectory by kind name with its default parameters (the paper's line and circle by default)."""
+    if name == "csv":
+        raise ConfigError("trajectory", "csv reads a file on the robot: send the points with cmd/path")
     if name not in TRAJECTORY_KINDS:
         raise ConfigError("trajectory", f"expected one of {', '.join(TRAJECTORY_KINDS)}; got {name!r}")
     try:

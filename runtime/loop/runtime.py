@@ -512,7 +512,7 @@ class Runtime:
     ) -> tuple[bool, list[str]]:
         """An operator's trajectory, path or gains change, between ticks (validated like the config file)."""
         from wmr.runtime.config.tools import ConfigError
-        from wmr.runtime.loop.live_changes import apply_gains, named_trajectory
+        from wmr.runtime.loop.live_changes import apply_gains, live_trajectory
 
         safety = self.safety
         assert safety is not None
@@ -528,8 +528,7 @@ class Runtime:
             return ok, reasons
         try:
             if name == "trajectory":
-                kind = dict(args).get("name", "")
-                self.trajectory = named_trajectory(kind)
+                kind, self.trajectory = live_trajectory(args)
                 self.paths.twist = None
                 self._emit(self.paths.progress.abort(f"replaced by trajectory {kind}"))
                 safety.trajectory = self.trajectory

@@ -20,6 +20,7 @@ from wmr.drivers.registry import KINDS
 from wmr.drivers.settings import describe_setting, setting
 from wmr.runtime.config.sections import read_key
 from wmr.runtime.config.tools import ConfigError, Section
+from wmr.runtime.loop.live_changes import trajectory_args
 from wmr.runtime.loop.paths import command_args
 
 if TYPE_CHECKING:
@@ -84,7 +85,7 @@ class Event:
         0.0, unit="m/s", min=0.0, max=5.0, doc="obstacle: moving towards where the robot was when it appeared"
     )
     persistent: bool = setting(False, doc="emcy: a fault reset cannot clear it (a broken power stage)")
-    payload: str = ""  # command: KEY=VALUE pairs (gains) or a name (trajectory), as `wmr cmd` takes them
+    payload: str = ""  # command: KEY=VALUE pairs (gains), KIND [KEY=VALUE ...] (trajectory), as `wmr cmd`
 
 
 # The keys whose file default is the Event's own (the other keys' defaults depend on the kind).
@@ -218,8 +219,9 @@ class EventOutcome:
 
 def _command_args(ev: Event) -> tuple[tuple[str, str], ...]:
     """A command event's payload as the command box takes it (the loop validates the values)."""
-    if ev.command == "trajectory":
-        return (("name", ev.payload),)
+    if ev.command == "trajectory":  # KIND [KEY=VALUE ...], as `wmr cmd ROBOT trajectory` sends it
+        got = trajectory_args(ev.payload)
+        return (("name", ev.payload),) if isinstance(got, str) else got
     if ev.command == "gains":
         pairs = (item.partition("=") for item in re.split(r"[\s,]+", ev.payload) if item)
         return tuple((k, v) for k, _, v in pairs)

@@ -45,6 +45,7 @@ from typing import TYPE_CHECKING, Any
 
 from wmr.runtime.log import Throttle, log
 from wmr.runtime.loop.commands import COMMANDS, CommandBox
+from wmr.runtime.loop.live_changes import trajectory_args
 from wmr.runtime.loop.paths import velocity_args
 from wmr.runtime.loop.timing import Histogram
 from wmr.runtime.telemetry.config import TelemetryConfig, keys, zenoh_config
@@ -62,7 +63,6 @@ if TYPE_CHECKING:
     import zenoh
 
 EVENT_QUEUE_CAPACITY = 256
-_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
 _GAIN_KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_.]{0,63}")
 _GAIN_VALUE = re.compile(r"[A-Za-z0-9_.+-]{1,64}")
 _EVENT = re.compile(r"[a-z][a-z0-9_]*")
@@ -97,9 +97,10 @@ def parse_command(key: str, payload: str) -> tuple[str, tuple[tuple[str, str], .
     """``(name, args)`` of a command query, or the reason it is refused.
 
     The key is ``wmr/<id>/cmd/<name>`` (``<id>`` may be a wildcard: fleet-wide commands); the payload
-    is empty, the trajectory name (``trajectory``) or ``KEY=VALUE`` pairs separated by spaces or
-    commas (``gains``). This is the syntax only: the loop checks names, keys and values against the
-    configuration's rules (runtime/loop/live_changes.py) and answers with its reason.
+    is empty, the trajectory kind and its ``KEY=VALUE`` parameters (``trajectory``) or ``KEY=VALUE``
+    pairs separated by spaces or commas (``gains``). This is the syntax only: the loop checks names,
+    keys and values against the configuration's rules (runtime/loop/live_changes.py) and answers with
+    its reason.
     """
     parts = key.split("/")
     if len(parts) != 4 or parts[0] != "wmr" or parts[2] != "cmd":
@@ -114,10 +115,9 @@ def parse_command(key: str, payload: str) -> tuple[str, tuple[tuple[str, str], .
         return name, (("json", text),)
     if name == "velocity":
         return velocity_args(text)
-    if name == "trajectory":
-        if not _NAME.fullmatch(text):
-            return f"trajectory needs a name (1-64 of A-Z a-z 0-9 _ . -) as payload, got {text!r}"
-        return name, (("name", text),)
+    if name == "trajectory":  # KIND [KEY=VALUE ...]
+        got = trajectory_args(text)
+        return got if isinstance(got, str) else (name, got)
     if name == "gains":
         items = [t for t in re.split(r"[\s,]+", text) if t]
         if not items:
