@@ -21,10 +21,12 @@ from wmr.runtime import __version__
 from wmr.runtime.config.runtime_config import RuntimeConfig
 from wmr.runtime.log import Log
 from wmr.runtime.loop.commands import CommandBox
+from wmr.runtime.loop.path_stage import LoopView, PathStage
 from wmr.runtime.loop.paths import PathProgress
 from wmr.runtime.loop.timing import LoopStats
 from wmr.runtime.safety import SafetyOutput, Transition
 from wmr.runtime.telemetry.publisher import TelemetryError, TelemetryNode
+from wmr.runtime.telemetry.scene import Cone, cones, drivers_proximity, path_ahead, scene_sample
 from wmr.runtime.telemetry.schema import odom_sample, state_sample, wrap_pi
 
 
@@ -53,21 +55,25 @@ class TelemetryStage:
         self.every = self.node.every(cfg.loop.rate_hz)
         self._countdown = 0
         self._stop_sent = False
+        self._view: Callable[[], LoopView] | None = None  # the path stage's: the scene's path ahead
+        self._cones: tuple[list[Cone], Cone | None] = ([], None)
 
     def attach(
         self,
         drivers: DriverSet,
         safety_status: Callable[[], dict[str, object]],
-        path_handler: Callable[[str], tuple[tuple[tuple[str, str], ...], object] | str] | None = None,
+        paths: PathStage | None = None,
         estimator: PoseEstimator | None = None,
     ) -> None:
-        """The opened drivers, the supervisor's status (the status reply shows them) and the handler
-        that plans the paths sent to cmd/path, once they exist."""
+        """The opened drivers, the supervisor's status (the status reply shows them) and the path stage
+        (it plans the paths sent to cmd/path; its view gives the scene's path ahead), once they exist."""
         self.drivers = drivers
         self._safety_status = safety_status
         self._estimator = estimator  # odometry's covariances
+        self._view = paths.view if paths is not None else None
+        self._cones = cones(drivers)
         if self.node is not None:
-            self.node.path_handler = path_handler
+            self.node.path_handler = paths.prepare if paths is not None else None
 
     def open(self) -> None:
         """Open the node; TelemetryError when it cannot and ``telemetry.required``, else a warning."""
@@ -137,6 +143,7 @@ class TelemetryStage:
             return
         if now_s >= self._next_refresh:
             self._refresh(now_s)
+            self._scene(now_s, node)
         self._countdown -= 1
         if self._countdown > 0:
             return
@@ -181,6 +188,9 @@ class TelemetryStage:
                 missed_ticks=s.missed_ticks,
                 mono_ns=time.monotonic_ns(),
                 path=paths.state(path_time_s) if paths is not None and paths.plan is not None else None,
+                proximity=drivers_proximity(self.drivers, out.clearance_m)
+                if self.drivers is not None
+                else None,
             )
         )
         est = self._estimator
@@ -202,6 +212,26 @@ class TelemetryStage:
                     twist_var=(slip_var, skid_var, gyro_var),  # what the encoders' v and the gyro's w lack
                 )
             )
+
+    def _scene(self, now_s: float, node: TelemetryNode) -> None:
+        """Once a second: the body, the cones and the reference path ahead (runtime/telemetry/scene.py)."""
+        view = self._view
+        if view is None:
+            return
+        trajectory, tau = view()[:2]
+        ring, det = self._cones
+        model = self.cfg.model
+        node.offer_scene(
+            scene_sample(
+                robot=self.cfg.robot_id,
+                t_s=now_s,
+                half_track_m=model.half_track_m,
+                wheel_radius_m=model.wheel_radius_m,
+                sensors=ring,
+                detector=det,
+                path=path_ahead(trajectory, tau),
+            )
+        )
 
     def _refresh(self, now_s: float) -> None:
         """Once a second: percentiles and the status the queryable answers with (zenoh threads read it)."""

@@ -229,6 +229,7 @@ def keys(robot_id: str) -> dict[str, str]:
     return {
         "state": f"{base}/telemetry/state",
         "odom": f"{base}/telemetry/odom",
+        "scene": f"{base}/telemetry/scene",
         "events": f"{base}/telemetry/events",
         "status": f"{base}/status",
         "alive": f"{base}/alive",

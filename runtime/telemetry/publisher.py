@@ -53,6 +53,7 @@ from wmr.runtime.telemetry.schema import (
     COMMAND_REPLY_SCHEMA,
     EVENT_SCHEMA,
     ODOM_SCHEMA,
+    SCENE_SCHEMA,
     STATE_SCHEMA,
     STATUS_SCHEMA,
     dumps,
@@ -339,6 +340,24 @@ class TelemetryNode:
             return False
         try:
             pub.put(dumps(sample)[0])
+        except Exception:  # never the loop's problem
+            return False
+        return True
+
+    def offer_scene(self, sample: dict[str, Any]) -> bool:
+        """Publish the scene (runtime/telemetry/scene.py; about once a second: a put, no publisher)."""
+        session = self._session
+        if session is None:
+            return False
+        import zenoh
+
+        try:
+            session.put(
+                self.keys["scene"],
+                dumps(sample)[0],
+                encoding=encoding(SCENE_SCHEMA),
+                congestion_control=zenoh.CongestionControl.DROP,
+            )
         except Exception:  # never the loop's problem
             return False
         return True

@@ -30,7 +30,8 @@ EVENT_SCHEMA = "wmr.telemetry.event/1"
 STATUS_SCHEMA = "wmr.status/1"
 COMMAND_REPLY_SCHEMA = "wmr.command.reply/1"
 ODOM_SCHEMA = "wmr.telemetry.odom/1"
-SCHEMAS = (STATE_SCHEMA, EVENT_SCHEMA, STATUS_SCHEMA, COMMAND_REPLY_SCHEMA, ODOM_SCHEMA)
+SCENE_SCHEMA = "wmr.telemetry.scene/1"  # runtime/telemetry/scene.py builds it and the state's proximity
+SCHEMAS = (STATE_SCHEMA, EVENT_SCHEMA, STATUS_SCHEMA, COMMAND_REPLY_SCHEMA, ODOM_SCHEMA, SCENE_SCHEMA)
 #: The variance given to what a planar robot does not estimate (z, roll, pitch): ROS's "unknown".
 UNKNOWN_VARIANCE = 1e6
 
@@ -100,6 +101,23 @@ STATE_DEF = _obj(
             "type": "object",
             "additionalProperties": _DRIVER_HEALTH,
             "description": "health counters per driver kind",
+        },
+        "proximity": {
+            **_obj(
+                {
+                    "ranges_m": {
+                        "type": "array",
+                        "items": {"type": "number"},
+                        "description": "each ultrasonic sensor's range in sensor order (-1: no echo)",
+                    },
+                    "clearance_m": {"type": "number", "description": "in the direction of travel (-1: none)"},
+                    "obstacle": {"type": "boolean", "description": "the obstacle detector sees one"},
+                    "obstacle_m": {"type": "number", "description": "its distance (-1: none given)"},
+                    "touch": {"type": "boolean", "description": "the bumper is pressed"},
+                },
+                required=("ranges_m", "clearance_m"),
+            ),
+            "description": "the proximity sensors as the safety supervisor sees them (absent without any)",
         },
         "path": {
             **_obj(
@@ -205,6 +223,33 @@ ODOM_DEF = _obj(
     }
 )
 
+_CONE = _nums("x_m", "y_m", "yaw_rad", "fov_rad", "max_range_m")
+SCENE_DEF = _obj(
+    {
+        "schema": {"const": SCENE_SCHEMA},
+        "robot": {"type": "string"},
+        "t_s": _NUM,
+        "frame_id": {"type": "string", "description": "the path's frame: map"},
+        "body": {
+            **_nums("radius_m", "half_track_m", "wheel_radius_m"),
+            "description": "the robot's outline (a disc about P) and its wheels",
+        },
+        "sensors": {"type": "array", "items": _CONE, "description": "the ultrasonic ring, in base_link"},
+        "detector": {**_CONE, "description": "the obstacle detector's cone (absent without one)"},
+        "path_ahead": {
+            **_obj(
+                {
+                    "horizon_s": _NUM,
+                    "step_s": _NUM,
+                    "poses": {"type": "array", "items": _nums("x_m", "y_m", "yaw_rad")},
+                }
+            ),
+            "description": "the reference path from the current path time on, in map",
+        },
+    },
+    required=("schema", "robot", "t_s", "frame_id", "body", "sensors", "path_ahead"),
+)
+
 _DEFS: dict[str, Any] = {
     "number": {"type": ["number", "null"], "description": "null when not finite"},
     "state": STATE_DEF,
@@ -212,6 +257,7 @@ _DEFS: dict[str, Any] = {
     "event": EVENT_DEF,
     "status": STATUS_DEF,
     "command_reply": COMMAND_REPLY_DEF,
+    "scene": SCENE_DEF,
 }
 _DEF_OF = {
     STATE_SCHEMA: "state",
@@ -219,6 +265,7 @@ _DEF_OF = {
     STATUS_SCHEMA: "status",
     COMMAND_REPLY_SCHEMA: "command_reply",
     ODOM_SCHEMA: "odom",
+    SCENE_SCHEMA: "scene",
 }
 
 TELEMETRY_SCHEMA: dict[str, Any] = {
@@ -226,7 +273,9 @@ TELEMETRY_SCHEMA: dict[str, Any] = {
     "$id": "https://wmr-runtime.invalid/telemetry.schema.json",
     "title": "wmr-runtime telemetry payloads",
     "description": "One of: " + ", ".join(SCHEMAS) + " (the payload's 'schema' field says which).",
-    "oneOf": [{"$ref": f"#/$defs/{d}"} for d in ("state", "event", "status", "command_reply", "odom")],
+    "oneOf": [
+        {"$ref": f"#/$defs/{d}"} for d in ("state", "event", "status", "command_reply", "odom", "scene")
+    ],
     "$defs": _DEFS,
 }
 
@@ -300,6 +349,7 @@ def state_sample(
     drivers: Mapping[str, DriverHealth] | None = None,
     mono_ns: int = 0,
     path: Mapping[str, object] | None = None,
+    proximity: Mapping[str, object] | None = None,
 ) -> dict[str, Any]:
     """One state sample (schema wmr.telemetry.state/1) from plain values; cheap, no serialisation.
 
@@ -346,6 +396,8 @@ def state_sample(
         }
     if path is not None:
         out["path"] = dict(path)
+    if proximity is not None:  # runtime/telemetry/scene.py proximity_block
+        out["proximity"] = proximity
     return out
 
 
