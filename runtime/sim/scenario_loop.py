@@ -38,7 +38,7 @@ from wmr.runtime.sim.scenario import Scenario
 #: For plots (runtime/sim/plot_data.py): the reference rates as the controller got them (scaled by the
 #: supervisor), the controller's status (zeta_c, D_hat, mu_hat), the torque the simulated drives hold
 #: (for the true lumped disturbance) and the supervisor's state (its index in SAFETY_STATES).
-TRACE_COLUMNS = ("t", "x", "y", "phi", "v", "w", "x_d", "y_d", "tau_r", "tau_l", "t_plant")
+TRACE_COLUMNS: tuple[str, ...] = ("t", "x", "y", "phi", "v", "w", "x_d", "y_d", "tau_r", "tau_l", "t_plant")
 TRACE_COLUMNS += ("v_d", "w_d", "v_c", "w_c", "d_hat_v", "d_hat_w", "mu_v", "mu_w")
 TRACE_COLUMNS += ("tau_plant_r", "tau_plant_l", "safety_state")
 SAFETY_STATES = tuple(s.value for s in SafetyState)
