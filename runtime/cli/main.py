@@ -8,6 +8,7 @@ from collections.abc import Sequence
 
 from wmr.runtime.cli import certs as certs_cli
 from wmr.runtime.cli import decode as decode_cli
+from wmr.runtime.cli import foxglove as foxglove_cli
 from wmr.runtime.cli import replay as replay_cli
 from wmr.runtime.cli import run as run_cli
 from wmr.runtime.cli import sim as sim_cli
@@ -29,6 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     decode_cli.add_parser(sub)
     telemetry_cli.add_parsers(sub)
     teleop_cli.add_parser(sub, telemetry_cli.add_connection)
+    foxglove_cli.add_parser(sub, telemetry_cli.add_connection)
     replay_cli.add_parsers(sub)  # replay, export-can
     certs_cli.add_parser(sub)
     return parser

@@ -109,8 +109,10 @@ class FleetSubscriber:
         tls_key: str | None = None,
         timeout_s: float = 3.0,
         events: bool = True,
+        kinds: Sequence[str] = (),
     ) -> None:
         self.connect = tuple(connect)
+        self.kinds = tuple(kinds)  # more of telemetry/<kind> (odom, scene: wmr foxglove, --record)
         self.robot = robot
         self.sel = "*" if robot in ("all", "*") else robot
         self._tls = (tls_ca, tls_cert, tls_key)
@@ -130,6 +132,8 @@ class FleetSubscriber:
         self._decls.append(s.declare_subscriber(f"wmr/{self.sel}/telemetry/state", self._on_sample))
         if self.events:
             self._decls.append(s.declare_subscriber(f"wmr/{self.sel}/telemetry/events", self._on_sample))
+        for kind in self.kinds:
+            self._decls.append(s.declare_subscriber(f"wmr/{self.sel}/telemetry/{kind}", self._on_sample))
         self._decls.append(
             s.liveliness().declare_subscriber(f"wmr/{self.sel}/alive", self._on_alive, history=True)
         )
