@@ -17,6 +17,7 @@ gap markers, the summary) are JSON with a JSON schema.
 | ``/clock/drivers`` | json | segment (up to 256 values): the drivers' own clock's values, in order |
 | ``/recorder/gap`` | json | gap: inputs dropped because the writer fell behind |
 | ``/recorder/summary`` | json | recording (last message): counts, drops, how the run ended |
+| ``/drivers/<kind>/rx``, ``/tx`` | ros1 ``wmr/DriverCalls`` | fake drivers: device kind and 20 ms of interface calls |
 """
 
 from __future__ import annotations
@@ -86,6 +87,27 @@ uint8[] data
 int32 age_us             # receive time - the bus's timestamp of the frame (us); -2147483648: none
 int32 timeout_us         # the recv() timeout; -1: None (blocking); sends: 0
 string error
+""",
+    "wmr/DriverCalls": f"""\
+# A recording at the driver interface (fake drivers: runtime/record/driver_calls.py). rx: what one
+# device's interface methods returned to the loop; tx: the calls the loop made that matter for the
+# outputs. In order, over up to 20 ms.
+wmr/DriverCall[] items
+{_SEP}
+MSG: wmr/DriverCall
+uint8 call               # rx: 0 latest, 1 take_fix, 2 fault, 3 enabled, 4 reset_fault's answer,
+                         # 5 in_dead_zone, 6 count, 7 geometry; tx: 16 open, 17 activate,
+                         # 18 deactivate, 19 close, 20 poll (only when it raised), 21 command,
+                         # 22 write, 23 quick_stop, 24 reset_fault
+uint8 phase              # 0 startup, 1 tick, 2 after the tick
+int32 tick               # the tick (-1 in the start-up phase)
+uint32 n                 # ordinal: the n-th call of this name on this driver in its phase or tick
+                         # (from 0); a read is written when its value changes (implied until then)
+uint8 form               # 0 a value, 1 None, 2 an exception (text: JSON)
+float64[] values         # the sample's fields in order (bools 0/1), or the call's arguments:
+                         # latest (drives) t_s psi_r psi_l psi_r_dot psi_l_dot tau_r tau_l;
+                         # command tau_r tau_l; write / reset_fault now_s
+string text              # fault and reset_fault's answer; the exception
 """,
     "wmr/SerialChunks": f"""\
 # What one serial stream (a port opened by one driver) passed, in order, over up to 20 ms.
@@ -160,6 +182,8 @@ def schema_for_topic(topic: str) -> str:
         return "wmr/CanFrames"
     if topic.startswith("/serial/"):
         return "wmr/SerialChunks"
+    if topic.startswith("/drivers/"):
+        return "wmr/DriverCalls"
     raise KeyError(topic)
 
 

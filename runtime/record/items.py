@@ -25,6 +25,9 @@ if TYPE_CHECKING:
     from wmr.runtime.config.runtime_config import RuntimeConfig
 
 CAN_RX, CAN_TX, SER_RX, SER_TX, ERR, EVENT, TICK, END, CMD, CLOCK, GAP, CONFIG, SER_IDLE, DCLOCK = range(14)
+#: A driver call at the interface (fake drivers; runtime/record/driver_calls.py):
+#: ``kind, code, ordinal, value or arguments, exception or None``.
+DCALL = 14
 
 
 @dataclasses.dataclass(slots=True)

@@ -18,6 +18,7 @@ from mcap.records import Message
 from wmr.runtime.boundedio import InputFileError, read_bytes
 from wmr.runtime.loop.commands import Command
 from wmr.runtime.record import format as rf
+from wmr.runtime.record.driver_calls import TOPIC_PREFIX, DeviceCalls, add_calls
 from wmr.runtime.record.mcapfile import MAGIC, Cut, McapContents, load
 from wmr.runtime.record.recording import (
     NOTHING_WAITING,
@@ -69,6 +70,7 @@ def _assemble(ld: McapContents, path: str, size: int, cut: str) -> Recording:
     config: dict[str, Any] | None = None
     clock: list[int] = []
     driver_clock: dict[int, list[float]] = {}
+    driver_calls: dict[str, DeviceCalls] = {}
     ticks: dict[int, rf.TickMsg] = {}
     tick_log: dict[int, int] = {}
     streams: dict[str, Stream] = {}
@@ -112,6 +114,8 @@ def _assemble(ld: McapContents, path: str, size: int, cut: str) -> Recording:
             elif topic in topic_stream:
                 s, direction = topic_stream[topic]
                 _add_items(s, direction, m, path)
+            elif topic.startswith(TOPIC_PREFIX):
+                add_calls(driver_calls, topic, m.data)
             elif topic == rf.TOPIC_CONFIG:
                 config = _json(m, off, topic, path)
             elif topic == rf.TOPIC_CLOCK:
@@ -200,6 +204,7 @@ def _assemble(ld: McapContents, path: str, size: int, cut: str) -> Recording:
         created,
         cut,
         driver_clock,
+        driver_calls,
     )
     _build_messages(rec)
     return rec

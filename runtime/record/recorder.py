@@ -18,6 +18,12 @@ What is recorded (docs/replay.md has the layout and how to read it in Foxglove):
   the robot id, and the effective settings of every driver as they were built (an emulated robot's
   virtual bus and pseudo-terminals included): ``/config`` and the ``wmr`` metadata record.
 
+*Fake drivers* (the default configuration) read the simulated plant: they have no bus or port. A
+run on them is recorded at the driver interface instead (``Recorder.kind``, the ``/config`` key
+``recording_kind``): each device kind's readings as the loop received them from its interface
+methods, and the calls that matter for the outputs (torques written, quick stops, resets ...),
+on ``/drivers/<kind>/rx`` and ``/tx`` (runtime/record/record_drivers.py, driver_calls.py).
+
 A *stream* is one opened bus or port, named after the driver that opened it (``cia402``,
 ``sensorboard``, ``stargazer``, ``witmotion_imu``; ``-2``, ``-3`` ... when the same driver opens
 again): channel and port names change from run to run, the drivers and their order do not.
@@ -57,6 +63,7 @@ from wmr.runtime.loop.clock import monotonic_ns, sleep_until_ns
 from wmr.runtime.loop.commands import Command, CommandBox
 from wmr.runtime.loop.ports import Ports, TickHook, TickObserver
 from wmr.runtime.record import format as rf
+from wmr.runtime.record.driver_calls import DRIVER_INTERFACE, RECORDING_KIND, TRANSPORT
 from wmr.runtime.record.items import CLOCK, CMD, CONFIG, END, GAP, TICK, StreamInfo
 from wmr.runtime.record.record_transport import RecordingTransportFactory
 from wmr.runtime.record.writer import RecordWriter
@@ -66,6 +73,7 @@ if TYPE_CHECKING:
     from wmr.drivers.interfaces import DriverSet
     from wmr.runtime.config.runtime_config import RuntimeConfig
     from wmr.runtime.loop.runtime import Runtime
+    from wmr.runtime.record.record_drivers import RecordedDrivers
 
 _mono = time.monotonic_ns
 
@@ -79,13 +87,15 @@ class RecordingSummary:
     gaps: int
     ticks: int
     error: str = ""
+    kind: str = TRANSPORT  # what was recorded: the buses and ports, or the driver interface (fakes)
 
     def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
     def text(self) -> str:
+        what = " (at the driver interface)" if self.kind == DRIVER_INTERFACE else ""
         s = (
-            f"recording {self.path}: {self.messages} messages, {self.bytes} bytes, {self.ticks} ticks, "
+            f"recording {self.path}{what}: {self.messages} messages, {self.bytes} bytes, {self.ticks} ticks, "
             f"{self.dropped} inputs dropped in {self.gaps} gap(s)"
         )
         return s + (f"; FAILED: {self.error}" if self.error else "")
@@ -167,6 +177,10 @@ class Recorder:
         self._awaiting_devices = False  # ports() built: the config snapshot waits for the devices
         self._config_sent = False
         self.end: dict[str, Any] = {}  # how the run ended (close): the summary's reason and error
+        # Fake drivers have no bus or port: their interface calls are recorded (record_drivers.py).
+        fakes = any(d.backend == "fake" for d in cfg.drivers.values())
+        self.kind = DRIVER_INTERFACE if fakes else TRANSPORT
+        self._interface: RecordedDrivers | None = None
         self.factory = RecordingTransportFactory(self, inner_factory)
         self.writer = RecordWriter(
             self,
@@ -224,6 +238,12 @@ class Recorder:
         def devices() -> Devices:
             made = build()
             self._drivers = made.drivers  # what snapshot_config records: the drivers as built
+            if self.kind == DRIVER_INTERFACE:
+                from wmr.runtime.record.record_drivers import record_drivers
+
+                self._interface = record_drivers(made.drivers, self)
+                self.snapshot_config()  # no bus or port will open: the configuration now
+                return dataclasses.replace(made, drivers=self._interface.drivers)
             return made
 
         ports.devices = devices
@@ -307,9 +327,12 @@ class Recorder:
             "devices": cfg.sim.devices if cfg.sim is not None else "real",
             "yaml": self.config_text,
             "drivers": driver_snapshot(self._drivers, cfg),
+            RECORDING_KIND: self.kind,
             "batch_ms": self.writer.batch_ns / 1e6,
             "python": sys.version.split()[0],
         }
+        if self._interface is not None:
+            body["interface"] = self._interface.names()  # kind -> driver name
         self.put((CONFIG, 0, self.seg, _mono(), body))
 
     # ------------------------------------------------------------------ the loop side
@@ -345,6 +368,8 @@ class Recorder:
                 )
                 self._gap_n = 0
             self.end = {"reason": reason, "error": error}
+            if self._interface is not None:
+                self.end["driver_calls"] = self._interface.counts()
             self._closed = True
             w = self.writer
             w.closing = True
@@ -357,16 +382,14 @@ class Recorder:
         except OSError:
             size = 0
         w = self.writer
-        return RecordingSummary(self.path, w.messages, size, self.dropped, self.gaps, w.ticks, w.error)
+        return RecordingSummary(
+            self.path, w.messages, size, self.dropped, self.gaps, w.ticks, w.error, self.kind
+        )
 
 
 def start_recording(path: str | os.PathLike[str], cfg: RuntimeConfig, **kwargs: Any) -> Recorder:
     """A recorder writing to ``path`` (``wmr run --record``): run ``Runtime(cfg, recorder.ports())``.
 
-    ValueError when there is nothing to record: fake drivers read the simulated plant, not a device."""
-    if cfg.sim is not None and cfg.sim.devices == "fake":
-        raise ValueError(
-            "the fake drivers read the simulated plant directly: there is no device input to record "
-            "(record the robot, or the emulated robot: sim.devices: emulated)"
-        )
+    Real and emulated drivers are recorded at their buses and ports; fake drivers, which read the
+    simulated plant, at their interface (``Recorder.kind``; runtime/record/record_drivers.py)."""
     return Recorder(path, cfg, **kwargs)

@@ -13,6 +13,7 @@ from typing import Any
 import can
 from wmr.runtime.loop.commands import Command
 from wmr.runtime.record import format as rf
+from wmr.runtime.record.driver_calls import DeviceCalls
 
 
 class RecordingError(Exception):
@@ -51,6 +52,9 @@ class Recording:
     # The drivers' own clock (TransportFactory.monotonic), per segment in call order (s); empty for a
     # file without /clock/drivers (older recordings): their replay reads the real clock.
     driver_clock: dict[int, list[float]] = field(default_factory=dict)
+    # A recording at the driver interface (fake drivers; runtime/record/driver_calls.py): the calls
+    # by device kind. Empty for a recording of the buses and ports.
+    driver_calls: dict[str, DeviceCalls] = field(default_factory=dict)
 
     @property
     def complete_ticks(self) -> int:

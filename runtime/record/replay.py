@@ -36,7 +36,7 @@ from wmr.drivers.errors import DriverError
 from wmr.runtime.config.runtime_config import RuntimeConfig
 from wmr.runtime.log import Log
 from wmr.runtime.loop.clock import sleep_until_ns
-from wmr.runtime.loop.ports import TickHook, TickObserver
+from wmr.runtime.loop.ports import Ports, TickHook, TickObserver
 from wmr.runtime.record import format as rf
 from wmr.runtime.record.compare import (
     ReplayResult,
@@ -44,10 +44,12 @@ from wmr.runtime.record.compare import (
     compare_streams,
     compare_ticks,
 )
+from wmr.runtime.record.driver_calls import DRIVER_INTERFACE
 from wmr.runtime.record.reader import read_recording
 from wmr.runtime.record.recording import Mismatch, Recording, RecordingError
 from wmr.runtime.record.replay_clock import ReplayClock, ReplayCommandBox
 from wmr.runtime.record.replay_config import replay_config
+from wmr.runtime.record.replay_drivers import InterfaceReplay, check_recording_kind
 from wmr.runtime.record.replay_transport import ReplayTransportFactory, Segments
 
 if TYPE_CHECKING:
@@ -94,6 +96,7 @@ class Replayer:
         self._runtime: Any = None
         self._streak = 0  # the recorded overrun streak of the tick being replayed
         self.clock = ReplayClock(rec.clock_startup, self._first_ns)
+        self.kind = check_recording_kind(rec)  # transport, or the driver interface (fake drivers)
 
     # hook and observer -----------------------------------------------------------------
 
@@ -168,9 +171,18 @@ class Replayer:
         self.clock = ReplayClock(rec.clock_startup, rec.ticks[0].t_ns)
         factory = ReplayTransportFactory(rec, self.where, self.mism)
         logs = io.StringIO()
-        build = record.ports if record is not None else partial(robot_ports, self.cfg)
+        # A recording at the driver interface (fake drivers): its devices serve the recorded calls.
+        interface = InterfaceReplay(rec, self.where) if self.kind == DRIVER_INTERFACE else None
+        if interface is not None and record is not None:
+            raise RecordingError(
+                f"{rec.path}: a replay of a driver-interface recording is not recorded again"
+            )
+        build: Any = partial(robot_ports, self.cfg) if record is None else record.ports
+        if interface is not None:
+            build = partial(Ports, interface.devices)
+        else:
+            build = partial(build, transports=factory)
         ports = build(
-            transports=factory,
             notifier=SdNotifier(None),
             clock=self.clock,
             sleep_until=self.clock.sleep_until,
@@ -201,6 +213,8 @@ class Replayer:
         for c in factory.cursors:
             c.finish()
         self._compare_streams(factory)
+        if interface is not None:
+            interface.compare(self._limit_seg, self._note_mismatch)
         recorded_end = (rec.summary or {}).get("reason", "") if rec.summary else ""
         notes = self._notes(ended, recorded_end)
         first = min(self.mism, key=lambda m: (m.seg, channel_rank(m.channel))) if self.mism else None

@@ -37,16 +37,22 @@ PACING_SETTINGS = {("position", "stargazer"): ("byte_pause_s",), ("imu", "witmot
 
 
 def replay_drivers(rec: Recording) -> dict[str, DriverConfig]:
+    """The recorded drivers. A recording at the driver interface keeps its fakes' settings (as a
+    description: the replay serves the recorded calls, runtime/record/replay_drivers.py)."""
+    from wmr.runtime.record.driver_calls import DRIVER_INTERFACE, recording_kind
+
     out: dict[str, DriverConfig] = {}
     drivers = rec.config.get("drivers")
     if not isinstance(drivers, dict):
         raise ReplayConfigError("the recording has no driver settings")
+    interface = recording_kind(rec.config) == DRIVER_INTERFACE
     for kind, d in drivers.items():
         backend = str(d.get("backend", ""))
-        if backend == "fake":
+        if backend == "fake" and not interface:
             raise ReplayConfigError(
-                f"drivers.{kind} is a fake backend in the recording: nothing was recorded for it (fakes read "
-                "the simulated plant); record with real drivers or sim.devices: emulated"
+                f"drivers.{kind} is a fake backend in a recording of the buses and ports (recording_kind "
+                "transport): nothing was recorded for it (fakes read the simulated plant); a run on fakes "
+                "is recorded at the driver interface (recording_kind driver_interface)"
             )
         settings = settings_from_json(kind, backend, dict(d.get("settings", {})))
         pacing = PACING_SETTINGS.get((kind, backend), ())
@@ -63,7 +69,9 @@ def replay_config(rec: Recording, other: Path | None = None) -> RuntimeConfig:
     from wmr.runtime.config.runtime_config import load_config, parse_config
     from wmr.runtime.config.tools import ConfigError
     from wmr.runtime.loop.realtime import RealtimeConfig
+    from wmr.runtime.record.replay_drivers import check_recording_kind
 
+    check_recording_kind(rec)  # what /config says was recorded is what the file holds
     recorded_rate = float(rec.config.get("rate_hz", 0.0))
     try:
         if other is not None:

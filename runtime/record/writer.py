@@ -26,12 +26,14 @@ from typing import IO, Any
 
 import can
 from wmr.runtime.record import format as rf
+from wmr.runtime.record.driver_calls import CallBatches
 from wmr.runtime.record.items import (
     CAN_RX,
     CAN_TX,
     CLOCK,
     CMD,
     CONFIG,
+    DCALL,
     DCLOCK,
     END,
     ERR,
@@ -96,6 +98,7 @@ class RecordWriter:
         self._tick_mono: dict[int, int] = {}
         self._chunk_pending = 0
         self._dclock: tuple[int, int, list[float]] | None = None  # (segment, mono, values) being batched
+        self._dcalls = CallBatches(self)  # driver-interface recordings (fake drivers)
 
     def _run_writer(self) -> None:
         try:
@@ -179,6 +182,7 @@ class RecordWriter:
     def _finish_file(self) -> None:
         self._pending.clear()
         self._flush_batches()
+        self._dcalls.flush_all()
         self._flush_dclock()
         for k in sorted(self._tick_start):
             self._emit_tick(self._tick_start.pop(k), None)
@@ -277,6 +281,9 @@ class RecordWriter:
         if tag == DCLOCK:
             self._driver_clock(seg, mono, float(item[4]))
             return
+        if tag == DCALL:
+            self._dcalls.add(item)
+            return
         if tag in (CAN_RX, SER_RX, SER_IDLE):
             empty = tag == SER_IDLE or (item[4] is None if tag == CAN_RX else not item[4])
             pending = self._pending.pop(sid, None)
@@ -300,6 +307,7 @@ class RecordWriter:
                 first = item[4] == 0
                 for key in [k for k, b in self._batches.items() if first or mono - b[0] > self.batch_ns]:
                     self._flush_batch(key)
+                self._dcalls.at_tick(mono, first)
             else:
                 self._emit_tick(self._tick_start.pop(item[4], None), item)
             return

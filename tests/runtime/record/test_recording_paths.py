@@ -177,18 +177,15 @@ def test_a_capture_directory_replays_and_records_a_baseline(
     assert "config" in capsys.readouterr().err
 
 
-def test_recording_the_fake_robot_or_to_a_bad_path_is_a_usage_error(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
-    assert main(["run", "--duration", "1", "--no-status", "--record", str(tmp_path / "x.mcap")]) == 2
-    assert "no device input to record" in capsys.readouterr().err
+def test_recording_to_a_bad_path_is_a_usage_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     cfg = tmp_path / "e.yaml"
     cfg.write_text(yaml.safe_dump(emulated_yaml()), encoding="utf-8")
     assert main(["run", "--config", str(cfg), "--record", str(tmp_path / "no" / "such" / "dir.mcap")]) == 2
     assert "--record" in capsys.readouterr().err
-    with pytest.raises(ValueError, match="no device input to record"):
-        c = load_config()
-        start_recording(tmp_path / "y.mcap", c)
+    # The fake robot is recorded at its drivers' interface (tests/runtime/record/test_interface_recording.py).
+    rec = start_recording(tmp_path / "y.mcap", load_config())
+    assert rec.kind == "driver_interface"
+    rec.close()
 
 
 def test_each_runtime_opens_its_devices_through_its_own_transports(tmp_path: Path) -> None:

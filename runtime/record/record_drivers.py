@@ -1,0 +1,302 @@
+"""The drivers of a recorded run on fakes: each one the same interface as the driver it wraps
+(drivers/interfaces.py), handing the recorder what it returned and what it was asked.
+
+Fake drivers read the simulated plant, so there is no bus or port to record; what the loop receives
+from them is what their interface methods return (runtime/record/driver_calls.py has what is written
+and how). Each wrapper forwards every call unchanged and appends one tuple to the recorder's queue
+(runtime/record/items.py ``DCALL``) for a call that matters for the outputs (``command``, ``write``,
+``quick_stop``, ``reset_fault``, ``activate``, ``open`` ...) and for a read whose value is not the
+object the same read returned before (a new sample); an unchanged read costs the loop a counter and
+an identity test. What is not the interface (a fake's ``inject_fault``, ``settings``: scenario
+events, tests) is the wrapped driver's own.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+from wmr.drivers.interfaces import (
+    Driver,
+    DriverSet,
+    ImuSample,
+    ObstacleState,
+    PositionFix,
+    RangeReading,
+    RangeSensorGeometry,
+    TouchState,
+    WheelState,
+)
+from wmr.runtime.record.driver_calls import (
+    ACTIVATE,
+    CALL_NAMES,
+    CLOSE,
+    COMMAND,
+    COUNT,
+    DEACTIVATE,
+    ENABLED,
+    FAULT,
+    GEOMETRY,
+    IN_DEAD_ZONE,
+    LATEST,
+    N_CALLS,
+    OPEN,
+    POLL,
+    QUICK_STOP,
+    RESET_ANSWER,
+    RESET_FAULT,
+    TAKE_FIX,
+    WRITE,
+)
+from wmr.runtime.record.items import DCALL, ItemSink
+
+_mono = time.monotonic_ns
+_T = TypeVar("_T")
+_UNSET: Any = object()  # no read yet: the first one is always written
+
+
+class _Recorded:
+    """Forwarding and recording shared by the wrappers: the lifecycle, poll, reads and calls."""
+
+    def __init__(self, inner: Any, sink: ItemSink, kind: str) -> None:
+        self._inner = inner
+        self._sink = sink
+        self._kind = kind
+        self.name: str = inner.name
+        self.health = inner.health  # the driver's own counters (telemetry reads them)
+        self._count = [0] * N_CALLS  # calls of each name so far (the summary)
+        self._seg = [-1] * N_CALLS  # the segment of each name's last call
+        self._k = [0] * N_CALLS  # its ordinal in that segment
+        self._last: list[Any] = [_UNSET] * N_CALLS
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("_"):
+            raise AttributeError(name)
+        return getattr(self._inner, name)  # not the interface: the driver's own (fault injection)
+
+    def _ordinal(self, code: int, seg: int) -> int:
+        self._count[code] += 1
+        if seg == self._seg[code]:
+            k = self._k[code] + 1
+        else:
+            self._seg[code] = seg
+            k = 0
+        self._k[code] = k
+        return k
+
+    # reads: written when the value is another object than the last one returned
+    def _got(self, code: int, value: Any) -> None:
+        sink = self._sink
+        seg = sink.seg
+        k = self._ordinal(code, seg)
+        if value is not self._last[code]:
+            self._last[code] = value
+            sink.put((DCALL, 0, seg, _mono(), self._kind, code, k, value, None))
+
+    def _read(self, code: int, fn: Callable[[], _T]) -> _T:
+        try:
+            value = fn()
+        except Exception as exc:
+            self._raised(code, None, exc)
+            raise
+        self._got(code, value)
+        return value
+
+    def _read_attr(self, code: int, attr: str) -> Any:
+        try:
+            value = getattr(self._inner, attr)
+        except Exception as exc:
+            self._raised(code, None, exc)
+            raise
+        self._got(code, value)
+        return value
+
+    # calls: every one written, with its arguments
+    def _called(self, code: int, args: tuple[float, ...]) -> None:
+        sink = self._sink
+        seg = sink.seg
+        sink.put((DCALL, 0, seg, _mono(), self._kind, code, self._ordinal(code, seg), args, None))
+
+    def _raised(self, code: int, args: tuple[float, ...] | None, exc: Exception) -> None:
+        sink = self._sink
+        seg = sink.seg
+        sink.put((DCALL, 0, seg, _mono(), self._kind, code, self._ordinal(code, seg), args, exc))
+        if code < 16:
+            self._last[code] = _UNSET  # the read after it is written, whatever it returns
+
+    def _call(self, code: int, fn: Callable[[], object]) -> None:
+        try:
+            fn()
+        except Exception as exc:
+            self._raised(code, (), exc)
+            raise
+        self._called(code, ())
+
+    def open(self) -> None:
+        self._call(OPEN, self._inner.open)
+
+    def activate(self) -> None:
+        self._call(ACTIVATE, self._inner.activate)
+
+    def deactivate(self) -> None:
+        self._call(DEACTIVATE, self._inner.deactivate)
+
+    def close(self) -> None:
+        self._call(CLOSE, self._inner.close)
+
+    def poll(self, now_s: float) -> None:
+        try:
+            self._inner.poll(now_s)
+        except Exception as exc:
+            self._raised(POLL, (now_s,), exc)
+            raise
+        self._ordinal(POLL, self._sink.seg)  # written only when one raises: the ordinal places it
+
+    def counts(self) -> dict[str, int]:
+        """How many calls of each name the loop made (the recording's summary)."""
+        return {CALL_NAMES[c]: n for c, n in enumerate(self._count) if n}
+
+
+class RecordedWheelDrives(_Recorded):
+    @property
+    def enabled(self) -> bool:
+        return bool(self._read_attr(ENABLED, "enabled"))
+
+    @property
+    def fault(self) -> str:
+        return str(self._read_attr(FAULT, "fault"))
+
+    def latest(self) -> WheelState | None:
+        value: WheelState | None = self._read(LATEST, self._inner.latest)
+        return value
+
+    def command(self, tau_r_nm: float, tau_l_nm: float) -> None:
+        try:
+            self._inner.command(tau_r_nm, tau_l_nm)
+        except Exception as exc:
+            self._raised(COMMAND, (tau_r_nm, tau_l_nm), exc)
+            raise
+        self._called(COMMAND, (tau_r_nm, tau_l_nm))
+
+    def write(self, now_s: float) -> None:
+        try:
+            self._inner.write(now_s)
+        except Exception as exc:
+            self._raised(WRITE, (now_s,), exc)
+            raise
+        self._called(WRITE, (now_s,))
+
+    def quick_stop(self) -> None:
+        self._call(QUICK_STOP, self._inner.quick_stop)
+
+    def reset_fault(self, now_s: float) -> str:
+        try:
+            why = self._inner.reset_fault(now_s)
+        except Exception as exc:
+            self._raised(RESET_FAULT, (now_s,), exc)
+            raise
+        self._called(RESET_FAULT, (now_s,))
+        return str(self._read(RESET_ANSWER, lambda: why))
+
+
+class RecordedPositionSensor(_Recorded):
+    def take_fix(self) -> PositionFix | None:
+        value: PositionFix | None = self._read(TAKE_FIX, self._inner.take_fix)
+        return value
+
+    @property
+    def in_dead_zone(self) -> bool:
+        return bool(self._read_attr(IN_DEAD_ZONE, "in_dead_zone"))
+
+
+class RecordedImu(_Recorded):
+    def latest(self) -> ImuSample | None:
+        value: ImuSample | None = self._read(LATEST, self._inner.latest)
+        return value
+
+
+class _Geometry(_Recorded):
+    """``geometry()`` is optional on ranges and obstacle detectors (the safety stage asks with
+    ``hasattr``): a driver without one answers what its absence means to the supervisor."""
+
+    _absent: Any = None
+
+    def geometry(self) -> Any:
+        inner = self._inner
+        return self._read(GEOMETRY, inner.geometry if hasattr(inner, "geometry") else lambda: self._absent)
+
+
+class RecordedRangeSensors(_Geometry):
+    _absent: Any = ()
+
+    @property
+    def count(self) -> int:
+        return int(self._read_attr(COUNT, "count"))
+
+    def latest(self) -> tuple[RangeReading | None, ...]:
+        return self._read(LATEST, self._inner.latest)
+
+    def geometry(self) -> tuple[RangeSensorGeometry, ...]:
+        return tuple(super().geometry())
+
+
+class RecordedObstacleDetector(_Geometry):
+    def latest(self) -> ObstacleState | None:
+        value: ObstacleState | None = self._read(LATEST, self._inner.latest)
+        return value
+
+
+class RecordedTouchSensor(_Recorded):
+    def latest(self) -> TouchState | None:
+        value: TouchState | None = self._read(LATEST, self._inner.latest)
+        return value
+
+
+_WRAPPERS: dict[str, type[_Recorded]] = {
+    "drives": RecordedWheelDrives,
+    "position": RecordedPositionSensor,
+    "imu": RecordedImu,
+    "ranges": RecordedRangeSensors,
+    "obstacle": RecordedObstacleDetector,
+    "touch": RecordedTouchSensor,
+}
+KINDS = tuple(_WRAPPERS)
+
+
+@dataclass(slots=True)
+class RecordedDrivers:
+    """The wrapped drivers (what the loop is given) and the wrappers by kind (their counts)."""
+
+    drivers: DriverSet
+    by_kind: dict[str, _Recorded]
+
+    def names(self) -> dict[str, str]:
+        return {kind: w.name for kind, w in self.by_kind.items()}
+
+    def counts(self) -> dict[str, dict[str, int]]:
+        return {kind: w.counts() for kind, w in self.by_kind.items()}
+
+
+def record_drivers(ds: DriverSet, sink: ItemSink) -> RecordedDrivers:
+    """``ds`` with every device wrapped (its interface calls recorded into ``sink``)."""
+    by_kind: dict[str, _Recorded] = {}
+    for kind, cls in _WRAPPERS.items():
+        d: Driver | None = getattr(ds, kind)
+        if d is not None:
+            by_kind[kind] = cls(d, sink, kind)
+    if ds.extra:
+        raise ValueError("drivers beyond the six device kinds cannot be recorded at the interface")
+    wrapped: Any = by_kind
+    return RecordedDrivers(
+        DriverSet(
+            drives=wrapped["drives"],
+            position=wrapped.get("position"),
+            imu=wrapped.get("imu"),
+            ranges=wrapped.get("ranges"),
+            obstacle=wrapped.get("obstacle"),
+            touch=wrapped.get("touch"),
+        ),
+        by_kind,
+    )
