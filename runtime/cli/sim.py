@@ -34,22 +34,37 @@ def _progress(msg: str) -> None:
 
 
 def _plot(runs: list[Run], out_dir: Path) -> list[Path]:
+    """Every scenario's figures, pure and loop runs alike (runtime/sim/plot_data.py): the comparison
+    figure and its panels, and the disturbance figure when a run has an ESO. DIR is made first; the
+    files returned are those on disk."""
+    from wmr.runtime.sim.plot_data import plot_result
     from wmr.runtime.sim.plots import write_comparison_figures, write_disturbance_figure
 
+    out_dir.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     by_scenario: dict[str, list[Run]] = {}
     for r in runs:
         by_scenario.setdefault(r.scenario.name, []).append(r)
     for name, group in by_scenario.items():
-        results = [r.result for r in group if r.result is not None]
+        results = [res for res in map(plot_result, group) if res is not None]
         if not results:
             continue
         written += write_comparison_figures(results, out_dir, name)
-        for res in results:
-            extra = write_disturbance_figure(res, out_dir, name)
-            if extra is not None:
-                written.append(extra)
-    return written
+        extra = write_disturbance_figure(results, out_dir, name)
+        if extra is not None:
+            written.append(extra)
+    return [p for p in written if p.is_file()]
+
+
+def _print_plots(paths: list[Path], out_dir: Path, to_stderr: bool) -> None:
+    """The figures written, one per line (on stderr beside --json, whose stdout is one JSON object)."""
+    out = sys.stderr if to_stderr else sys.stdout
+    if not paths:
+        print(f"wmr sim: no figures written to {out_dir}/ (no run had samples to plot)", file=sys.stderr)
+        return
+    print(f"{len(paths)} figures written to {out_dir}/:", file=out)
+    for path in paths:
+        print(f"  {path.name}", file=out)
 
 
 # argparse declarations: alike in shape to the other subcommands', not shared logic.
@@ -170,13 +185,11 @@ def main_sim(args: argparse.Namespace) -> int:
             )
     if args.plot:
         try:
-            for path in _plot(runs, args.plot):
-                _progress(f"wrote {path}")
-        except RuntimeError as exc:
-            print(f"wmr sim: {exc}", file=sys.stderr)
+            paths = _plot(runs, args.plot)
+        except (RuntimeError, OSError) as exc:
+            print(f"wmr sim: --plot {args.plot}: {exc}", file=sys.stderr)
             return 1
-        if not args.json:
-            print(f"figures written to {args.plot}/")
+        _print_plots(paths, args.plot, args.json)
     return _report_divergence(runs)
 
 
