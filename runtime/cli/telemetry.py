@@ -227,6 +227,7 @@ def main_telemetry(args: argparse.Namespace) -> int:
         tls_cert=args.tls_cert,
         tls_key=args.tls_key,
         timeout_s=args.timeout,
+        kinds=("odom", "scene") if args.record is not None else (),  # the recording's Foxglove channels
     )
     try:
         sub.open()

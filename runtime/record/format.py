@@ -28,6 +28,8 @@ import struct
 from dataclasses import dataclass
 from typing import Any
 
+from wmr.runtime.record.json_schemas import RECORDING_JSON_SCHEMAS
+
 FORMAT = "wmr-recording"
 FORMAT_VERSION = 1
 # wmr replay reads a recording whole: a larger file is refused (about 5 hours of the robot at ~115 KB/s).
@@ -157,6 +159,7 @@ JSON_SCHEMAS: dict[str, dict[str, Any]] = {
     },
     "wmr.Summary": {"type": "object"},
 }
+JSON_SCHEMAS.update(RECORDING_JSON_SCHEMAS)  # their real schemas, Foxglove-safe (json_schemas.py)
 
 TOPIC_SCHEMA = {
     TOPIC_CONFIG: "wmr.Config",

@@ -64,6 +64,7 @@ from wmr.runtime.loop.commands import Command, CommandBox
 from wmr.runtime.loop.ports import Ports, TickHook, TickObserver
 from wmr.runtime.record import format as rf
 from wmr.runtime.record.driver_calls import DRIVER_INTERFACE, RECORDING_KIND, TRANSPORT
+from wmr.runtime.record.foxglove_channels import FoxgloveTap
 from wmr.runtime.record.items import CLOCK, CMD, CONFIG, END, GAP, TICK, StreamInfo
 from wmr.runtime.record.record_transport import RecordingTransportFactory
 from wmr.runtime.record.writer import RecordWriter
@@ -182,6 +183,7 @@ class Recorder:
         self.kind = DRIVER_INTERFACE if fakes else TRANSPORT
         self._interface: RecordedDrivers | None = None
         self.factory = RecordingTransportFactory(self, inner_factory)
+        self.foxglove = FoxgloveTap(self.q, self.cap, cfg)  # the Foxglove channels (foxglove_channels.py)
         self.writer = RecordWriter(
             self,
             self.path,
@@ -228,8 +230,8 @@ class Recorder:
             clock=self.clock,
             sleep_until=self.sleep_until,
             commands=box,
-            tick_hooks=[*tick_hooks, self.on_tick_start],
-            tick_observers=[*tick_observers, self.on_tick],
+            tick_hooks=[*tick_hooks, self.on_tick_start, self.foxglove.on_tick_start],
+            tick_observers=[*tick_observers, self.on_tick, self.foxglove.on_tick],
             **kwargs,
         )
         build = ports.devices

@@ -27,6 +27,7 @@ from typing import IO, Any
 import can
 from wmr.runtime.record import format as rf
 from wmr.runtime.record.driver_calls import CallBatches
+from wmr.runtime.record.foxglove_channels import FOX, FoxgloveWriter
 from wmr.runtime.record.items import (
     CAN_RX,
     CAN_TX,
@@ -98,6 +99,7 @@ class RecordWriter:
         self._tick_mono: dict[int, int] = {}
         self._chunk_pending = 0
         self._dclock: tuple[int, int, list[float]] | None = None  # (segment, mono, values) being batched
+        self._fox: FoxgloveWriter | None = None
         self._dcalls = CallBatches(self)  # driver-interface recordings (fake drivers)
 
     def _run_writer(self) -> None:
@@ -283,6 +285,13 @@ class RecordWriter:
             return
         if tag == DCALL:
             self._dcalls.add(item)
+            return
+        if tag == FOX:  # the Foxglove channels (runtime/record/foxglove_channels.py)
+            if self._fox is None:
+                self._fox = FoxgloveWriter(self._writer, self.loop.cfg.robot_id)
+            n, size = self._fox.handle(item, self._log_time(mono))
+            self.messages += n
+            self._chunk_pending += size + 47 * n
             return
         if tag in (CAN_RX, SER_RX, SER_IDLE):
             empty = tag == SER_IDLE or (item[4] is None if tag == CAN_RX else not item[4])

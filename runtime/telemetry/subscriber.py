@@ -27,6 +27,8 @@ from wmr.runtime.telemetry.config import client_config
 from wmr.runtime.telemetry.schema import (
     COMMAND_REPLY_SCHEMA,
     EVENT_SCHEMA,
+    ODOM_SCHEMA,
+    SCENE_SCHEMA,
     STATE_SCHEMA,
     STATUS_SCHEMA,
     schema_for,
@@ -42,6 +44,8 @@ _KIND_SCHEMA = {
     "events": EVENT_SCHEMA,
     "status": STATUS_SCHEMA,
     "cmd": COMMAND_REPLY_SCHEMA,
+    "odom": ODOM_SCHEMA,
+    "scene": SCENE_SCHEMA,
 }
 
 
@@ -287,7 +291,10 @@ def format_line(v: RobotView) -> str:
 
 
 class McapRecorder:
-    """Received samples into an MCAP file: a JSON channel per key, each with its payload's JSON Schema."""
+    """Received samples into an MCAP file: a JSON channel per key, each with its payload's JSON Schema
+    in a Foxglove-safe copy (runtime/foxglove/safe_schema.py: no $ref, const or type arrays; null members
+    left out of the payload as that schema says), and the Foxglove channels of ``wmr foxglove`` beside
+    them (``/<robot>/pose`` ...: runtime/foxglove/messages.py, the same mapping)."""
 
     def __init__(self, path: Path) -> None:
         from mcap.writer import Writer
@@ -302,6 +309,11 @@ class McapRecorder:
         self._channels: dict[str, int] = {}
         self._seq: dict[str, int] = {}
         self.messages = 0
+        from wmr.runtime.foxglove.mcap_channels import McapFoxglove
+        from wmr.runtime.foxglove.messages import FleetMapper
+
+        self._fox = McapFoxglove(self._w)
+        self._mapper = FleetMapper()
 
     def _channel(self, key: str, kind: str) -> int:
         ch = self._channels.get(key)
@@ -312,7 +324,9 @@ class McapRecorder:
         if name:
             sid = self._schemas.get(name, 0)
             if sid == 0:
-                data = json.dumps(schema_for(name)).encode()
+                from wmr.runtime.foxglove.safe_schema import foxglove_safe
+
+                data = json.dumps(foxglove_safe(schema_for(name))).encode()
                 sid = self._w.register_schema(name=name, encoding="jsonschema", data=data)
                 self._schemas[name] = sid
         ch = self._w.register_channel(
@@ -327,9 +341,19 @@ class McapRecorder:
         ch = self._channel(rec.key, rec.kind)
         seq = self._seq.get(rec.key, 0) + 1
         self._seq[rec.key] = seq
-        self._w.add_message(
-            ch, log_time=rec.unix_ns, data=rec.payload, publish_time=rec.unix_ns, sequence=seq
-        )
+        data = rec.payload
+        try:
+            payload = json.loads(data)
+        except ValueError:
+            payload = None
+        if isinstance(payload, dict):
+            from wmr.runtime.foxglove.safe_schema import strip_nulls
+
+            data = json.dumps(strip_nulls(payload), separators=(",", ":")).encode()
+            robot = str(payload.get("robot") or rec.robot)
+            fox = self._mapper.map(rec.kind, robot, payload, rec.unix_ns)
+            self.messages += self._fox.write(fox, rec.unix_ns)
+        self._w.add_message(ch, log_time=rec.unix_ns, data=data, publish_time=rec.unix_ns, sequence=seq)
         self.messages += 1
 
     def close(self) -> None:

@@ -68,6 +68,8 @@ def test_record_then_plot(feeding: str, tmp_path: Path, capsys: pytest.CaptureFi
         summary = reader.get_summary()
         assert summary is not None
         for schema, channel, message in reader.iter_messages():
+            if not channel.topic.startswith("wmr/"):
+                continue  # the Foxglove channels (/r1/pose ...): tests/runtime/foxglove
             assert schema is not None and schema.encoding == "jsonschema"
             assert channel.message_encoding == "json"
             payload = json.loads(message.data)
