@@ -40,19 +40,20 @@ def _as_list(results: SimResult | Sequence[SimResult]) -> list[SimResult]:
     return [results] if isinstance(results, SimResult) else list(results)
 
 
-def _robust_limits(ax: Axes, arrays: Sequence[np.ndarray]) -> None:
+def _robust_limits(ax: Axes, arrays: Sequence[np.ndarray]) -> str:
+    """Clip the y axis to the values' 0.5-99.5 % range (with a margin) when their full range is more than
+    _CLIP_RATIO times that; return the note saying so ("" when not clipped)."""
     full = finite_range(*arrays)
     vals = np.concatenate([a[np.isfinite(a)] for a in arrays]) if arrays else np.empty(0)
     if full is None or vals.size < 20:
-        return
+        return ""
     lo, hi = (float(x) for x in np.percentile(vals, [0.5, 99.5]))
     span = max(hi - lo, 1e-9)
     if full[1] - full[0] <= _CLIP_RATIO * span:
-        return
+        return ""
     margin = 0.15 * span
     ax.set_ylim(lo - margin, hi + margin)
-    ax.text(0.01, 0.02, f"y clipped to the 0.5-99.5 % range; values span [{full[0]:.3g}, {full[1]:.3g}]",
-            transform=ax.transAxes, fontsize="x-small", color="dimgray", va="bottom")  # fmt: skip
+    return f"(y clipped to the 0.5-99.5 % range; the values span [{full[0]:.3g}, {full[1]:.3g}])"
 
 
 def _channel(ax: Axes, r: SimResult, colour: str, channel: str, unit: str, first: bool) -> None:
@@ -69,9 +70,10 @@ def _channel(ax: Axes, r: SimResult, colour: str, channel: str, unit: str, first
         ax.text(0.5, 0.92, "no true D for this run", transform=ax.transAxes, ha="center", fontsize="small")
     ax.plot(t, estimate, color=colour, linewidth=1.1, zorder=4, label=estimate_label(channel))
     ax.axhline(0.0, color="black", linewidth=0.6, alpha=0.5)
-    _robust_limits(ax, lines)
+    note = _robust_limits(ax, lines)
     name = "linear" if channel == "v" else "angular"
-    finish(ax, "", f"D_{channel} ({unit})", f"{r.controller}: {name} channel D_{channel}")
+    title = f"{r.controller}: {name} channel D_{channel}"
+    finish(ax, "", f"D_{channel} ({unit})", f"{title}\n{note}" if note else title)
 
 
 def disturbance_figure(results: SimResult | Sequence[SimResult], scenario: str) -> Figure | None:

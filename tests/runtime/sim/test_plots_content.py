@@ -250,3 +250,18 @@ def test_intervals_and_moving_average() -> None:
     assert smooth[49] == pytest.approx(5 / 11) and smooth[50] == pytest.approx(6 / 11)  # centred: no lag
     flat, _ = moving_average(tt, np.full(101, 3.0), 0.020)
     np.testing.assert_allclose(flat, 3.0)  # the shortened windows at the ends are not biased
+
+
+def test_a_lone_peak_clips_the_disturbance_axis_and_says_so(slip_results: list[SimResult]) -> None:
+    from wmr.runtime.sim.plots import disturbance_figure
+
+    eso = slip_results[1]
+    sig = dict(eso.signals)
+    sig["d_true_v"] = sig["d_true_v"].copy()
+    sig["d_true_v"][400] = 1e3  # one tick: a quick stop's brake torque the controller was not told of
+    fig = disturbance_figure([SimResult("eso-asmc", eso.dt_s, sig)], "spike")
+    assert fig is not None
+    ax_v, ax_w = fig.axes[:2]
+    assert "y clipped to the 0.5-99.5 % range" in ax_v.get_title() and "1e+03" in ax_v.get_title()
+    assert ax_v.get_ylim()[1] < 10.0
+    assert "clipped" not in ax_w.get_title()  # the other channel keeps its full range
