@@ -183,6 +183,8 @@ def main_monte_carlo(args: argparse.Namespace) -> int:
         except RuntimeError as exc:
             print(f"wmr sim: {exc}", file=sys.stderr)
             return 1
-        if not args.json:
-            print(f"figures written to {args.plot}/ ({len(paths)} files)")
+        out = sys.stderr if args.json else sys.stdout  # as wmr sim --plot: the files, one per line
+        print(f"{len(paths)} figures written to {args.plot}/:", file=out)
+        for path in paths:
+            print(f"  {path.name}", file=out)
     return 1 if any_diverged else 0
