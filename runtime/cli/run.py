@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 import traceback
 from pathlib import Path
@@ -12,10 +13,11 @@ from wmr.drivers.errors import DriverError
 from wmr.runtime.cli.dispatch import add_path_option
 from wmr.runtime.config.runtime_config import RuntimeConfig, default_config_path, load_config
 from wmr.runtime.config.tools import ConfigError
-from wmr.runtime.log import log
+from wmr.runtime.log import RecordHandler, log
 from wmr.runtime.loop.locks import LockError, lock_runtime
 from wmr.runtime.loop.runtime import RunSummary, Runtime, StartupError, status_stream_for_terminal
 from wmr.runtime.loop.stop_signals import StopSignals
+from wmr.runtime.loop.timing import budget_verdict
 from wmr.runtime.ports import robot_ports
 
 
@@ -78,8 +80,10 @@ def summary_dict(cfg: RuntimeConfig, s: RunSummary) -> dict[str, object]:
         "ticks": s.ticks,
         "duration_s": round(s.duration_s, 3),
         "tracking": s.metrics.as_dict() if s.metrics is not None else None,
+        "steady_state": s.steady.as_dict() if s.steady is not None else None,
         "estimation_rms_m": s.estimation_rms_m,
         "loop": s.stats.summary(),
+        "budget": budget_verdict(s.stats, cfg.loop.rate_hz).as_dict(),
         "invalid_commands": s.invalid_commands,
         "limited_ticks": s.limited_ticks,
         "safety": s.safety,
@@ -96,6 +100,12 @@ def print_summary(cfg: RuntimeConfig, s: RunSummary) -> None:
             f"  tracking   RMSE {m.rmse_m:.4f} m, max {m.max_error_m:.4f} m, final {m.final_error_m:.4f} m, "
             f"velocity RMSE {m.velocity_rmse:.3f}, torque RMS {m.torque_rms_nm:.2f} N m, energy {m.energy_j:.1f} J"
         )
+    if s.steady is not None:
+        ss = s.steady
+        print(
+            f"  steady     position error over the last half of the run (t >= {ss.from_s:.2f} s of "
+            f"{ss.to_s:.2f} s of motion): RMS {ss.rms_m:.4f} m, max {ss.max_m:.4f} m"
+        )
     if s.estimation_rms_m is not None:
         print(f"  estimation pose error RMS {s.estimation_rms_m * 100:.2f} cm (estimate vs simulated truth)")
     w, t = st.wake.summary(), st.tick.summary()
@@ -111,6 +121,7 @@ def print_summary(cfg: RuntimeConfig, s: RunSummary) -> None:
         f"  overruns {st.overruns}, missed ticks {st.missed_ticks}, dt clamped {st.dt_clamped}, "
         f"invalid commands {s.invalid_commands}, limited ticks {s.limited_ticks}"
     )
+    print(f"  budget     {budget_verdict(st, cfg.loop.rate_hz).text()}")
     if s.safety is not None:
         counts = ", ".join(f"{k} {v}" for k, v in s.safety["counters"].items() if v)  # type: ignore[attr-defined]
         print(f"  safety     state {s.safety['state']}, stops/faults by kind: {counts or 'none'}")
@@ -124,9 +135,12 @@ def main_run(args: argparse.Namespace) -> int:
         return 2
     # From here until the process exits a signal is a commanded stop, never a KeyboardInterrupt.
     signals = StopSignals(owns_process=getattr(args, "owns_process", False)).install()
+    records = RecordHandler()  # a library's `logging` warnings: records too, through the one writer
+    logging.getLogger().addHandler(records)
     try:
         return _run(args, signals)
     finally:
+        logging.getLogger().removeHandler(records)
         signals.uninstall()
 
 

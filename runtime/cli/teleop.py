@@ -64,7 +64,12 @@ class _Measured:
 
 def main_teleop(args: argparse.Namespace) -> int:
     from wmr.runtime.cli.telemetry import connection, usage_error
-    from wmr.runtime.telemetry.subscriber import TelemetryClientError, open_client, send_command
+    from wmr.runtime.telemetry.subscriber import (
+        TelemetryClientError,
+        declare_operator,
+        open_client,
+        send_command,
+    )
 
     if not sys.stdin.isatty():
         return usage_error("teleop", "needs a terminal (the arrow keys are read from it)")
@@ -78,6 +83,7 @@ def main_teleop(args: argparse.Namespace) -> int:
     except TelemetryClientError as exc:
         print(f"wmr teleop: {exc}", file=sys.stderr)
         return 1
+    operator = declare_operator(session, args.robot)  # while it drives: the robot's link_loss_stop watches it
     measured = _Measured()
     sub = session.declare_subscriber(f"wmr/{args.robot}/telemetry/state", measured.on_state)
     fd = sys.stdin.fileno()
@@ -120,5 +126,6 @@ def main_teleop(args: argparse.Namespace) -> int:
             f"\nwmr teleop: robot {args.robot} stop: {'accepted' if stop.accepted else stop.reason}\n"
         )
         sub.undeclare()  # type: ignore[no-untyped-call]
+        operator.undeclare()
         session.close()  # type: ignore[no-untyped-call]
     return 0

@@ -12,7 +12,6 @@ disabled, drivers closed, every step attempted whatever another raised (runtime/
 
 from __future__ import annotations
 
-import contextlib
 import gc
 import math
 import sys
@@ -32,7 +31,7 @@ if TYPE_CHECKING:
     from wmr.drivers.devices import Devices
     from wmr.runtime.loop.telemetry_stage import TelemetryStage
 from wmr.runtime.config.controller import build_controller, check_observer_rate
-from wmr.runtime.log import Throttle
+from wmr.runtime.log import end_status, show_status
 from wmr.runtime.loop.path_stage import LoopView, PathStage
 from wmr.runtime.loop.ports import Ports
 from wmr.runtime.loop.realtime import apply_realtime, freeze_heap, restore_gc
@@ -40,7 +39,8 @@ from wmr.runtime.loop.safety_stage import SafetyStage
 from wmr.runtime.loop.scheduler import FixedRateScheduler
 from wmr.runtime.loop.sdnotify import SdNotifier
 from wmr.runtime.loop.shutdown import Steps, stop_drivers
-from wmr.runtime.loop.timing import STAGES, LoopStats
+from wmr.runtime.loop.steady_state import SteadyError, SteadyState
+from wmr.runtime.loop.timing import STAGES, LoopStats, OverrunLog
 from wmr.runtime.safety import SafetyState, Transition
 
 
@@ -60,6 +60,7 @@ class RunSummary:
     invalid_commands: int
     limited_ticks: int
     safety: dict[str, object] | None = None
+    steady: SteadyState | None = None  # the tracking error over the run's last half (steady_state.py)
 
 
 class Runtime:
@@ -93,6 +94,7 @@ class Runtime:
         self.stop_reason = ""
         self._stop = False
         self.metrics = RunningMetrics()
+        self.steady = SteadyError()
         self._est_err2 = 0.0
         self._est_n = 0
         self.invalid_commands = 0
@@ -139,8 +141,9 @@ class Runtime:
         for c in items:
             if c.name == "estop":
                 self.commands.answer(c.token, True, "e-stop (latched on the first tick)")
-            else:
-                self.commands.answer(c.token, False, "arrived during start-up: send it again")
+            else:  # logged as the safety stage logs the loop's answers (the sender's side does not)
+                self.commands.answer(c.token, False, why := "arrived during start-up: send it again")
+                self.log("warn", "command", name=c.name, source=c.source, accepted=False, reason=why)
         if estop:
             self.commands.put("estop", source="start-up")
 
@@ -280,7 +283,7 @@ class Runtime:
         metrics = self.metrics
         model = cfg.model
         clamp_lo, clamp_hi = period_s / cfg.loop.dt_clamp_factor, period_s * cfg.loop.dt_clamp_factor
-        overrun_log = Throttle(cfg.loop.overrun_warn_interval_s)
+        overrun_log = OverrunLog(cfg.loop.overrun_warn_interval_s, self.log)
         status_every = cfg.loop.status_interval_s
         next_status = 0.0
         sd_status_every = cfg.systemd.status_interval_s
@@ -413,6 +416,7 @@ class Runtime:
                     wheels.psi_r_dot,
                     wheels.psi_l_dot,
                 )
+                self.steady.add(t_traj, tracking_error)
                 if plant is not None:
                     true_x, true_y = plant.true_position()
                     ee = math.hypot(true_x - x, true_y - y)
@@ -472,22 +476,16 @@ class Runtime:
                 stats.overrun_streak += 1
                 if stats.overrun_streak > stats.max_overrun_streak:
                     stats.max_overrun_streak = stats.overrun_streak
-                n = overrun_log.ready(now_s)
-                if n:
-                    self.log(
-                        "warn",
-                        "overrun",
-                        count=n,
-                        total=stats.overruns,
-                        compute_us=compute // 1000,
-                        missed_ticks=stats.missed_ticks,
-                    )
+                overrun_log.overrun(stats, now_s, t7 - deadline - period_ns, compute)  # 1 line/interval
             else:
                 stats.overrun_streak = 0
+                if overrun_log.count and now_s >= overrun_log.next_s:  # the interval's overruns, reported
+                    overrun_log.flush(stats, now_s)
                 # A safe point: the tick finished with time to spare; collect young garbage there.
                 if gc_frozen and now_s >= next_gc and deadline + period_ns - t7 > period_ns // 2:
                     next_gc = now_s + gc_every
                     gc.collect(0)
+        overrun_log.flush(stats, now_s)
         return now_s
 
     def _path_view(self) -> LoopView:
@@ -566,20 +564,15 @@ class Runtime:
         )
 
     def _print_status(self, t: float, x: float, y: float, yaw: float, xd: float, yd: float) -> None:
-        out = self.status_stream
-        assert out is not None
-        try:
-            out.write("\r\x1b[2K" + self._status_text(t, x, y, yaw, xd, yd))
-            out.flush()
-        except (OSError, ValueError):
+        out = self.status_stream  # drawn by the log's one writer: records clear and redraw it
+        if out is not None and not show_status(out, self._status_text(t, x, y, yaw, xd, yd)):
             self.status_stream = None
 
     def _summary(self, rt: list[tuple[str, str, str]]) -> RunSummary:
         metrics = self.metrics.result() if self.metrics.count >= 2 else None
         est_rms = math.sqrt(self._est_err2 / self._est_n) if self._est_n else None
         if self.status_stream is not None:
-            with contextlib.suppress(OSError, ValueError):
-                self.status_stream.write("\n")
+            end_status(self.status_stream)
         duration = self.stats.ticks / self.cfg.loop.rate_hz
         return RunSummary(
             self.stats.ticks,
@@ -592,6 +585,7 @@ class Runtime:
             self.invalid_commands,
             self.safety.supervisor.limited_ticks if self.safety is not None else 0,
             self.safety.status() if self.safety is not None else None,
+            self.steady.result(),
         )
 
 

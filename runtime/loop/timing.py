@@ -7,6 +7,7 @@ one index and one increment; percentiles come from the cumulative counts at the 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 BIN_NS = 1_000
@@ -103,3 +104,124 @@ class LoopStats:
             "stages": {k: v.summary() for k, v in self.stages.items()},
             "sim_plant": self.sim.summary(),
         }
+
+
+class OverrunLog:
+    """The loop's ``event=overrun`` warnings: at most one line per ``interval_s`` of loop time.
+
+    A line carries the loop time ``t_s``, ``count`` (overruns since the previous line), ``total`` (since
+    start), ``worst_late_us`` (how far past the next deadline the latest-ending of those ticks ended),
+    ``worst_compute_us``, and the deadlines skipped since the previous line (``missed``) and in all
+    (``missed_total``). The first overrun is reported at once; later ones when the interval has passed,
+    on the next tick (an overrun or not) or at the end of the run (``flush``): none goes unreported.
+    Per tick: a comparison or two, nothing allocated unless a line is written.
+    """
+
+    __slots__ = (
+        "count",
+        "interval_s",
+        "missed_at_line",
+        "next_s",
+        "say",
+        "worst_compute_ns",
+        "worst_late_ns",
+    )
+
+    def __init__(self, interval_s: float, say: Callable[..., None]) -> None:
+        self.interval_s = interval_s
+        self.say = say
+        self.next_s = -math.inf
+        self.count = 0
+        self.worst_late_ns = 0
+        self.worst_compute_ns = 0
+        self.missed_at_line = 0
+
+    def overrun(self, stats: LoopStats, now_s: float, late_ns: int, compute_ns: int) -> None:
+        self.count += 1
+        if late_ns > self.worst_late_ns:
+            self.worst_late_ns = late_ns
+        if compute_ns > self.worst_compute_ns:
+            self.worst_compute_ns = compute_ns
+        if now_s >= self.next_s:
+            self.flush(stats, now_s)
+
+    def due(self, now_s: float) -> bool:
+        """Overruns are waiting to be reported and their interval has passed."""
+        return self.count > 0 and now_s >= self.next_s
+
+    def flush(self, stats: LoopStats, now_s: float) -> None:
+        """Report the overruns counted since the last line (none: no line) and start a new interval."""
+        if not self.count:
+            return
+        self.say(
+            "warn",
+            "overrun",
+            t_s=round(now_s, 3),
+            count=self.count,
+            total=stats.overruns,
+            worst_late_us=self.worst_late_ns // 1000,
+            worst_compute_us=self.worst_compute_ns // 1000,
+            missed=stats.missed_ticks - self.missed_at_line,
+            missed_total=stats.missed_ticks,
+            streak=stats.overrun_streak,
+        )
+        self.next_s = now_s + self.interval_s
+        self.count = 0
+        self.worst_late_ns = self.worst_compute_ns = 0
+        self.missed_at_line = stats.missed_ticks
+
+
+@dataclass(frozen=True, slots=True)
+class BudgetVerdict:
+    """A run's timing against the loop's period (``budget_verdict``)."""
+
+    period_us: float
+    rate_hz: float
+    within: bool
+    failures: tuple[str, ...]  # each broken condition, with its numbers
+    overruns: int
+    missed_ticks: int
+
+    def text(self) -> str:
+        head = f"loop budget {self.period_us:.0f} us at {self.rate_hz:g} Hz:"
+        counts = f"({self.overruns} overruns, {self.missed_ticks} missed ticks)"
+        if self.within:
+            return f"{head} within budget {counts}"
+        return f"{head} EXCEEDED: {'; '.join(self.failures)} {counts}"
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "period_us": self.period_us,
+            "within": self.within,
+            "failures": list(self.failures),
+            "overruns": self.overruns,
+            "missed_ticks": self.missed_ticks,
+        }
+
+
+def budget_verdict(stats: LoopStats, rate_hz: float) -> BudgetVerdict:
+    """The loop budget rule (docs/architecture.md): a run is within budget when
+
+    1. p99 wake latency + p99 tick compute <= the period (the usual tick fits in it),
+    2. p99.9 wake latency <= the period (the rare late wake still leaves the tick its deadline),
+    3. no deadline was skipped (zero missed ticks).
+
+    Overruns (a tick that ended after the next deadline) are counted beside the verdict; one that makes
+    the loop skip a deadline breaks rule 3. A run with no ticks has nothing to judge: within budget.
+    """
+    period_us = 1e6 / rate_hz
+    fails: list[str] = []
+    if stats.wake.count and stats.tick.count:
+        wake99, tick99 = stats.wake.percentile_us(99), stats.tick.percentile_us(99)
+        if wake99 + tick99 > period_us:
+            fails.append(f"wake p99 {_us(wake99)} + compute p99 {_us(tick99)} > {_us(period_us)}")
+        wake999 = stats.wake.percentile_us(99.9)
+        if wake999 > period_us:
+            fails.append(f"wake p99.9 {_us(wake999)} > {_us(period_us)}")
+    if stats.missed_ticks:
+        fails.append(f"{stats.missed_ticks} missed ticks")
+    return BudgetVerdict(period_us, rate_hz, not fails, tuple(fails), stats.overruns, stats.missed_ticks)
+
+
+def _us(value_us: float) -> str:
+    return f"{value_us / 1000:.1f} ms" if value_us >= 1000 else f"{value_us:.0f} us"

@@ -237,6 +237,12 @@ def keys(robot_id: str) -> dict[str, str]:
     }
 
 
+def operator_key(robot_id: str, who: str) -> str:
+    """The liveliness token an operator's session declares while it drives ``robot_id`` (``who``: its
+    zenoh id; ``*`` the robot's subscription). Under ``cmd/**``: only operators may declare it."""
+    return f"wmr/{robot_id}/cmd/operator/{who}"
+
+
 def access_control_rules(
     robot_id: str, operators: tuple[str, ...], viewers: tuple[str, ...]
 ) -> dict[str, Any]:
@@ -270,14 +276,14 @@ def access_control_rules(
             "id": "command-in",
             "permission": "allow",
             "flows": ["ingress"],
-            "messages": ["query", "put"],
+            "messages": ["query", "put", "liveliness_token"],
             "key_exprs": cmd_keys,
         },
         {
             "id": "command-out",
             "permission": "allow",
             "flows": ["egress"],
-            "messages": ["reply", "declare_queryable"],
+            "messages": ["reply", "declare_queryable", "declare_liveliness_subscriber", "liveliness_query"],
             "key_exprs": cmd_keys,
         },
     ]
@@ -422,21 +428,27 @@ def router_access_control(
             "id": "command-in",
             "permission": "allow",
             "flows": ["ingress"],
-            "messages": ["query", "put"],
+            "messages": ["query", "put", "liveliness_token"],
             "key_exprs": ["wmr/*/cmd/**"],
         },
         {
             "id": "command-out",
             "permission": "allow",
             "flows": ["egress"],
-            "messages": ["reply", "declare_queryable"],
+            "messages": ["reply", "declare_queryable", "declare_liveliness_subscriber", "liveliness_query"],
             "key_exprs": ["wmr/*/cmd/**"],
         },
         {
             "id": "to-robots",  # what the router forwards to a robot: interest in its data, queries
             "permission": "allow",
             "flows": ["egress"],
-            "messages": ["declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query"],
+            "messages": [
+                "declare_subscriber",
+                "query",
+                "declare_liveliness_subscriber",
+                "liveliness_query",
+                "liveliness_token",
+            ],
             "key_exprs": ["wmr/*/telemetry/**", "wmr/*/status", "wmr/*/alive", "wmr/*/cmd/**"],
         },
     ]
@@ -453,11 +465,20 @@ def router_access_control(
                 "key_exprs": [f"{base}/telemetry/**", f"{base}/status", f"{base}/alive", f"{base}/cmd/**"],
             }
         )
+        rules.append(
+            {  # its operators' tokens (wmr/<id>/cmd/operator/*): what its link_loss_stop watches
+                "id": f"robot-{robot_id}-operators",
+                "permission": "allow",
+                "flows": ["ingress"],
+                "messages": ["declare_liveliness_subscriber", "liveliness_query"],
+                "key_exprs": [f"{base}/cmd/**"],
+            }
+        )
         subjects.append({"id": f"robot-{robot_id}", "cert_common_names": [cn]})
         policies.append(
             {
                 "id": f"robot-{robot_id}",
-                "rules": [f"robot-{robot_id}", "to-robots"],
+                "rules": [f"robot-{robot_id}", f"robot-{robot_id}-operators", "to-robots"],
                 "subjects": [f"robot-{robot_id}"],
             }
         )

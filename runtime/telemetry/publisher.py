@@ -15,9 +15,13 @@ Keys (``<id>`` is robot_id):
 - ``wmr/<id>/status``: queryable, replies ``status()`` as JSON (wmr.status/1) with version, uptime and
   the node's own counters added.
 - ``wmr/<id>/alive``: liveliness token, for as long as the node is open.
+- ``wmr/<id>/cmd/operator/*``: liveliness subscriber. An operator that drives the robot (``wmr teleop``,
+  a station) declares a token there for as long as it does (``subscriber.declare_operator``); a
+  one-shot ``wmr cmd`` or a viewer declares none. ``link_lost()`` is about those tokens only.
 - ``wmr/<id>/cmd/<name>``: queryable. The callback validates the command and its payload, puts it in
   the CommandBox, waits up to ``command_timeout_s`` for the loop's answer and replies JSON
-  ``{accepted, reason, command}`` (wmr.command.reply/1). Refusals are logged (``command_refused``).
+  ``{accepted, reason, command}`` (wmr.command.reply/1). Each refusal is logged once: by the loop
+  (``event=command accepted=False``) when the loop refused it, else here (``command_refused``).
 
 Process rules. ``open()`` only after any ``fork()``: a zenoh session runs threads (its Rust runtime)
 that a forked child does not have; a child that inherits an open node sees it as closed and must not
@@ -48,7 +52,7 @@ from wmr.runtime.loop.commands import COMMANDS, CommandBox
 from wmr.runtime.loop.live_changes import trajectory_args
 from wmr.runtime.loop.paths import velocity_args
 from wmr.runtime.loop.timing import Histogram
-from wmr.runtime.telemetry.config import TelemetryConfig, keys, zenoh_config
+from wmr.runtime.telemetry.config import TelemetryConfig, keys, operator_key, zenoh_config
 from wmr.runtime.telemetry.schema import (
     COMMAND_REPLY_SCHEMA,
     EVENT_SCHEMA,
@@ -179,8 +183,7 @@ class TelemetryNode:
         self._seq_lock = threading.Lock()
         self._opened_at = 0.0
         self._pid = 0
-        self._links: set[str] = set()
-        self._links_lock = threading.Lock()
+        self._operators: set[str] = set()  # the operator tokens now declared (zenoh's callback thread)
         self._had_operator = False
 
     # ------------------------------------------------------------------ lifecycle
@@ -231,7 +234,9 @@ class TelemetryNode:
                 session.declare_queryable(k["status"], self._on_status),
                 session.declare_queryable(k["cmd"], self._on_command),
                 session.liveliness().declare_token(k["alive"]),
-                session.info.declare_link_events_listener(self._on_link, history=True),
+                session.liveliness().declare_subscriber(
+                    operator_key(self.robot_id, "*"), self._on_operator, history=True
+                ),
             ]
         except zenoh.ZError as exc:
             self.close()
@@ -402,15 +407,18 @@ class TelemetryNode:
         return True
 
     def link_lost(self) -> bool:
-        """True when ``link_loss_stop`` is set and every operator link we had is gone (cheap, any thread).
+        """True when ``link_loss_stop`` is set and every operator we had is gone (cheap, any thread).
 
-        An operator link is a zenoh link whose certificate common name is one of
-        ``access_control.operators`` when access control is on, else any link to another zenoh node
-        (behind a router that is the link to the router). Never True before a first operator link.
+        An operator is a session that declared an operator token for this robot
+        (``wmr/<id>/cmd/operator/<zid>``, ``subscriber.declare_operator``; with access control only
+        ``access_control.operators`` may): ``wmr teleop`` does while it drives. Its token goes when it
+        closes its session or when zenoh loses it (a closed connection at once, a silent one after the
+        lease). A session that only sent a command or a query (``wmr cmd``, ``wmr telemetry``) is no
+        operator link: its closing is not a loss. Never True before a first operator.
         """
         if not self.cfg.link_loss_stop:
             return False
-        return self._had_operator and not self._links
+        return self._had_operator and not self._operators
 
     # ------------------------------------------------------------------ zenoh callbacks and thread
 
@@ -431,28 +439,21 @@ class TelemetryNode:
                 self.events_failed += 1
                 log("error", "event_publish_failed", robot=self.robot_id, error=str(exc))
 
-    def _is_operator_link(self, link: zenoh.Link) -> bool:
-        if self.cfg.access_control.enabled:
-            return link.auth_identifier in self.cfg.access_control.operators
-        return True
-
-    def _on_link(self, ev: zenoh.LinkEvent) -> None:
+    def _on_operator(self, sample: zenoh.Sample) -> None:
         import zenoh
 
-        link = ev.link
-        if not self._is_operator_link(link):
+        key = str(sample.key_expr)
+        if sample.kind == zenoh.SampleKind.PUT:
+            self._operators.add(key)
+            self._had_operator = True
             return
-        ident = f"{link.zid}|{link.src}|{link.dst}"
-        with self._links_lock:
-            if ev.kind == zenoh.SampleKind.PUT:
-                self._links.add(ident)
-                self._had_operator = True
-                return
-            self._links.discard(ident)
-            lost = not self._links
-        if lost:  # not a fault unless link_loss_stop: then the runtime stops (link_lost() is True)
+        if key not in self._operators:
+            return
+        self._operators.discard(key)
+        if not self._operators:  # not a fault unless link_loss_stop: then the runtime stops (link_lost())
             level = "warn" if self.cfg.link_loss_stop else "info"
-            log(level, "operator_link_lost", robot=self.robot_id, link=link.dst, stop=self.cfg.link_loss_stop)
+            who = key.rsplit("/", 1)[-1]
+            log(level, "operator_link_lost", robot=self.robot_id, operator=who, stop=self.cfg.link_loss_stop)
 
     def counters(self) -> dict[str, object]:
         h = self.offer_cost
@@ -468,7 +469,7 @@ class TelemetryNode:
             "commands_refused": self.commands_refused,
             "offer_state_mean_us": round(h.sum_ns / h.count / 1000.0, 2) if h.count else None,
             "offer_state_max_us": round(h.max_ns / 1000.0, 1) if h.count else None,
-            "operator_links": len(self._links),
+            "operator_links": len(self._operators),
         }
 
     def _on_status(self, query: zenoh.Query) -> None:
@@ -519,14 +520,31 @@ class TelemetryNode:
             reason = f"no answer from the loop within {self.cfg.command_timeout_s:g} s (it may still apply)"
             self._reply_command(query, name, args, False, reason)
             return
-        self._reply_command(query, name, args, result.accepted, result.reason)
+        self._reply_command(query, name, args, result.accepted, result.reason, loop_logged=True)
 
     def _reply_command(
-        self, query: zenoh.Query, name: str, args: tuple[tuple[str, str], ...], accepted: bool, reason: str
+        self,
+        query: zenoh.Query,
+        name: str,
+        args: tuple[tuple[str, str], ...],
+        accepted: bool,
+        reason: str,
+        *,
+        loop_logged: bool = False,
     ) -> None:
+        """Reply; a refusal decided here (syntax, box full, no answer in time) is logged here, once: the
+        loop logs its own answers (``event=command``), so an answer from it is not logged again."""
         if not accepted:
             self.commands_refused += 1
-            log("warn", "command_refused", robot=self.robot_id, command=name, reason=reason, source="zenoh")
+            if not loop_logged:
+                log(
+                    "warn",
+                    "command_refused",
+                    robot=self.robot_id,
+                    command=name,
+                    reason=reason,
+                    source="zenoh",
+                )
         body = {
             "schema": COMMAND_REPLY_SCHEMA,
             "robot": self.robot_id,

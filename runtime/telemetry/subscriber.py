@@ -23,7 +23,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import TYPE_CHECKING, Any, BinaryIO
 
-from wmr.runtime.telemetry.config import client_config
+from wmr.runtime.telemetry.config import client_config, operator_key
 from wmr.runtime.telemetry.schema import (
     COMMAND_REPLY_SCHEMA,
     EVENT_SCHEMA,
@@ -98,6 +98,13 @@ def open_client(
         raise TelemetryClientError(
             f"cannot connect to {', '.join(connect)}: {str(exc).split(' at ')[0]}"
         ) from None
+
+
+def declare_operator(session: zenoh.Session, robot: str) -> Any:
+    """Declare this session ``robot``'s operator for as long as it drives it (``wmr teleop``): the
+    robot's ``link_loss_stop`` watches these tokens; a one-shot command client declares none. Returns
+    the token (undeclared with the session, or by ``token.undeclare()``)."""
+    return session.liveliness().declare_token(operator_key(robot, str(session.info.zid())))
 
 
 class FleetSubscriber:

@@ -8,7 +8,8 @@ import time
 from pathlib import Path
 
 import pytest
-from e2e_helpers import WMR, end_run, start_run, wait_for
+import yaml
+from e2e_helpers import ROOT, WMR, end_run, start_run, wait_for
 
 
 def test_sigterm_is_a_commanded_stop_within_100ms(tmp_path: Path) -> None:
@@ -26,6 +27,34 @@ def test_sigterm_is_a_commanded_stop_within_100ms(tmp_path: Path) -> None:
     assert proc.returncode == 0, err
     assert stop_latency < 0.1, f"stop took {stop_latency * 1000:.0f} ms"
     assert "SIGTERM received" in out
+
+
+def test_a_stalled_run_is_flagged_against_the_loop_budget(tmp_path: Path) -> None:
+    """The process stopped for 0.2 s (SIGSTOP, SIGCONT): 100 deadlines of the 500 Hz loop skipped; the
+    summary says so against the budget instead of passing it without comment."""
+    cfg = yaml.safe_load((ROOT / "configs" / "sim.yaml").read_text())
+    cfg["robot_id"] = "e2e-budget"  # its own lock: other runs of the default robot do not refuse it
+    cfg["telemetry"]["enabled"] = False
+    config = tmp_path / "sim.yaml"
+    config.write_text(yaml.safe_dump(cfg))
+    proc, sock = start_run(["--config", str(config), "--no-status", "--duration", "2.5"], tmp_path, 20.0)
+    try:
+        wait_for(sock)
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGSTOP)
+        time.sleep(0.2)
+        proc.send_signal(signal.SIGCONT)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        end_run(proc, sock)
+    assert proc.returncode == 0, err
+    line = next(x for x in out.splitlines() if "loop budget" in x)
+    assert "loop budget 2000 us at 500 Hz: EXCEEDED: " in line, line
+    missed = int(line.rsplit(", ", 1)[1].split()[0])
+    assert missed >= 90, line  # the stall alone skips ~100 deadlines
+    assert "steady     position error over the last half of the run (t >= " in out
+    overruns = [x for x in err.splitlines() if "event=overrun" in x]
+    assert overruns and all(" count=" in x and " total=" in x and " worst_late_us=" in x for x in overruns)
 
 
 def test_sigint_exit_0_with_summary() -> None:

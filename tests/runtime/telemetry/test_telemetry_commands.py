@@ -13,7 +13,7 @@ from conftest import free_port
 from wmr.runtime.cli.telemetry import main as cli
 from wmr.runtime.loop.commands import Command
 from wmr.runtime.telemetry.schema import COMMAND_REPLY_SCHEMA, TELEMETRY_SCHEMA
-from wmr.runtime.telemetry.subscriber import send_command
+from wmr.runtime.telemetry.subscriber import declare_operator, send_command
 
 
 def refuse_reset(c: Command) -> tuple[bool, str]:
@@ -121,17 +121,41 @@ def test_link_lost_only_with_link_loss_stop(
     assert not node.link_lost(), "no operator ever connected: nothing is lost"
     s = zenoh.open(client_config((endpoint,)))
     try:
+        token = declare_operator(s, "r2")  # what wmr teleop declares while it drives
         assert wait_until(lambda: node.counters()["operator_links"] == 1, 2.0)
         assert not node.link_lost()
     finally:
         s.close()
+    assert token is not None
     assert wait_until(node.link_lost, 3.0), "closing the operator's session is a lost link"
-    client(endpoint)  # an operator is back
+    back = client(endpoint)  # an operator is back
+    kept = declare_operator(back, "r2")
     assert wait_until(lambda: not node.link_lost(), 2.0)
+    kept.undeclare()  # the operator leaves without closing its session: lost too
+    assert wait_until(node.link_lost, 3.0)
     other = client(ep1)
     assert other is not None
+    t1 = declare_operator(other, "r1")
+    assert wait_until(lambda: plain.counters()["operator_links"] == 1, 2.0)
     other.close()
+    assert t1 is not None
     assert not plain.link_lost(), "without link_loss_stop losing operators is never reported"
+
+
+def test_a_command_client_or_a_viewer_closing_is_no_operator_link_lost(
+    make_node: Callable[..., Any], client: Callable[..., Any], capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`wmr cmd` opens a session, sends one command and closes it; `wmr telemetry` reads and exits:
+    neither is an operator whose going away stops the robot (issue 14: link loss after every CLI call)."""
+    node, _loop, endpoint = make_node("r3", link_loss_stop=True)
+    assert cli(["cmd", "r3", "stop", "--connect", endpoint]) == 0
+    assert cli(["cmd", "r3", "reset", "--connect", endpoint]) == 0
+    viewer = client(endpoint)
+    viewer.close()
+    time.sleep(0.5)  # a closed TCP connection is noticed at once: give zenoh's callbacks the time
+    assert node.counters()["operator_links"] == 0
+    assert not node.link_lost()
+    assert "operator_link_lost" not in capsys.readouterr().err
 
 
 def test_full_box_refuses_at_once(make_node: Callable[..., Any], client: Callable[..., Any]) -> None:

@@ -25,7 +25,13 @@ from typing import Any
 import pytest
 from conftest import ROOT, Pki, free_port, wait_until
 from wmr.runtime.cli.telemetry import main as cli
-from wmr.runtime.telemetry.subscriber import FleetSubscriber, TelemetryClientError, open_client, send_command
+from wmr.runtime.telemetry.subscriber import (
+    FleetSubscriber,
+    TelemetryClientError,
+    declare_operator,
+    open_client,
+    send_command,
+)
 
 ACL_LOG = "zenoh::net::routing::interceptor::access_control=trace"
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
@@ -232,8 +238,20 @@ def test_fleet_router_enforces_the_fleet_acl(pki: Pki) -> None:
         op = open_client((endpoint,), **_tls(pki, "operator"), timeout_s=3.0)
         try:
             assert send_command(op, "r2", "reset", timeout_s=2.0).accepted
+            assert n2.counters()["operator_links"] == 0, "a command is no operator link"
+            token = declare_operator(op, "r2")  # teleop's token, through the router to r2 only
+            assert wait_until(lambda: n2.counters()["operator_links"] == 1, 3.0)
+            assert n1.counters()["operator_links"] == 0
+            with FleetSubscriber((endpoint,), "all", **_tls(pki, "viewer")) as viewer:
+                assert viewer.session is not None
+                kept = declare_operator(viewer.session, "r1")  # not an operator: the router drops it
+                time.sleep(0.5)
+                assert n1.counters()["operator_links"] == 0
+                kept.undeclare()
         finally:
             op.close()
+        assert wait_until(lambda: n2.counters()["operator_links"] == 0, 3.0), "the operator's token went"
+        assert token is not None
         assert [c.name for c in l1.seen] == [] and [c.name for c in l2.seen] == ["reset"]
     finally:
         for node, loop in nodes:
