@@ -137,7 +137,7 @@ def print_result(r: ReplayResult, out: Any = None) -> None:
         w(f"  note: {n}\n")
     if r.identical:
         w(
-            f"  IDENTICAL: every output of {r.compared_ticks} ticks bit for bit (torques, safety state, frames sent)\n"
+            f"  IDENTICAL: every output of {r.compared_ticks} ticks bit for bit ({r.compared_outputs})\n"
         )
         return
     f = r.first

@@ -50,6 +50,13 @@ class ReplayResult:
     ended: str
     logs: list[str]
     other_config: bool
+    recording_kind: str = "transport"  # or "driver_interface" (fake drivers: runtime/record/driver_calls.py)
+
+    @property
+    def compared_outputs(self) -> str:
+        """What an identical replay found identical."""
+        sent = "driver calls" if self.recording_kind == "driver_interface" else "frames sent"
+        return f"torques, safety state, {sent}"
 
     @property
     def speed(self) -> float:
@@ -84,6 +91,7 @@ class ReplayResult:
             "ended": self.ended,
             "notes": self.notes,
             "other_config": self.other_config,
+            "recording_kind": self.recording_kind,
         }
 
 

@@ -249,6 +249,7 @@ class Replayer:
             ended,
             [line for line in logs.getvalue().splitlines() if line],
             self.other_config,
+            self.kind,
         )
 
     def _nothing_comparable(self) -> ReplayResult:

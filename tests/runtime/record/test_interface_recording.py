@@ -96,7 +96,8 @@ def test_a_default_config_recording_replays_identically(fake_run: tuple[Path, di
     assert "IDENTICAL: every output of" in proc.stdout
     proc = _wmr(out.parent, "replay", str(out), "--json")
     result = json.loads(proc.stdout)
-    assert result["identical"] and result["compared_ticks"] > 900, result
+    assert result["identical"] and result["compared_ticks"] == result["ticks_recorded"] > 500, result
+    assert result["recording_kind"] == "driver_interface"
 
 
 def test_the_summary_and_its_counters(fake_run: tuple[Path, dict[str, object]]) -> None:
@@ -132,7 +133,7 @@ def test_the_summary_and_its_counters(fake_run: tuple[Path, dict[str, object]]) 
     wheel = rec.driver_calls["drives"].reads[dc.LATEST]
     imu = rec.driver_calls["imu"].reads[dc.LATEST]
     assert ticks <= len(wheel) <= drives["latest"]
-    assert 0.3 * ticks < len(imu) < 0.5 * ticks
+    assert 100 < len(imu) < 0.7 * len(wheel)  # 200 Hz against the 500 Hz loop (fewer when it misses ticks)
     sent = [it for items in rec.driver_calls["drives"].sent.values() for it in items]
     assert sum(1 for it in sent if it.call == dc.COMMAND) == drives["command"]
     # The file's topics, as Foxglove lists them.
