@@ -67,9 +67,10 @@ def log(level: str, event: str, stream: TextIO | None = None, **fields: object) 
 
 def _width(stream: TextIO) -> int:
     try:
-        return max(20, os.get_terminal_size(stream.fileno()).columns)
+        columns = os.get_terminal_size(stream.fileno()).columns
     except (OSError, ValueError, AttributeError):
-        return 1 << 16  # not a terminal (a test's stream): no wrapping to avoid
+        columns = 0  # not a terminal (a test's stream)
+    return max(20, columns) if columns > 0 else 1 << 16  # 0: a terminal of unknown size, no wrap to avoid
 
 
 def show_status(stream: TextIO, text: str) -> bool:

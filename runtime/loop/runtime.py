@@ -263,6 +263,8 @@ class Runtime:
             if t0_ns is not None:  # now, not the last completed tick's time (a tick may have raised)
                 now_s = max(now_s, (self.clock() - t0_ns) / 1e9)
             self._finish(now_s)
+            if self.status_stream is not None:  # the status line ends here: what follows has its own lines
+                end_status(self.status_stream)
         return self._summary(rt_results)
 
     def _loop(
@@ -571,8 +573,6 @@ class Runtime:
     def _summary(self, rt: list[tuple[str, str, str]]) -> RunSummary:
         metrics = self.metrics.result() if self.metrics.count >= 2 else None
         est_rms = math.sqrt(self._est_err2 / self._est_n) if self._est_n else None
-        if self.status_stream is not None:
-            end_status(self.status_stream)
         duration = self.stats.ticks / self.cfg.loop.rate_hz
         return RunSummary(
             self.stats.ticks,

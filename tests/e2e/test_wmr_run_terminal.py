@@ -6,10 +6,13 @@ Off a terminal there is no status line (no carriage return) at all."""
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import os
 import re
 import socket
+import struct
 import subprocess
+import termios
 import threading
 import time
 from pathlib import Path
@@ -81,12 +84,13 @@ def test_log_lines_never_share_a_line_with_the_status_line_on_a_terminal(tmp_pat
     sock.bind(str(notify))
     sock.settimeout(30.0)
     master, slave = os.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 50, 200, 0, 0))  # 200 columns
     proc = subprocess.Popen(
         [*WMR, "run", "--config", str(_config(tmp_path, port)), "--duration", "7"],
         stdin=subprocess.DEVNULL,
         stdout=slave,
         stderr=slave,
-        env={**os.environ, "NOTIFY_SOCKET": str(notify), "COLUMNS": "250"},
+        env={**os.environ, "NOTIFY_SOCKET": str(notify)},
     )
     os.close(slave)
     chunks: list[bytes] = []
@@ -151,6 +155,8 @@ def test_log_lines_never_share_a_line_with_the_status_line_on_a_terminal(tmp_pat
             records.append(whole_record(line))
         elif "event=" in line:
             raise AssertionError(f"a record fragment: {line!r}")
+        elif line.startswith("t="):
+            assert line.endswith("missed=0") or re.search(r" missed=\d+$", line), f"a cut status: {line!r}"
     assert sent == {"loop": 30, "zenoh": 15}
     loop_refusals = [r for r in records if r["event"] == "command" and r.get("name") == "gains"]
     assert len(loop_refusals) == 30, "each command the loop refused is logged once, by the loop"

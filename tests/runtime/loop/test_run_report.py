@@ -4,9 +4,13 @@ budget verdict, the steady-state tracking error, and records written whole besid
 from __future__ import annotations
 
 import dataclasses
+import fcntl
 import io
 import itertools
+import os
 import re
+import struct
+import termios
 import threading
 from typing import Any
 
@@ -203,3 +207,15 @@ def test_records_from_many_threads_are_whole_lines_around_the_status_line() -> N
     assert term.writes[-1] == "\n"
     log("info", "after", term)
     assert term.writes[-1] == "level=info event=after\n", "no status up: a plain line"
+
+
+def test_the_status_line_is_cut_to_the_terminal_width_never_wrapped() -> None:
+    """A wrapped status line could not be cleared by the next record: it is cut to the width."""
+    master, slave = os.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 40, 0, 0))
+    with os.fdopen(slave, "w", closefd=True) as term:
+        assert show_status(term, "t=   1.00s RUN   " + "x" * 100)
+        end_status(term)
+    got = os.read(master, 4096).decode()
+    os.close(master)
+    assert got == "\r\x1b[2Kt=   1.00s RUN   " + "x" * 22 + "\r\n"  # 39 columns, then the newline
