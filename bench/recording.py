@@ -1,6 +1,6 @@
 """What ``wmr run --record`` adds to a tick: the loop with and without the recorder, at 500 Hz in real time.
 
-Usage: ``python -m bench.recording [--seconds S] [--pairs N] [--emulated] [--json]``
+Usage: ``python -m bench.recording [--seconds S] [--pairs N] [--emulated | --fake] [--json]``
 
 What is measured:
 
@@ -23,6 +23,14 @@ What is measured:
    called in the drivers' blocking phases only, so not in the per-tick estimate).
 3. With ``--emulated``, an A/B on the emulated robot itself, ``wmr run`` as it is (emulator threads
    in the process advance the plant and share the GIL: much noisier), from the runtime's histograms.
+4. With ``--fake``, instead: recording at the driver interface (issue 14), the default configuration
+   (fake drivers fed from the simulated plant, telemetry off) run by ``wmr run`` in real time at
+   500 Hz, arm A as it is, arm B with ``--record`` (every driver wrapped: runtime/record/
+   record_drivers.py), alternated ``--pairs`` times, from the runtime's histograms (the plant's
+   integration is timed apart, so the tick compute is the stack's); and the loop-side cost of one
+   wrapped interface call timed alone (a read that returns the same sample, one that returns a new
+   one, a call such as ``command``, a ``poll``: 200 000 each, against the bare driver), with the
+   calls per tick of the recorded runs for an estimate per tick.
 
 Target: the recorder adds at most 50 us to the tick's p99 (median over the pairs), and drops
 nothing. Output (bench/common.py): a table on stdout, or with ``--json`` one JSON object on stdout
@@ -166,13 +174,18 @@ class TickHistogram:
 
 def run_emulated(seconds: float, out: Path | None) -> dict[str, Any]:
     from wmr.runtime.config.runtime_config import emulated_devices, load_config
-    from wmr.runtime.ports import robot_ports
-    from wmr.runtime.record.recorder import start_recording
     from wmr.runtime.telemetry.config import TelemetryConfig
 
     cfg = load_config()
     assert cfg.sim is not None
-    cfg = dataclasses.replace(emulated_devices(cfg), telemetry=TelemetryConfig())
+    return run_live(dataclasses.replace(emulated_devices(cfg), telemetry=TelemetryConfig()), seconds, out)
+
+
+def run_live(cfg: RuntimeConfig, seconds: float, out: Path | None) -> dict[str, Any]:
+    """``wmr run`` of ``cfg`` for ``seconds`` of motion, recorded to ``out`` if given."""
+    from wmr.runtime.ports import robot_ports
+    from wmr.runtime.record.recorder import start_recording
+
     recorder = start_recording(out, cfg) if out is not None else None
     quiet = SdNotifier(None)
     ports = recorder.ports(notifier=quiet) if recorder is not None else robot_ports(cfg, notifier=quiet)
@@ -248,6 +261,199 @@ def per_call_cost(tmp: Path, n: int = 200_000) -> dict[str, float]:
     return out
 
 
+class _StubDrives:
+    """A wheel-drive stub whose every call is free: what is timed is the wrapper's own cost."""
+
+    name = "stub"
+
+    def __init__(self, fresh: bool) -> None:
+        from wmr.drivers.interfaces import DriverHealth, WheelState
+
+        self.health = DriverHealth()
+        self.samples = [WheelState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), WheelState(1.0, 0, 0, 0, 0, 0, 0)]
+        self.i = 0
+        self.step = 1 if fresh else 0  # fresh: another sample at every call
+        self.fault = ""
+
+    def latest(self) -> Any:
+        self.i ^= self.step
+        return self.samples[self.i]
+
+    def command(self, tau_r_nm: float, tau_l_nm: float) -> None:
+        return None
+
+    def poll(self, now_s: float) -> None:
+        return None
+
+
+def fake_per_call_cost(tmp: Path, n: int = 200_000) -> dict[str, float]:
+    """ns added per interface call by the recording wrappers (runtime/record/record_drivers.py), the
+    writer held off: a read returning the sample it returned before (a counter and an identity test),
+    a read returning a new one (and a tuple queued), a call (queued with its arguments), a poll."""
+    from wmr.runtime.config.runtime_config import load_config
+    from wmr.runtime.record.record_drivers import RecordedWheelDrives
+
+    rec = Recorder(tmp / "fake-calls.mcap", load_config(), buffer_items=8 * n + 10, realtime=True)
+    rec.writer.paused = True
+    stub, fresh = _StubDrives(False), _StubDrives(True)
+    wrapped, wrapped_fresh = (
+        RecordedWheelDrives(stub, rec, "drives"),
+        RecordedWheelDrives(fresh, rec, "drives"),
+    )
+
+    def timed(fn: Callable[[], object]) -> float:
+        t0 = time.perf_counter_ns()
+        for _ in range(n):
+            fn()
+        return (time.perf_counter_ns() - t0) / n
+
+    gc.disable()
+    try:
+        bare_same = timed(stub.latest)
+        rec_same = timed(wrapped.latest)
+        bare_fresh = timed(fresh.latest)
+        rec_fresh = timed(wrapped_fresh.latest)
+        bare_attr = timed(lambda: stub.fault)
+        rec_attr = timed(lambda: wrapped.fault)
+        bare_cmd = timed(lambda: stub.command(1.0, -1.0))
+        rec_cmd = timed(lambda: wrapped.command(1.0, -1.0))
+        bare_poll = timed(lambda: stub.poll(0.0))
+        rec_poll = timed(lambda: wrapped.poll(0.0))
+    finally:
+        gc.enable()
+    rec.q.clear()
+    rec.writer.paused = False
+    rec.close()
+    return {
+        "read_same_added_ns": rec_same - bare_same,
+        "read_new_added_ns": rec_fresh - bare_fresh,
+        "property_same_added_ns": rec_attr - bare_attr,
+        "call_added_ns": rec_cmd - bare_cmd,
+        "poll_added_ns": rec_poll - bare_poll,
+    }
+
+
+def fake_calls_per_tick(path: Path) -> dict[str, float]:
+    """From a recording on fake drivers: interface calls per tick (reads, the new samples among them,
+    calls, polls), from its summary's counters and its recorded reads."""
+    from wmr.runtime.record.driver_calls import CALL_NAMES
+
+    rec = read_recording(path)
+    ticks = max(len(rec.ticks), 1)
+    assert rec.summary is not None
+    counts: dict[str, dict[str, int]] = rec.summary["driver_calls"]
+    read_names = {CALL_NAMES[c] for c in range(8)}
+    reads = sum(v for c in counts.values() for k, v in c.items() if k in read_names)
+    polls = sum(c.get("poll", 0) for c in counts.values())
+    calls = sum(v for c in counts.values() for k, v in c.items() if k not in read_names and k != "poll")
+    new = sum(len(r) for d in rec.driver_calls.values() for r in d.reads.values())
+    return {"reads": reads / ticks, "new_reads": new / ticks, "calls": calls / ticks, "polls": polls / ticks}
+
+
+def main_fake(args: argparse.Namespace) -> int:
+    """``--fake``: recording at the driver interface (the default configuration's fake drivers)."""
+    from wmr.runtime.config.runtime_config import load_config
+    from wmr.runtime.telemetry.config import TelemetryConfig
+
+    cfg = dataclasses.replace(load_config(), telemetry=TelemetryConfig())
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        pairs = []
+        for i in range(args.pairs):
+            a = run_live(cfg, args.seconds, None)
+            b = run_live(cfg, args.seconds, tmp / f"f{i}.mcap")
+            pairs.append({"without": a, "with": b})
+        per_tick = fake_calls_per_tick(tmp / "f0.mcap")
+        calls = fake_per_call_cost(tmp)
+    hooks = per_call_cost_hooks()
+    estimate_ns = (
+        per_tick["polls"] * calls["poll_added_ns"]
+        + (per_tick["reads"] - per_tick["new_reads"]) * calls["read_same_added_ns"]
+        + per_tick["new_reads"] * calls["read_new_added_ns"]
+        + per_tick["calls"] * calls["call_added_ns"]
+        + hooks
+    )
+    deltas = sorted(_p99(x["with"], "tick") - _p99(x["without"], "tick") for x in pairs)
+    median_delta = deltas[len(deltas) // 2]
+    mean_deltas = [
+        float(x["with"]["tick"].get("mean_us", 0)) - float(x["without"]["tick"].get("mean_us", 0))
+        for x in pairs
+    ]
+    dropped = sum(int(x["with"]["recording"]["dropped"]) for x in pairs)
+    met = median_delta <= TARGET_ADDED_P99_US and dropped == 0
+    if args.json:
+        emit_json(
+            {
+                **json_header("recording_fake"),
+                "seconds": args.seconds,
+                "fake": pairs,
+                "per_call": calls,
+                "calls_per_tick": per_tick,
+                "hook_and_observer_ns": hooks,
+                "estimated_per_tick_us": estimate_ns / 1000.0,
+                "added_tick_p99_us_median": median_delta,
+                "added_tick_mean_us": mean_deltas,
+                "target_met": met,
+            }
+        )
+    else:
+        rows = []
+        for i, x in enumerate(pairs):
+            for arm in ("without", "with"):
+                r = x[arm]
+                rs = r.get("recording", {})
+                t, w = r["tick"], r["wake"]
+                rows.append(
+                    [f"fake {i + 1} {arm}", r["ticks"], t.get("p50_us", 0), t.get("p99_us", 0), t.get("p99_9_us", 0),
+                     t.get("mean_us", 0), w.get("p99_us", 0), r["overruns"], r["missed_ticks"], rs.get("bytes", ""),
+                     rs.get("dropped", "")]
+                )  # fmt: skip
+        print_table(
+            ["run", "ticks", "tick p50", "tick p99", "tick p99.9", "tick mean", "wake p99", "overruns", "missed",
+             "bytes", "dropped"],
+            rows,
+        )  # fmt: skip
+        print(
+            f"per tick: {per_tick['reads']:.1f} reads ({per_tick['new_reads']:.1f} new samples), "
+            f"{per_tick['calls']:.1f} calls, {per_tick['polls']:.1f} polls; added per call: read (same) "
+            f"+{calls['read_same_added_ns']:.0f} ns, property (same) +{calls['property_same_added_ns']:.0f} ns, "
+            f"read (new) +{calls['read_new_added_ns']:.0f} ns, call +{calls['call_added_ns']:.0f} ns, "
+            f"poll +{calls['poll_added_ns']:.0f} ns, hook and observer {hooks:.0f} ns; "
+            f"about {estimate_ns / 1000.0:.1f} us a tick"
+        )
+        print("tick p99 added (with - without), per pair: " + ", ".join(f"{d:+.0f} us" for d in deltas))
+        print("tick mean added (with - without), per pair: " + ", ".join(f"{d:+.1f} us" for d in mean_deltas))
+    msg = (
+        f"recording at the driver interface adds {median_delta:+.0f} us to the tick p99 (median of "
+        f"{args.pairs} pairs), {dropped} inputs dropped"
+    )
+    return verdict(met, msg, json_mode=args.json)
+
+
+def per_call_cost_hooks(n: int = 100_000) -> float:
+    """ns of the recorder's tick hook and observer (the start and end of every tick), the writer held off."""
+    from wmr.runtime.config.runtime_config import load_config
+
+    with tempfile.TemporaryDirectory() as d:
+        cfg = load_config()
+        rec = Recorder(Path(d) / "hooks.mcap", cfg, buffer_items=4 * n + 10, realtime=True)
+        rec.writer.paused = True
+        rt = Runtime(cfg, rec.ports(notifier=SdNotifier(None)))
+        gc.disable()
+        try:
+            t0 = time.perf_counter_ns()
+            for _ in range(n):
+                rec.on_tick_start(rt, 0.0)
+                rec.on_tick(0, 0.0, 1.0, 1.0, "RUN")
+            ns = (time.perf_counter_ns() - t0) / n
+        finally:
+            gc.enable()
+        rec.q.clear()
+        rec.writer.paused = False
+        rec.close()
+    return ns
+
+
 def _p99(run: dict[str, Any], key: str) -> float:
     return float(run[key].get("p99_us", 0.0))
 
@@ -257,8 +463,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--seconds", type=float, default=8.0, help="seconds of motion per run")
     p.add_argument("--pairs", type=int, default=3)
     p.add_argument("--emulated", action="store_true", help="also A/B on the emulated robot itself")
+    p.add_argument("--fake", action="store_true", help="instead: recording at the driver interface (fakes)")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
+    if args.fake:
+        return main_fake(args)
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         source = tmp / "source.mcap"

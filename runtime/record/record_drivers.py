@@ -7,8 +7,8 @@ and how). Each wrapper forwards every call unchanged and appends one tuple to th
 (runtime/record/items.py ``DCALL``) for a call that matters for the outputs (``command``, ``write``,
 ``quick_stop``, ``reset_fault``, ``activate``, ``open`` ...) and for a read whose value is not the
 object the same read returned before (a new sample); an unchanged read costs the loop a counter and
-an identity test. What is not the interface (a fake's ``inject_fault``, ``settings``: scenario
-events, tests) is the wrapped driver's own.
+an identity test. A fake's fault injection (``inject_fault``, ``inject_silence``,
+``inject_garbage``: scenario events) is forwarded; anything else of the driver is ``inner``'s.
 """
 
 from __future__ import annotations
@@ -68,49 +68,67 @@ class _Recorded:
         self.health = inner.health  # the driver's own counters (telemetry reads them)
         self._count = [0] * N_CALLS  # calls of each name so far (the summary)
         self._seg = [-1] * N_CALLS  # the segment of each name's last call
-        self._k = [0] * N_CALLS  # its ordinal in that segment
+        self._base = [0] * N_CALLS  # the count when that segment began (ordinal = count - base)
         self._last: list[Any] = [_UNSET] * N_CALLS
 
-    def __getattr__(self, name: str) -> Any:
-        if name.startswith("_"):
-            raise AttributeError(name)
-        return getattr(self._inner, name)  # not the interface: the driver's own (fault injection)
+    # Not the interface: the fake's fault injection (scenario events, tests) reaches the driver itself.
+    # (Forwarded one by one: a __getattr__ would slow every attribute read of the wrapper.)
+    @property
+    def inner(self) -> Any:
+        """The wrapped driver."""
+        return self._inner
+
+    def inject_silence(self, now_s: float, duration_s: float) -> None:
+        self._inner.inject_silence(now_s, duration_s)
+
+    def inject_garbage(self, n_frames: int) -> None:
+        self._inner.inject_garbage(n_frames)
 
     def _ordinal(self, code: int, seg: int) -> int:
-        self._count[code] += 1
-        if seg == self._seg[code]:
-            k = self._k[code] + 1
-        else:
+        """Count the call; its ordinal in ``seg`` (the calls of that name since the segment began)."""
+        c = self._count[code]
+        self._count[code] = c + 1
+        if seg != self._seg[code]:
             self._seg[code] = seg
-            k = 0
-        self._k[code] = k
-        return k
+            self._base[code] = c
+        return c - self._base[code]
 
-    # reads: written when the value is another object than the last one returned
-    def _got(self, code: int, value: Any) -> None:
-        sink = self._sink
-        seg = sink.seg
-        k = self._ordinal(code, seg)
-        if value is not self._last[code]:
-            self._last[code] = value
-            sink.put((DCALL, 0, seg, _mono(), self._kind, code, k, value, None))
-
+    # reads: written when the value is another object than the last one returned (_ordinal inlined:
+    # a read is the commonest call of a tick)
     def _read(self, code: int, fn: Callable[[], _T]) -> _T:
         try:
             value = fn()
         except Exception as exc:
             self._raised(code, None, exc)
             raise
-        self._got(code, value)
+        sink = self._sink
+        seg = sink.seg
+        c = self._count[code]
+        self._count[code] = c + 1
+        if seg != self._seg[code]:
+            self._seg[code] = seg
+            self._base[code] = c
+        if value is not self._last[code]:
+            self._last[code] = value
+            sink.put((DCALL, 0, seg, _mono(), self._kind, code, c - self._base[code], value, None))
         return value
 
-    def _read_attr(self, code: int, attr: str) -> Any:
+    def _read_attr(self, code: int, attr: str) -> Any:  # _read of a property (no closure made)
         try:
             value = getattr(self._inner, attr)
         except Exception as exc:
             self._raised(code, None, exc)
             raise
-        self._got(code, value)
+        sink = self._sink
+        seg = sink.seg
+        c = self._count[code]
+        self._count[code] = c + 1
+        if seg != self._seg[code]:
+            self._seg[code] = seg
+            self._base[code] = c
+        if value is not self._last[code]:
+            self._last[code] = value
+            sink.put((DCALL, 0, seg, _mono(), self._kind, code, c - self._base[code], value, None))
         return value
 
     # calls: every one written, with its arguments
@@ -160,6 +178,9 @@ class _Recorded:
 
 
 class RecordedWheelDrives(_Recorded):
+    def inject_fault(self, text: str, *, wheel: int = 0, persistent: bool = False) -> None:
+        self._inner.inject_fault(text, wheel=wheel, persistent=persistent)
+
     @property
     def enabled(self) -> bool:
         return bool(self._read_attr(ENABLED, "enabled"))
