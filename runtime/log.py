@@ -22,7 +22,7 @@ import threading
 from typing import TextIO
 
 _CLEAR = "\r\x1b[2K"  # back to column 0, erase the line
-_lock = threading.Lock()  # every write to a log or status stream
+_lock = threading.RLock()  # every write to a log or status stream (re-entrant: a handler never deadlocks)
 
 
 class _Status:
