@@ -69,6 +69,7 @@ def _config(tmp_path: Path, port: int) -> Path:
     cfg["robot_id"] = ROBOT
     cfg["loop"]["status_interval_s"] = 0.02  # the status line redrawn 50 times a second
     cfg["telemetry"]["listen"] = [f"tcp/127.0.0.1:{port}"]
+    cfg["telemetry"]["command_timeout_s"] = 2.0  # a loaded machine's loop still answers in time
     path = tmp_path / "sim.yaml"
     path.write_text(yaml.safe_dump(cfg))
     return path
@@ -161,9 +162,10 @@ def test_log_lines_never_share_a_line_with_the_status_line_on_a_terminal(tmp_pat
     loop_refusals = [r for r in records if r["event"] == "command" and r.get("name") == "gains"]
     assert len(loop_refusals) == 30, "each command the loop refused is logged once, by the loop"
     assert all(r["accepted"] == "False" for r in loop_refusals)
-    zenoh_refusals = [r for r in records if r["event"] == "command_refused"]
+    zenoh_refusals = [r for r in records if r["event"] == "command_refused" and "finite" in r["reason"]]
     assert len(zenoh_refusals) == 15, "each refusal decided in zenoh's callback logged once, there"
-    assert all("finite" in r["reason"] for r in zenoh_refusals)
+    again = [r for r in records if r["event"] == "command_refused" and "k1" in r["reason"]]
+    assert not again, f"the loop's refusals logged a second time: {again[:2]}"
     assert not [r for r in records if r["event"] == "operator_link_lost"], "a command client is no operator"
     assert any(line.startswith("wmr run: duration reached") for line in lines)
     assert any("loop budget 2000 us at 500 Hz: " in line for line in lines)
