@@ -114,14 +114,18 @@ class TelemetryStage:
             )
 
     def link_lost(self) -> bool:
-        """True once, when link_loss_stop is configured and the operators' link went away."""
+        """True once per loss, when link_loss_stop is configured and the operators went away: again
+        after an operator came back and went (each loss is a controlled stop, not only the first)."""
         node = self.node
-        if node is None or not self.cfg.telemetry.link_loss_stop or self._stop_sent:
+        if node is None or not self.cfg.telemetry.link_loss_stop:
             return False
-        if node.link_lost():
-            self._stop_sent = True
-            return True
-        return False
+        if not node.link_lost():
+            self._stop_sent = False
+            return False
+        if self._stop_sent:
+            return False
+        self._stop_sent = True
+        return True
 
     def tick(
         self,

@@ -62,6 +62,14 @@ def test_command_clients_are_no_operator_and_the_operators_loss_stops_the_robot(
         while time.monotonic() < deadline and not any("operator link lost" in x for _, x in lines):
             time.sleep(0.05)
         time.sleep(0.3)
+        again = open_client((endpoint,))  # an operator again, and gone again: a second stop
+        token = declare_operator(again, ROBOT)
+        time.sleep(1.0)
+        again.close()
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and sum("operator link lost" in x for _, x in lines) < 2:
+            time.sleep(0.05)
+        time.sleep(0.3)
         proc.send_signal(signal.SIGTERM)
         proc.wait(timeout=30)
         reader.join(timeout=10)
@@ -70,7 +78,8 @@ def test_command_clients_are_no_operator_and_the_operators_loss_stops_the_robot(
     assert proc.returncode == 0
     text = "\n".join(x for _, x in lines)
     lost = [(t, x) for t, x in lines if "event=operator_link_lost" in x]
-    assert len(lost) == 1, text[-3000:]
+    assert len(lost) == 2, text[-3000:]
     assert lost[0][0] >= closed_at, f"a command client or a viewer counted as the operator: {lost[0][1]}"
-    assert lost[0][1].startswith("level=warn event=operator_link_lost robot=e2e-link operator=")
-    assert 'event=command name=stop source="operator link lost" accepted=True' in text, text[-3000:]
+    assert all(x.startswith("level=warn event=operator_link_lost robot=e2e-link operator=") for _, x in lost)
+    stops = [x for _, x in lines if 'event=command name=stop source="operator link lost" accepted=True' in x]
+    assert len(stops) == 2, text[-3000:]  # each loss a controlled stop, logged once
