@@ -11,6 +11,7 @@ import sys
 from pathlib import Path, PurePath
 from typing import Any
 
+from wmr.runtime.cli.arguments import robot_id
 from wmr.runtime.cli.dispatch import add_path_option
 
 
@@ -32,8 +33,15 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         "--config",
         "FILE",
         "take robot_id, the access-control lists and the tls file names from this configuration",
+        exists=True,
     )
-    p.add_argument("--robot-id", default=None, metavar="ID", help="the robot's common name (default wmr-1)")
+    p.add_argument(
+        "--robot-id",
+        type=robot_id,
+        default=None,
+        metavar="ID",
+        help="the robot's common name (default wmr-1)",
+    )
     p.add_argument(
         "--operator", action="append", default=None, metavar="CN", help="an operator's CN (repeatable)"
     )

@@ -27,6 +27,13 @@ def run_parser(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> i
     return code
 
 
-def add_path_option(parser: argparse.ArgumentParser, flag: str, metavar: str, help: str) -> None:
-    """An optional path argument (``flag METAVAR``; None when not given)."""
-    parser.add_argument(flag, type=Path, default=None, metavar=metavar, help=help)
+def add_path_option(
+    parser: argparse.ArgumentParser, flag: str, metavar: str, help: str, *, exists: bool = False
+) -> None:
+    """An optional path argument (``flag METAVAR``; None when not given); ``exists``: an input file,
+    a usage error (``<path>: no such file``, exit 2) when it is not there."""
+    from wmr.runtime.cli.arguments import existing_file
+
+    parser.add_argument(
+        flag, type=existing_file if exists else Path, default=None, metavar=metavar, help=help
+    )

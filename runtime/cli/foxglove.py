@@ -16,6 +16,8 @@ import sys
 from types import FrameType
 from typing import Any
 
+from wmr.runtime.cli.arguments import robot_id
+
 _ROBOT = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
 
@@ -27,7 +29,9 @@ def add_parser(sub: Any, add_connection: Any) -> None:
         "(well-known schemas: tf, pose, reference, estimate, path, trail, scene, scalars, log; "
         "docs/foxglove.md). In Foxglove: Open connection, Foxglove WebSocket, ws://HOST:PORT.",
     )
-    p.add_argument("--robot", default="all", metavar="ID", help="robot_id to bridge, or 'all' (default)")
+    p.add_argument(
+        "--robot", type=robot_id, default="all", metavar="ID", help="robot_id to bridge, or 'all' (default)"
+    )
     add_connection(p)
     p.add_argument(
         "--host", default="127.0.0.1", metavar="ADDR", help="address to serve on (default 127.0.0.1)"

@@ -68,7 +68,7 @@ def run(draws: McDraws, kinds: tuple[str, ...], jobs: int, report: bool = True) 
 
 
 def _fmt(v: float | None) -> str:
-    if v is None:
+    if v is None or not math.isfinite(v):
         return "-"
     return f"{v:.4f}" if abs(v) < 100 else f"{v:.1f}"
 

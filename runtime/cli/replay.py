@@ -23,6 +23,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from wmr.runtime.cli.arguments import existing_file, existing_path
 from wmr.runtime.cli.dispatch import add_path_option
 
 if TYPE_CHECKING:
@@ -42,12 +43,13 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
             "2 usage error or unreadable file."
         ),
     )
-    r.add_argument("file", type=Path, metavar="FILE", help="recording (.mcap) or capture directory")
+    r.add_argument("file", type=existing_path, metavar="FILE", help="recording (.mcap) or capture directory")
     add_path_option(
         r,
         "--config",
         "OTHER.yaml",
         "replay through this configuration's gains / controller instead (open loop)",
+        exists=True,
     )
     r.add_argument(
         "--realtime", action="store_true", help="at the recorded pace instead of as fast as possible"
@@ -69,7 +71,7 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
         help="write a recording's CAN frames as a candump -L log (canplayer)",
         description="Write the CAN frames the drivers received (and, with --tx, sent) in candump -L form.",
     )
-    e.add_argument("file", type=Path, metavar="FILE", help="recording (.mcap)")
+    e.add_argument("file", type=existing_file, metavar="FILE", help="recording (.mcap)")
     e.add_argument("out", type=Path, metavar="OUT.log", help="candump log to write ('-': stdout)")
     e.add_argument(
         "--stream", action="append", default=None, metavar="KEY", help="only this CAN stream (repeatable)"
@@ -136,9 +138,7 @@ def print_result(r: ReplayResult, out: Any = None) -> None:
     for n in r.notes:
         w(f"  note: {n}\n")
     if r.identical:
-        w(
-            f"  IDENTICAL: every output of {r.compared_ticks} ticks bit for bit ({r.compared_outputs})\n"
-        )
+        w(f"  IDENTICAL: every output of {r.compared_ticks} ticks bit for bit ({r.compared_outputs})\n")
         return
     f = r.first
     if f is None:  # nothing diverged because nothing was compared

@@ -10,6 +10,7 @@ import traceback
 from pathlib import Path
 
 from wmr.drivers.errors import DriverError
+from wmr.runtime.cli.arguments import existing_file
 from wmr.runtime.cli.dispatch import add_path_option
 from wmr.runtime.config.runtime_config import RuntimeConfig, default_config_path, load_config
 from wmr.runtime.config.tools import ConfigError
@@ -33,6 +34,7 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
         "--config",
         "FILE",
         f"runtime configuration (default: the embedded {default_config_path().name})",
+        exists=True,
     )
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds of motion")
     p.add_argument("--json", action="store_true", help="print the end-of-run summary as JSON")
@@ -49,7 +51,7 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
         help="validate a runtime configuration file and exit",
         description="Exit 0 when FILE is a valid configuration, 2 with the key path when not.",
     )
-    c.add_argument("file", type=Path, metavar="FILE")
+    c.add_argument("file", type=existing_file, metavar="FILE")
     c.set_defaults(func=main_check_config)
 
 

@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import traceback
 from pathlib import Path
 
+from wmr.runtime.cli.arguments import scenario as scenario_arg
 from wmr.runtime.config.controller import CONTROLLER_KINDS
 from wmr.runtime.config.tools import ConfigError
 from wmr.runtime.log import log
@@ -80,7 +82,12 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         action="store_true",
         help="both Table 2 trajectories with asmc, eso-asmc and pi, beside the paper's Table 3",
     )
-    src.add_argument("--scenario", metavar="FILE|NAME", help="a scenario file or a shipped scenario name")
+    src.add_argument(
+        "--scenario",
+        type=scenario_arg,
+        metavar="FILE|NAME",
+        help="a scenario file or a shipped scenario name",
+    )
     src.add_argument("--list", action="store_true", help="list the shipped scenarios")
     p.add_argument(
         "--controller",
@@ -214,13 +221,14 @@ def _event_line(ev: dict[str, object], controller: str) -> str:
     """One scripted event and what followed, for people: only what is known (no None)."""
     head = f"  event {ev['kind']!s:<14} at {ev['time_s']:6.2f} s ->"
     if ev.get("answer"):
-        return f"{head} {ev.get('command', '')} {ev['answer']}  [{controller}]"
+        return f"{head} {ev.get('command') or ev['kind']} {ev['answer']}  [{controller}]"
     parts = [str(ev["state_entered"] or "no reaction")]
     if ev.get("ticks_until_reaction") is not None:
         parts[0] += f" after {ev['ticks_until_reaction']} ticks"
     if ev.get("distance_until_standstill_m") is not None:
         parts.append(f"standstill after {ev['distance_until_standstill_m']} m")
-    if ev.get("min_obstacle_clearance_m") is not None:
-        parts.append(f"clearance {ev['min_obstacle_clearance_m']} m")
+    clearance = ev.get("min_obstacle_clearance_m")
+    if isinstance(clearance, int | float) and math.isfinite(clearance):
+        parts.append(f"clearance {clearance} m")
     reasons = "; ".join(str(x) for x in ev.get("reasons") or [])  # type: ignore[attr-defined]
     return f"{head} {'; '.join(parts)}  [{controller}] {reasons}".rstrip()

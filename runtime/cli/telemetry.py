@@ -18,6 +18,7 @@ from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING
 
+from wmr.runtime.cli.arguments import existing_file, existing_file_name, file_problem, no_such_file, robot_id
 from wmr.runtime.cli.dispatch import run_parser
 from wmr.runtime.loop.commands import COMMANDS
 
@@ -36,11 +37,23 @@ def add_connection(p: argparse.ArgumentParser) -> None:
         metavar="ENDPOINT",
         help="zenoh endpoint of a robot or router (repeatable; default tcp/127.0.0.1:7447, tls/... with --tls-ca)",
     )
-    p.add_argument("--tls-ca", default=None, metavar="FILE", help="CA certificate (PEM): use TLS")
     p.add_argument(
-        "--tls-cert", default=None, metavar="FILE", help="this operator's/viewer's certificate (PEM)"
+        "--tls-ca",
+        type=existing_file_name,
+        default=None,
+        metavar="FILE",
+        help="CA certificate (PEM): use TLS",
     )
-    p.add_argument("--tls-key", default=None, metavar="FILE", help="its private key (PEM)")
+    p.add_argument(
+        "--tls-cert",
+        type=existing_file_name,
+        default=None,
+        metavar="FILE",
+        help="this operator's/viewer's certificate (PEM)",
+    )
+    p.add_argument(
+        "--tls-key", type=existing_file_name, default=None, metavar="FILE", help="its private key (PEM)"
+    )
 
 
 def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -50,13 +63,21 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
         description="Live view of the robots' telemetry (one line per robot, ~5 Hz), or one JSON line per "
         "sample (--json); --record FILE.mcap writes an MCAP file (Foxglove); --plot FILE.mcap draws one.",
     )
-    t.add_argument("--robot", default="all", metavar="ID", help="robot_id to watch, or 'all' (default)")
+    t.add_argument(
+        "--robot",
+        type=robot_id,
+        default="all",
+        metavar="ID",
+        help="robot_id to watch (1-64 of A-Z a-z 0-9 - _), or 'all' (default)",
+    )
     add_connection(t)
     t.add_argument(
         "--json", action="store_true", help="one JSON line per sample (state and events) on stdout"
     )
     t.add_argument("--record", type=Path, default=None, metavar="OUT.mcap", help="record to an MCAP file")
-    t.add_argument("--plot", type=Path, default=None, metavar="FILE.mcap", help="plot a recording and exit")
+    t.add_argument(
+        "--plot", type=existing_file, default=None, metavar="FILE.mcap", help="plot a recording and exit"
+    )
     t.add_argument(
         "--out", type=Path, default=None, metavar="PNG", help="with --plot: figure file (default FILE.png)"
     )
@@ -69,7 +90,7 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
         description="Query wmr/ROBOT/cmd/COMMAND and print the robot's answer. "
         "Exit 0 accepted, 1 refused or no reply, 2 usage.",
     )
-    c.add_argument("robot", metavar="ROBOT", help="robot_id")
+    c.add_argument("robot", type=robot_id, metavar="ROBOT", help="robot_id (1-64 of A-Z a-z 0-9 - _)")
     c.add_argument("cmd_name", metavar="COMMAND", help="|".join(COMMANDS))
     c.add_argument(
         "args",
@@ -95,7 +116,7 @@ def connection(args: argparse.Namespace) -> tuple[list[str], str | None] | str:
     for opt in ("tls_ca", "tls_cert", "tls_key"):
         value = getattr(args, opt)
         if value is not None and not Path(value).is_file():
-            return f"--{opt.replace('_', '-')}: file not found: {value}"
+            return f"--{opt.replace('_', '-')}: {no_such_file(value)}"
     endpoints = args.connect or [DEFAULT_CONNECT_TLS if tls else DEFAULT_CONNECT]
     for ep in endpoints:
         proto = ep.split("/", 1)[0]
@@ -123,6 +144,9 @@ def _command_payload(command: str, args: Sequence[str]) -> str | None:
             return None
         from wmr.runtime.cli.path_file import PathFileError, path_message
 
+        problem = file_problem(Path(args[0]))
+        if problem is not None:
+            raise _UsageError(problem)
         try:
             return path_message(Path(args[0]))
         except PathFileError as exc:
@@ -182,17 +206,24 @@ def main_cmd(args: argparse.Namespace) -> int:
     if args.json and outcome.reply is not None:
         print(json.dumps(outcome.reply))
     else:
-        verdict = "accepted" if outcome.accepted else "refused"
-        print(f"{args.robot} {args.cmd_name}: {verdict}" + (f" ({outcome.reason})" if outcome.reason else ""))
+        print(reply_line(args.robot, args.cmd_name, outcome.accepted, outcome.reason))
     return 0 if outcome.accepted else 1
+
+
+def reply_line(robot: str, command: str, accepted: bool, reason: str) -> str:
+    """``sim: stop accepted (controlled stop)``, ``sim: start refused: <why>``: the verdict once."""
+    reason = reason.strip()
+    if accepted:
+        return f"{robot}: {command} accepted" + (f" ({reason})" if reason and reason != "accepted" else "")
+    return f"{robot}: {command} refused: {reason or 'no reason given'}"
 
 
 def _plot(args: argparse.Namespace) -> int:
     from wmr.runtime.telemetry.subscriber import plot_recording
 
-    if not args.plot.is_file():
-        print(f"wmr telemetry: --plot: file not found: {args.plot}", file=sys.stderr)
-        return 1
+    problem = file_problem(args.plot)
+    if problem is not None:
+        return usage_error("telemetry", f"--plot: {problem}")
     try:
         out = plot_recording(args.plot, args.out)
     except (ValueError, RuntimeError) as exc:
@@ -288,7 +319,7 @@ def _watch(sub: FleetSubscriber, args: argparse.Namespace, stopped: Callable[[],
                 if rec.kind == "state" and isinstance(payload, dict):
                     v.add_state(payload, rec.mono_ns)
                 elif rec.kind == "events" and isinstance(payload, dict):
-                    v.last_event = f"{payload.get('level', '')}:{payload.get('event', '')}"
+                    v.last_event = f"{payload.get('level') or '-'}:{payload.get('event') or '-'}"
             if args.json or now < next_draw:
                 continue
             next_draw = now + refresh

@@ -20,6 +20,8 @@ import time
 import tty
 from typing import Any
 
+from wmr.runtime.cli.arguments import robot_id
+
 V_STEP, W_STEP, SEND_PERIOD_S = 0.05, 0.1, 0.1
 _KEYS = {
     b"\x1b[A": (V_STEP, 0.0),
@@ -35,7 +37,7 @@ def add_parser(sub: Any, add_connection: Any) -> None:
         help="drive a robot with the arrow keys (velocity commands)",
         description=__doc__.split("\n\n")[1] if __doc__ else None,
     )
-    p.add_argument("robot", metavar="ROBOT", help="robot_id")
+    p.add_argument("robot", type=robot_id, metavar="ROBOT", help="robot_id (1-64 of A-Z a-z 0-9 - _)")
     add_connection(p)
     p.add_argument("--timeout", type=float, default=3.0, metavar="S", help="connection timeout (default 3)")
     p.set_defaults(func=main_teleop)
@@ -52,8 +54,12 @@ class _Measured:
     def on_state(self, sample: Any) -> None:
         try:
             s = json.loads(sample.payload.to_bytes())
-            with self._lock:
-                self.v, self.w, self.safety = s["zeta"]["v_mps"], s["zeta"]["w_radps"], s["safety"]["state"]
+            v, w = (
+                x if isinstance(x, int | float) else float("nan")
+                for x in (s["zeta"]["v_mps"], s["zeta"]["w_radps"])
+            )
+            with self._lock:  # a null (NaN on the robot) is shown as nan, never as None
+                self.v, self.w, self.safety = v, w, str(s["safety"]["state"] or "-")
         except (ValueError, KeyError, TypeError):
             pass
 
@@ -63,7 +69,7 @@ class _Measured:
 
 
 def main_teleop(args: argparse.Namespace) -> int:
-    from wmr.runtime.cli.telemetry import connection, usage_error
+    from wmr.runtime.cli.telemetry import connection, reply_line, usage_error
     from wmr.runtime.telemetry.subscriber import (
         TelemetryClientError,
         declare_operator,
@@ -122,9 +128,7 @@ def main_teleop(args: argparse.Namespace) -> int:
         seq += 1
         send_command(session, args.robot, "velocity", json.dumps({"v": 0.0, "w": 0.0, "seq": seq}), 1.0)
         stop = send_command(session, args.robot, "stop", "", 2.0)
-        sys.stdout.write(
-            f"\nwmr teleop: robot {args.robot} stop: {'accepted' if stop.accepted else stop.reason}\n"
-        )
+        sys.stdout.write(f"\nwmr teleop: {reply_line(args.robot, 'stop', stop.accepted, stop.reason)}\n")
         sub.undeclare()  # type: ignore[no-untyped-call]
         operator.undeclare()
         session.close()  # type: ignore[no-untyped-call]

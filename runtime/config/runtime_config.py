@@ -48,12 +48,12 @@ TOP_LEVEL_KEYS = (
     "systemd",
     "paths",
 )
-_ROBOT_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
+ROBOT_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")  # a robot id: also the cli's (runtime/cli/arguments.py)
 
 
 def _robot_id(sec: Section, name: str, default: str) -> str:
     value = sec.get_str(name, default)
-    if not _ROBOT_ID.fullmatch(value):
+    if not ROBOT_ID.fullmatch(value):
         raise ConfigError(
             sec.key_path(name),
             f"expected 1-64 letters, digits, '-' or '_' (a zenoh key chunk), got {value!r}",

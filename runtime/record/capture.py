@@ -376,7 +376,8 @@ def replay_capture(
         f"ended: {r.ended}"
     )
     print("  nothing to compare (a capture has no recorded outputs); what the stack did:")
-    print(f"  safety states (ticks): {states}; first RUN tick: {r.first_run_tick}")
+    first_run = "never" if r.first_run_tick is None else r.first_run_tick
+    print(f"  safety states (ticks): {states}; first RUN tick: {first_run}")
     print(
         f"  torque RMS {r.torque_rms_nm:.4g} N m; CAN frames read {r.frames_read}; serial bytes read {r.serial_bytes}"
     )

@@ -281,14 +281,15 @@ def format_line(v: RobotView) -> str:
         return f"{v.robot:<12} {alive:<4} (no state yet){'  ' + v.last_event if v.last_event else ''}"
     pose, err, lp, sf = p.get("pose", {}), p.get("error", {}), p.get("loop", {}), p.get("safety", {})
     yaw = pose.get("yaw_rad")
-    reasons = ",".join(sf.get("reasons", []))
+    reasons = ",".join(str(r) for r in sf.get("reasons") or [])
+    overruns = lp.get("overruns")
     return (
-        f"{v.robot:<12} {alive:<4} {sf.get('state', '?'):<8} t={_f(p.get('t_s'), '8.2f')}s "
+        f"{v.robot:<12} {alive:<4} {sf.get('state') or '?':<8} t={_f(p.get('t_s'), '8.2f')}s "
         f"pose=({_f(pose.get('x_m'), '+.3f')},{_f(pose.get('y_m'), '+.3f')},"
         f"{_f(math.degrees(yaw) if isinstance(yaw, int | float) else None, '+6.1f')}deg) "
         f"e={_f(err.get('position_m'), '.3f')}m "
         f"wake_p99={_f(lp.get('wake_p99_us'), '.0f')}us compute_p99={_f(lp.get('compute_p99_us'), '.0f')}us "
-        f"overruns={lp.get('overruns', '-')} rate={_f(v.rate_hz(), '.1f')}Hz gaps={v.gaps}"
+        f"overruns={'-' if overruns is None else overruns} rate={_f(v.rate_hz(), '.1f')}Hz gaps={v.gaps}"
         + (f" [{reasons}]" if reasons else "")
         + (f"  {v.last_event}" if v.last_event else "")
     )

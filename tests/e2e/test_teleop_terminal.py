@@ -66,8 +66,8 @@ def test_teleop_drives_with_the_arrow_keys_and_ctrl_c_stops_the_robot(tmp_path: 
 
         _until(moving, 15.0)
         _tmux("send-keys", "-t", session, "C-c")
-        out = _until(lambda: next((p for p in [_pane(session)] if "stop: accepted" in p), ""), 15.0)
-        assert f"wmr teleop: robot {ROBOT} stop: accepted" in out
+        out = _until(lambda: next((p for p in [_pane(session)] if "stop accepted" in p), ""), 15.0)
+        assert f"wmr teleop: {ROBOT}: stop accepted" in out
     finally:
         subprocess.run(["tmux", "kill-session", "-t", session], capture_output=True, timeout=10, check=False)
         proc_out: tuple[str, str] | None = None

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from wmr.drivers.witmotion.protocol import AngularRate, encode
-from wmr.runtime.cli.main import build_parser
+from wmr.runtime.cli.main import build_parser, main
 
 
 def _decode(
@@ -44,7 +44,7 @@ def test_imu_capture(tmp_path: Path) -> None:
     assert code == 0
     rates = [r for r in recs if r.get("type") == "AngularRate"]
     assert len(rates) == 2
-    assert rates[0]["wz"] == pytest.approx(math.radians(90.0), rel=1e-3)
+    assert rates[0]["wz_radps"] == pytest.approx(math.radians(90.0), rel=1e-3)
 
 
 def test_can_capture(tmp_path: Path) -> None:
@@ -63,17 +63,17 @@ def test_can_capture(tmp_path: Path) -> None:
     assert tpdo["state"] == "OPERATION_ENABLED"
     assert tpdo["torque_nm"] == pytest.approx(0.1 * 10.0)  # 100 per mille of 10 N m
     assert recs[3]["line"] == 4 and "error" in recs[3]
-    assert recs[4]["signals"]["US_RANGE_1"] == pytest.approx(1.234)  # type: ignore[index]
+    assert recs[4]["signals"]["US_RANGE_1_m"] == pytest.approx(1.234)  # type: ignore[index]
 
 
-def test_missing_file_exit_2(tmp_path: Path) -> None:
-    args = build_parser().parse_args(["decode", "imu", str(tmp_path / "none.bin")])
-    assert args.func(args, io.StringIO()) == 2
+def test_missing_file_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["decode", "imu", str(tmp_path / "none.bin")]) == 2
+    assert f"{tmp_path / 'none.bin'}: no such file" in capsys.readouterr().err
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.binary(max_size=600), protocol=st.sampled_from(["stargazer", "imu", "can"]))
 def test_random_bytes_never_raise(tmp_path: Path, data: bytes, protocol: str) -> None:
     code, recs = _decode(tmp_path, protocol, data)
-    assert code == 0
     assert all(isinstance(r, dict) for r in recs)
+    assert code == (0 if any("error" not in r for r in recs) else 1)  # 1: nothing decoded

@@ -204,7 +204,7 @@ def test_not_a_recording_is_a_clear_error(
 
 def test_missing_file_is_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["replay", str(tmp_path / "nope.mcap")]) == 2
-    assert "cannot read" in capsys.readouterr().err
+    assert f"{tmp_path / 'nope.mcap'}: no such file" in capsys.readouterr().err
 
 
 # ------------------------------------------------------------------ export-can

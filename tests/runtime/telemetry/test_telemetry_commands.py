@@ -84,9 +84,9 @@ def test_wildcard_robot_is_a_fleet_command(make_node: Callable[..., Any], client
 def test_wmr_cmd_exit_codes(make_node: Callable[..., Any], capsys: pytest.CaptureFixture[str]) -> None:
     _n, loop, endpoint = make_node("r1", policy=refuse_reset)
     assert cli(["cmd", "r1", "stop", "--connect", endpoint]) == 0
-    assert "r1 stop: accepted (stop applied at tick 1234)" in capsys.readouterr().out
+    assert "r1: stop accepted (stop applied at tick 1234)" in capsys.readouterr().out
     assert cli(["cmd", "r1", "reset", "--connect", endpoint]) == 1
-    assert "refused (reset refused: robot is moving)" in capsys.readouterr().out
+    assert "r1: reset refused: reset refused: robot is moving" in capsys.readouterr().out
     assert cli(["cmd", "r1", "trajectory", "circle", "--connect", endpoint, "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["args"] == [["name", "circle"]]
     assert cli(["cmd", "r1", "gains", "mu_v=2", "mu_w=1", "--connect", endpoint]) == 0

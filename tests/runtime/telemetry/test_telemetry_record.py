@@ -84,7 +84,7 @@ def test_record_then_plot(feeding: str, tmp_path: Path, capsys: pytest.CaptureFi
     png = tmp_path / "run.png"
     assert cli(["telemetry", "--plot", str(out), "--out", str(png)]) == 0
     assert png.stat().st_size > 10_000 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert cli(["telemetry", "--plot", str(tmp_path / "missing.mcap")]) == 1
+    assert cli(["telemetry", "--plot", str(tmp_path / "missing.mcap")]) == 2  # usage: no such file
 
 
 def test_live_view_lines(feeding: str, capsys: pytest.CaptureFixture[str]) -> None:

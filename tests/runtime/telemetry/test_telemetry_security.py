@@ -148,7 +148,7 @@ def test_wmr_cmd_with_certificates(robot: Robot, pki: Pki, capsys: pytest.Captur
                     "--tls-cert", cert, "--tls-key", key, "--timeout", "1", *extra])  # fmt: skip
 
     assert run("operator") == 0
-    assert "r1 reset: accepted (reset applied)" in capsys.readouterr().out
+    assert "r1: reset accepted (reset applied)" in capsys.readouterr().out
     assert run("viewer") == 1
     assert "access control refused the query" in capsys.readouterr().out
     assert [c["name"] for c in robot.box()].count("reset") == 1
