@@ -28,17 +28,18 @@ def wire(payload: dict[str, Any]) -> dict[str, Any]:
     return dict(json.loads(dumps(payload)[0]))
 
 
-def state(**changes: Any) -> dict[str, Any]:
-    values: dict[str, Any] = dict(
+_STATE_ARGS: dict[str, Any] = dict(
         robot="r1", t_s=2.0, tick=1000, x=1.0, y=-0.5, yaw=0.6, x_d=1.02, y_d=-0.48, phi_d=0.61, v_d=0.5,
         w_d=0.1, x_e=0.02, y_e=0.01, phi_e=0.01, v=0.49, w=0.11, v_c=0.5, w_c=0.1, tau_cmd_r=2.0,
         tau_cmd_l=1.5, tau_r=2.0, tau_l=1.5, d_v=0.3, d_w=-0.1, mu_v=1.6, mu_w=1.4, safety="SLOW",
         reasons=("obstacle 0.9 m ahead",), wake_p99_us=210.0, compute_p99_us=150.0, overruns=1,
         missed_ticks=0, mono_ns=5,
         proximity=proximity_block([0.9, None, math.inf, 2.5, None, None, None, None], 0.9, True, 0.8, False),
-    )  # fmt: skip
-    values.update(changes)
-    return wire(state_sample(**values))
+)  # fmt: skip
+
+
+def state(**changes: Any) -> dict[str, Any]:
+    return wire(state_sample(**{**_STATE_ARGS, **changes}))
 
 
 def scene() -> dict[str, Any]:
@@ -207,3 +208,20 @@ def test_cleaned_payloads_validate_against_the_safe_copies() -> None:
         jsonschema.Draft202012Validator(foxglove_safe(schema_for("wmr.telemetry.state/1"))).validate(
             {**s, "pose": {"x_m": "north"}}
         )
+
+
+def test_the_scene_and_the_proximity_block_validate_against_the_telemetry_schema() -> None:
+    from wmr.runtime.telemetry.schema import TELEMETRY_SCHEMA
+
+    v = jsonschema.Draft202012Validator(TELEMETRY_SCHEMA)
+    v.validate(scene())
+    s = state()
+    assert s["proximity"] == {
+        "ranges_m": [0.9, -1.0, -1.0, 2.5, -1.0, -1.0, -1.0, -1.0],  # no echo (None, inf): -1, never null
+        "clearance_m": 0.9,
+        "obstacle": True,
+        "obstacle_m": 0.8,
+        "touch": False,
+    }
+    v.validate(s)
+    assert dumps(state_sample(**{**_STATE_ARGS, "proximity": proximity_block([None], math.inf)}))[1] is False
