@@ -7,6 +7,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from wmr.runtime.cli.arguments import existing_file
+
 
 def run_parser(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
     """Parse and run a subcommand; usage errors are exit code 2, Ctrl-C 130, a closed pipe 0."""
@@ -32,8 +34,6 @@ def add_path_option(
 ) -> None:
     """An optional path argument (``flag METAVAR``; None when not given); ``exists``: an input file,
     a usage error (``<path>: no such file``, exit 2) when it is not there."""
-    from wmr.runtime.cli.arguments import existing_file
-
     parser.add_argument(
         flag, type=existing_file if exists else Path, default=None, metavar=metavar, help=help
     )
