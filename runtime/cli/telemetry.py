@@ -3,7 +3,11 @@
 Both are zenoh clients: scouting off, endpoints pinned (default tcp/127.0.0.1:7447, where the
 embedded sim config's runtime listens when its telemetry is enabled; tls/127.0.0.1:7447 with
 ``--tls-ca``). Exit codes: ``wmr telemetry`` 0, 1 when it cannot connect or plot, 2 usage;
-``wmr cmd`` 0 accepted, 1 refused or no reply, 2 usage. docs/telemetry.md has examples.
+``wmr cmd`` 0 accepted, 1 refused or no reply, 2 usage. A usage error is also a file that is not
+there (``--plot``, ``--tls-*``, ``cmd ROBOT path FILE``: ``<path>: no such file``) and a robot id
+that is not one (1-64 of A-Z a-z 0-9 - _, runtime/cli/arguments.py). ``wmr cmd`` prints the verdict
+once: ``sim: stop accepted (controlled stop)``, ``sim: start refused: <why>``. docs/telemetry.md has
+examples.
 """
 
 from __future__ import annotations
