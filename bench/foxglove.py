@@ -8,13 +8,13 @@ configs/sim.yaml (fake drivers, ESO-ASMC on the paper's circle, telemetry off) r
 its objects reused:
 
 1. ``wmr run --record``'s loop side (runtime/record/foxglove_channels.py ``FoxgloveTap.on_tick``): a tick
-   that queues the samples (the state and odometry samples built from the runtime, one tuple
-   appended), and a tick that does not (the countdown only: 9 of 10 at a 500 Hz loop and 50 Hz);
+   that queues the samples' values (read from the runtime into one tuple, appended), and a tick that
+   does not (the countdown only: 9 of 10 at a 500 Hz loop and 50 Hz);
 2. the telemetry stage's additions: the state sample's ``proximity`` block from the drivers
    (``drivers_proximity``, on each published tick) and the scene (``path_ahead`` + ``scene_sample``,
    once a second; the zenoh put not included);
-3. off the loop: the recorder's writer thread mapping and encoding one queued item into the
-   Foxglove messages and writing them to an MCAP writer in memory (``FoxgloveWriter.handle``), and
+3. off the loop: the recorder's writer thread building the samples of one queued item, mapping and
+   encoding them into the Foxglove messages and writing them to an MCAP writer in memory (``FoxgloveWriter.handle``), and
    the live bridge's mapping of one received state sample (``FleetMapper.map``, JSON as received).
 
 The per-tick figure spreads each cost over the ticks it happens on: (queueing tick + proximity) / 10 +
@@ -41,7 +41,7 @@ from wmr.runtime.config.runtime_config import load_config
 from wmr.runtime.foxglove.messages import FleetMapper
 from wmr.runtime.loop.runtime import Runtime
 from wmr.runtime.ports import robot_ports
-from wmr.runtime.record.foxglove_channels import FoxgloveTap, FoxgloveWriter
+from wmr.runtime.record.foxglove_channels import FoxgloveTap, FoxgloveWriter, samples
 from wmr.runtime.telemetry.scene import cones, drivers_proximity, path_ahead, scene_sample
 from wmr.runtime.telemetry.schema import dumps
 
@@ -118,7 +118,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     queueing_tick()
     item = q[-1]
-    item_with_scene = (*item[:6], scene_sample(
+    item_with_scene = (*item[:5], scene_sample(
         robot=cfg.robot_id, t_s=1.0, half_track_m=model.half_track_m, wheel_radius_m=model.wheel_radius_m,
         sensors=ring, detector=det, path=path_ahead(*view),
     ))  # fmt: skip
@@ -136,7 +136,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         n += 1
         fw.handle(item, n * 20_000_000)
 
-    state_json = json.loads(dumps(item[4])[0])
+    state_json = json.loads(dumps(samples(cfg.robot_id, item[4])[0])[0])
     fleet = FleetMapper()
     m = 0
 

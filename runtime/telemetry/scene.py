@@ -3,7 +3,7 @@ sample) and the scene (``wmr.telemetry.scene/1``, about once a second: the body,
 the obstacle detector's cones, the reference path ahead). Schemas: runtime/telemetry/schema.py.
 
 Both are built from plain values, in the loop's thread at the telemetry rate (``proximity_block``) or
-once a second (``scene_sample`` and ``path_ahead``: 41 trajectory samples, ~50 us); the loop's
+once a second (``scene_sample`` and ``path_ahead``: 41 trajectory samples, ~40 us); the loop's
 other ticks do nothing here. A value with no echo (nothing in range, never reported, no distance) is
 ``NO_ECHO_M`` (-1), not null: plots show it, and the Foxglove-safe schemas have no nullable number.
 """
