@@ -117,7 +117,7 @@ def main_teleop(args: argparse.Namespace) -> int:
                 out = send_command(
                     session, args.robot, "velocity", json.dumps({"v": v, "w": w, "seq": seq}), 1.0
                 )
-                answer = "" if out.accepted else f" refused: {out.reason}"[:60]
+                answer = "" if out.accepted else f" refused: {out.reason or 'no reason given'}"[:60]
             sys.stdout.write(f"\r\x1b[2Kcommand v={v:+.2f} w={w:+.2f} | robot {measured.line()}{answer}")
             sys.stdout.flush()
     except KeyboardInterrupt:
