@@ -542,6 +542,7 @@ def test_the_commands_are_found() -> None:
         assert any(endpoint in c.shown for c in commands), f"ENDPOINTS: {endpoint} is not in the docs"
 
 
+@pytest.mark.slow  # about 100-150 s: some 60 commands, two robots in the background
 def test_every_documented_command_exits_as_documented(context: Context) -> None:
     failures: list[str] = []
     report: list[str] = []
