@@ -104,3 +104,14 @@ def test_a_running_loop_takes_the_documented_command_and_refuses_a_wrong_one() -
     assert rt.safety is not None and rt.safety.output.state.value == "RUN"
     assert summary.metrics is not None and math.isfinite(summary.metrics.max_error_m)
     assert not isinstance(rt.trajectory, Line)
+
+
+def test_a_scenario_event_sends_the_same_command() -> None:
+    from wmr.runtime.sim.events import _command_args, parse_events
+
+    (ev,) = parse_events(
+        [{"kind": "command", "at_s": 1.0, "command": "trajectory", "payload": "circle radius_m=2"}]
+    )
+    assert _command_args(ev) == (("name", "circle"), ("radius_m", "2"))
+    said, traj = live_trajectory(_command_args(ev))
+    assert said == "circle radius_m=2" and isinstance(traj, Circle) and traj.radius_m == 2.0
