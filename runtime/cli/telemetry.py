@@ -288,7 +288,7 @@ def main_telemetry(args: argparse.Namespace) -> int:
 def _watch(sub: FleetSubscriber, args: argparse.Namespace, stopped: Callable[[], bool]) -> int:
     from wmr.runtime.telemetry.subscriber import McapRecorder, RobotView, format_line
 
-    recorder = McapRecorder(args.record) if args.record is not None else None
+    recorder = McapRecorder(args.record, fleet=sub.sel == "*") if args.record is not None else None
     views: dict[str, RobotView] = {}
     tty = sys.stdout.isatty() and not args.json
     refresh = REFRESH_S if tty else PLAIN_REFRESH_S

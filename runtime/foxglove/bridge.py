@@ -57,7 +57,7 @@ class FoxgloveBridge:
         self.port = port
         self.on_robot = on_robot
         self.counts = BridgeCounts()
-        self.mapper = FleetMapper()
+        self.mapper = FleetMapper(fleet=sub.sel == "*")  # every robot: a body frame each (R/base_link)
         self._context = foxglove.Context()
         self._channels: dict[str, foxglove.Channel] = {}
         self._server: WebSocketServer | None = None

@@ -1,6 +1,7 @@
 """Telemetry payloads -> Foxglove messages: one mapping for ``wmr foxglove`` (live) and both recorders.
 
-Per robot ``R`` (docs/foxglove.md has the table; ``map`` is the world frame, ``base_link`` the body at P):
+Per robot ``R`` (docs/foxglove.md has the table; ``map`` is the world frame, ``base_link`` the body at P,
+``R/base_link`` when several robots share one view: ``FleetMapper(fleet=True)``):
 
 | topic | schema (protobuf unless said) | from |
 |---|---|---|
@@ -119,7 +120,7 @@ def _colour(rgb: tuple[float, float, float], a: float) -> fm.Color:
 
 def _cone(g: Mapping[str, Any], reach: float, colour: fm.Color) -> fm.TriangleListPrimitive:
     """A sensor's field of view as a flat fan from its position out to ``reach`` (base_link)."""
-    x0, y0, yaw, half = _f(g.get("x_m"), 0.0), _f(g.get("y_m"), 0.0), _f(g.get("yaw_rad"), 0.0), 0.0
+    x0, y0, yaw = _f(g.get("x_m"), 0.0), _f(g.get("y_m"), 0.0), _f(g.get("yaw_rad"), 0.0)
     half = 0.5 * _f(g.get("fov_rad"), 0.5)
     pts: list[fm.Point3] = []
     apex = fm.Point3(x=x0, y=y0, z=0.05)
@@ -135,8 +136,9 @@ def _cone(g: Mapping[str, Any], reach: float, colour: fm.Color) -> fm.TriangleLi
 class RobotMapper:
     """One robot's telemetry into Foxglove messages (module doc)."""
 
-    def __init__(self, robot: str) -> None:
+    def __init__(self, robot: str, body_frame: str = BODY_FRAME) -> None:
         self.robot = robot
+        self.body_frame = body_frame  # base_link; <robot>/base_link when several robots share a view
         self.specs = {name: channel_spec(robot, name) for name in TOPICS}
         self.geometry: Mapping[str, Any] | None = None  # the last scene message
         self.trail: deque[tuple[float, float, float]] = deque(maxlen=TRAIL_POINTS)
@@ -162,7 +164,7 @@ class RobotMapper:
                 fm.FrameTransform(
                     timestamp=ts,
                     parent_frame_id=WORLD_FRAME,
-                    child_frame_id=BODY_FRAME,
+                    child_frame_id=self.body_frame,
                     translation=fm.Vector3(x=x, y=y, z=0.0),
                     rotation=q,
                 ),
@@ -200,7 +202,7 @@ class RobotMapper:
         msg = fm.Odometry(
             timestamp=_stamp(stamp_ns),
             frame_id=str(p.get("frame_id") or WORLD_FRAME),
-            body_frame_id=str(p.get("child_frame_id") or BODY_FRAME),
+            body_frame_id=self.body_frame,  # the payload's child_frame_id is base_link
             pose=fm.Pose(
                 position=fm.Vector3(x=_f(pos.get("x")), y=_f(pos.get("y")), z=_f(pos.get("z"), 0.0)),
                 orientation=fm.Quaternion(
@@ -250,7 +252,7 @@ class RobotMapper:
 
         def entity(name: str, **prims: Any) -> fm.SceneEntity:
             return fm.SceneEntity(
-                timestamp=ts, frame_id=BODY_FRAME, id=f"{self.robot}/{name}", frame_locked=True, **prims
+                timestamp=ts, frame_id=self.body_frame, id=f"{self.robot}/{name}", frame_locked=True, **prims
             )
 
         wheels = [
@@ -335,15 +337,18 @@ class RobotMapper:
 
 
 class FleetMapper:
-    """Every robot's mapper, by the payload's robot (or the key's)."""
+    """Every robot's mapper, by the payload's robot (or the key's). ``fleet``: several robots may share
+    one view, so each robot's body frame is ``<robot>/base_link`` (one tf tree, a child per robot);
+    else it is ``base_link`` (REP-105)."""
 
-    def __init__(self) -> None:
+    def __init__(self, fleet: bool = False) -> None:
         self.robots: dict[str, RobotMapper] = {}
+        self.fleet = fleet
 
     def robot(self, robot: str) -> RobotMapper:
         m = self.robots.get(robot)
         if m is None:
-            m = self.robots[robot] = RobotMapper(robot)
+            m = self.robots[robot] = RobotMapper(robot, f"{robot}/{BODY_FRAME}" if self.fleet else BODY_FRAME)
         return m
 
     def map(self, kind: str, robot: str, payload: Mapping[str, Any], stamp_ns: int) -> list[Out]:

@@ -304,7 +304,7 @@ class McapRecorder:
     left out of the payload as that schema says), and the Foxglove channels of ``wmr foxglove`` beside
     them (``/<robot>/pose`` ...: runtime/foxglove/messages.py, the same mapping)."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, *, fleet: bool = False) -> None:
         from mcap.writer import Writer
 
         self.path = path
@@ -321,7 +321,7 @@ class McapRecorder:
         from wmr.runtime.foxglove.messages import FleetMapper
 
         self._fox = McapFoxglove(self._w)
-        self._mapper = FleetMapper()
+        self._mapper = FleetMapper(fleet)  # every robot recorded: a body frame each (R/base_link)
 
     def _channel(self, key: str, kind: str) -> int:
         ch = self._channels.get(key)

@@ -225,3 +225,15 @@ def test_the_scene_and_the_proximity_block_validate_against_the_telemetry_schema
     }
     v.validate(s)
     assert dumps(state_sample(**{**_STATE_ARGS, "proximity": proximity_block([None], math.inf)}))[1] is False
+
+
+def test_robots_sharing_a_view_have_a_body_frame_each() -> None:
+    fleet = FleetMapper(fleet=True)
+    for robot in ("r1", "r2"):
+        got = decode(fleet.map("state", robot, {**state(), "robot": robot}, 1))
+        assert got[f"/{robot}/tf"]["child_frame_id"] == f"{robot}/base_link"
+        assert {e["frame_id"] for e in got[f"/{robot}/scene"]["entities"]} == {f"{robot}/base_link"}
+        assert (
+            decode(fleet.map("odom", robot, odom(), 1))[f"/{robot}/estimate"]["body_frame_id"]
+            == f"{robot}/base_link"
+        )
