@@ -351,19 +351,33 @@ def fake_calls_per_tick(path: Path) -> dict[str, float]:
 
 
 def main_fake(args: argparse.Namespace) -> int:
-    """``--fake``: recording at the driver interface (the default configuration's fake drivers)."""
+    """``--fake``: recording at the driver interface (the default configuration's fake drivers).
+
+    Paced (the target, as for the raw recording): a recording of the fake robot replayed at its own
+    pace, arm B recorded again (the recorder wraps the replay's drivers, as it wraps the fakes), so
+    both arms do the same work without the plant. Live: ``wmr run`` itself with and without
+    ``--record`` (the plant in the process: its integration is timed apart, but it shares the CPU)."""
     from wmr.runtime.config.runtime_config import load_config
     from wmr.runtime.telemetry.config import TelemetryConfig
 
     cfg = dataclasses.replace(load_config(), telemetry=TelemetryConfig())
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
+        source = tmp / "source.mcap"
+        run_live(cfg, args.seconds, source)
+        rec = read_recording(source)
+        replay_cfg = replay_config(rec)
+        paced = []
+        for i in range(args.pairs):
+            a = run_paced(rec, replay_cfg, None)
+            b = run_paced(rec, replay_cfg, tmp / f"p{i}.mcap")
+            paced.append({"without": a, "with": b})
         pairs = []
         for i in range(args.pairs):
             a = run_live(cfg, args.seconds, None)
             b = run_live(cfg, args.seconds, tmp / f"f{i}.mcap")
             pairs.append({"without": a, "with": b})
-        per_tick = fake_calls_per_tick(tmp / "f0.mcap")
+        per_tick = fake_calls_per_tick(source)
         calls = fake_per_call_cost(tmp)
     hooks = per_call_cost_hooks()
     estimate_ns = (
@@ -373,41 +387,48 @@ def main_fake(args: argparse.Namespace) -> int:
         + per_tick["calls"] * calls["call_added_ns"]
         + hooks
     )
-    deltas = sorted(_p99(x["with"], "tick") - _p99(x["without"], "tick") for x in pairs)
-    median_delta = deltas[len(deltas) // 2]
-    mean_deltas = [
-        float(x["with"]["tick"].get("mean_us", 0)) - float(x["without"]["tick"].get("mean_us", 0))
-        for x in pairs
-    ]
-    dropped = sum(int(x["with"]["recording"]["dropped"]) for x in pairs)
-    met = median_delta <= TARGET_ADDED_P99_US and dropped == 0
+
+    def added(runs: list[dict[str, Any]], key: str) -> list[float]:
+        return [float(x["with"]["tick"].get(key, 0)) - float(x["without"]["tick"].get(key, 0)) for x in runs]
+
+    deltas, mean_deltas = added(paced, "p99_us"), added(paced, "mean_us")
+    live_deltas, live_mean_deltas = added(pairs, "p99_us"), added(pairs, "mean_us")
+    median_delta = sorted(deltas)[len(deltas) // 2]
+    dropped = sum(int(x["with"]["recording"]["dropped"]) for x in paced + pairs)
+    identical = all(x[arm]["identical"] for x in paced for arm in ("without", "with"))
+    met = median_delta <= TARGET_ADDED_P99_US and dropped == 0 and identical
     if args.json:
         emit_json(
             {
                 **json_header("recording_fake"),
                 "seconds": args.seconds,
-                "fake": pairs,
+                "paced": paced,
+                "live": pairs,
                 "per_call": calls,
                 "calls_per_tick": per_tick,
                 "hook_and_observer_ns": hooks,
                 "estimated_per_tick_us": estimate_ns / 1000.0,
                 "added_tick_p99_us_median": median_delta,
+                "added_tick_p99_us": deltas,
                 "added_tick_mean_us": mean_deltas,
+                "live_added_tick_p99_us": live_deltas,
+                "live_added_tick_mean_us": live_mean_deltas,
                 "target_met": met,
             }
         )
     else:
         rows = []
-        for i, x in enumerate(pairs):
-            for arm in ("without", "with"):
-                r = x[arm]
-                rs = r.get("recording", {})
-                t, w = r["tick"], r["wake"]
-                rows.append(
-                    [f"fake {i + 1} {arm}", r["ticks"], t.get("p50_us", 0), t.get("p99_us", 0), t.get("p99_9_us", 0),
-                     t.get("mean_us", 0), w.get("p99_us", 0), r["overruns"], r["missed_ticks"], rs.get("bytes", ""),
-                     rs.get("dropped", "")]
-                )  # fmt: skip
+        for name, runs in (("paced", paced), ("live", pairs)):
+            for i, x in enumerate(runs):
+                for arm in ("without", "with"):
+                    r = x[arm]
+                    rs = r.get("recording", {})
+                    t, w = r["tick"], r["wake"]
+                    rows.append(
+                        [f"{name} {i + 1} {arm}", r["ticks"], t.get("p50_us", 0), t.get("p99_us", 0),
+                         t.get("p99_9_us", 0), t.get("mean_us", 0), w.get("p99_us", 0), r["overruns"],
+                         r["missed_ticks"], rs.get("bytes", ""), rs.get("dropped", "")]
+                    )  # fmt: skip
         print_table(
             ["run", "ticks", "tick p50", "tick p99", "tick p99.9", "tick mean", "wake p99", "overruns", "missed",
              "bytes", "dropped"],
@@ -421,11 +442,16 @@ def main_fake(args: argparse.Namespace) -> int:
             f"poll +{calls['poll_added_ns']:.0f} ns, hook and observer {hooks:.0f} ns; "
             f"about {estimate_ns / 1000.0:.1f} us a tick"
         )
-        print("tick p99 added (with - without), per pair: " + ", ".join(f"{d:+.0f} us" for d in deltas))
-        print("tick mean added (with - without), per pair: " + ", ".join(f"{d:+.1f} us" for d in mean_deltas))
+        for name, p99s, means in (("paced", deltas, mean_deltas), ("live", live_deltas, live_mean_deltas)):
+            print(
+                f"{name}: tick p99 added (with - without), per pair: "
+                + ", ".join(f"{d:+.0f} us" for d in p99s)
+                + "; tick mean added: "
+                + ", ".join(f"{d:+.1f} us" for d in means)
+            )
     msg = (
-        f"recording at the driver interface adds {median_delta:+.0f} us to the tick p99 (median of "
-        f"{args.pairs} pairs), {dropped} inputs dropped"
+        f"recording at the driver interface adds {median_delta:+.0f} us to the paced tick p99 (median of "
+        f"{args.pairs} pairs), {dropped} inputs dropped, replays {'identical' if identical else 'DIVERGED'}"
     )
     return verdict(met, msg, json_mode=args.json)
 

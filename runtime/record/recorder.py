@@ -210,12 +210,14 @@ class Recorder:
         sleep_until: Callable[[int], None] = sleep_until_ns,
         tick_hooks: Sequence[TickHook] = (),
         tick_observers: Sequence[TickObserver] = (),
+        make_devices: Callable[[], Devices] | None = None,
         **kwargs: Any,
     ) -> Ports:
         """The ports of the recorded run of ``cfg``: its devices opened through recording transports
         around ``transports`` (the real devices when None), ``clock`` and ``sleep_until`` wrapped, what
         the loop takes from ``commands`` recorded, the recorder's tick hook and observer after the given
-        ones; ``kwargs`` are the other Ports fields."""
+        ones; ``make_devices``: what builds the devices instead of ``cfg``'s drivers section (a replay's);
+        ``kwargs`` are the other Ports fields."""
         from wmr.runtime.ports import robot_ports
 
         if transports is not None:
@@ -234,7 +236,7 @@ class Recorder:
             tick_observers=[*tick_observers, self.on_tick, self.foxglove.on_tick],
             **kwargs,
         )
-        build = ports.devices
+        build = make_devices if make_devices is not None else ports.devices
         self._awaiting_devices = True
 
         def devices() -> Devices:

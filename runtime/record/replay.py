@@ -173,15 +173,13 @@ class Replayer:
         logs = io.StringIO()
         # A recording at the driver interface (fake drivers): its devices serve the recorded calls.
         interface = InterfaceReplay(rec, self.where) if self.kind == DRIVER_INTERFACE else None
-        if interface is not None and record is not None:
-            raise RecordingError(
-                f"{rec.path}: a replay of a driver-interface recording is not recorded again"
-            )
         build: Any = partial(robot_ports, self.cfg) if record is None else record.ports
-        if interface is not None:
-            build = partial(Ports, interface.devices)
-        else:
+        if interface is None:
             build = partial(build, transports=factory)
+        elif record is None:
+            build = partial(Ports, interface.devices)
+        else:  # recorded again (benchmarks): the recorder wraps the replay's drivers
+            build = partial(build, make_devices=interface.devices)
         ports = build(
             notifier=SdNotifier(None),
             clock=self.clock,

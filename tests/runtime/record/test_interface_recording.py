@@ -123,9 +123,10 @@ def test_the_summary_and_its_counters(fake_run: tuple[Path, dict[str, object]]) 
     assert rec.summary is not None
     counts = rec.summary["driver_calls"]
     drives = counts["drives"]
-    # One command and one write a tick, more in the start-up (zero torque while waiting for a fix)
-    # and one of each in the shutdown; a poll of every driver in each.
-    assert drives["command"] == drives["write"] > ticks
+    # A command and a write a tick, more in the start-up (zero torque while waiting for a fix), one of
+    # each in the shutdown (and a zero command before a quick stop, which a loaded machine's overruns
+    # may cause); a poll of every driver in each.
+    assert drives["command"] >= drives["write"] > ticks
     assert all(counts[k]["poll"] == counts["drives"]["poll"] for k in counts)
     assert counts["imu"]["latest"] >= ticks and counts["position"]["take_fix"] >= ticks
     assert all(counts[k]["open"] == counts[k]["activate"] == counts[k]["close"] == 1 for k in counts)
