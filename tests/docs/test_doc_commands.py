@@ -562,7 +562,8 @@ def test_every_documented_command_exits_as_documented(context: Context) -> None:
         rc, out, how, dt = run_one(c, context)
         ran, notes = how[0], how[1:]
         line = f"{where}\n    ran: {ran}" + "".join(f"\n    - {n}" for n in notes)
-        line += f"\n    exit {rc} (expected {sorted(want)}) in {dt:.1f} s"
+        why = EXPECTED.get((c.doc, c.shown, c.fence), (set(), c.comment if "exit" in c.comment else ""))[1]
+        line += f"\n    exit {rc} (expected {sorted(want)}{': ' + why if why else ''}) in {dt:.1f} s"
         report.append(line)
         if rc not in want:
             what = "timed out" if rc is None else f"exit {rc}"
