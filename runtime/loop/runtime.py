@@ -316,7 +316,9 @@ class Runtime:
         imu_fresh_s = 0.05  # an accelerometer sample older than this is not integrated
         while not self._stop:
             deadline, wake_ns, skipped = sched.wait()
-            t_ns = clock()
+            # The scheduler's own read of the clock (no second read): a recording logs the value
+            # its skip decision used, so a replay skips the same deadlines.
+            t_ns = deadline + wake_ns
             dt = (t_ns - prev_ns) / 1e9
             prev_ns = t_ns
             if dt < clamp_lo or dt > clamp_hi:

@@ -47,6 +47,11 @@ TOPIC_TRANSPORT = "/transport"
 TOPIC_GAP = "/recorder/gap"
 TOPIC_SUMMARY = "/recorder/summary"
 
+# /config's "tick_clock": the tick's start is the scheduler's own clock read (files without the key:
+# the loop read the clock once more after the scheduler; the replay clock drops that read's
+# predecessor from the start-up values, so tick 0 starts at the same time).
+TICK_CLOCK_SCHEDULER = "scheduler"
+
 PHASES = ("startup", "tick", "after")
 KIND_FRAME, KIND_NONE, KIND_ERROR = 0, 1, 2  # CanItem.kind
 KIND_DATA, KIND_EMPTY = 0, 1  # SerialItem.kind (KIND_ERROR = 2 as for CAN)

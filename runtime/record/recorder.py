@@ -323,6 +323,9 @@ class Recorder:
         body = {
             "format": rf.FORMAT,
             "format_version": rf.FORMAT_VERSION,
+            # The loop reads its clock once per tick boundary (the scheduler's read is the tick's
+            # start): files without this key have one more start-up read (ReplayClock).
+            "tick_clock": rf.TICK_CLOCK_SCHEDULER,
             "version": self.version,
             "robot_id": cfg.robot_id,
             "source": cfg.source,

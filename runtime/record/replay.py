@@ -95,7 +95,7 @@ class Replayer:
         self._first_ns = rec.ticks[0].t_ns if rec.ticks else 0
         self._runtime: Any = None
         self._streak = 0  # the recorded overrun streak of the tick being replayed
-        self.clock = ReplayClock(rec.clock_startup, self._first_ns)
+        self.clock = ReplayClock(rec.clock_startup, self._first_ns, rec.config)
         self.kind = check_recording_kind(rec)  # transport, or the driver interface (fake drivers)
 
     # hook and observer -----------------------------------------------------------------
@@ -168,7 +168,7 @@ class Replayer:
         self.realtime = realtime
         if not rec.ticks or self._limit_seg == rf.SEG_STARTUP:
             return self._nothing_comparable()
-        self.clock = ReplayClock(rec.clock_startup, rec.ticks[0].t_ns)
+        self.clock = ReplayClock(rec.clock_startup, rec.ticks[0].t_ns, rec.config)
         factory = ReplayTransportFactory(rec, self.where, self.mism)
         logs = io.StringIO()
         # A recording at the driver interface (fake drivers): its devices serve the recorded calls.

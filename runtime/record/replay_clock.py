@@ -19,7 +19,11 @@ class ReplayClock:
     start; when it did not (it was late), the next tick's start at once. So the scheduler skips
     exactly the deadlines it skipped in the recording, however late the recorded wake-up was."""
 
-    def __init__(self, startup_ns: list[int], first_tick_ns: int) -> None:
+    def __init__(self, startup_ns: list[int], first_tick_ns: int, config: dict[str, object]) -> None:
+        if config.get("tick_clock") != rf.TICK_CLOCK_SCHEDULER and len(startup_ns) >= 2:
+            # Recorded by a loop that read its clock again after the scheduler's last read: that
+            # read (the log's last value) is tick 0's start, which the scheduler's read now is.
+            startup_ns = [*startup_ns[:-2], startup_ns[-1]]
         self._log = startup_ns
         self._i = 0
         self.now_ns = first_tick_ns
