@@ -10,8 +10,9 @@ tick k) and its *ordinal* n (the n-th call of that name on that driver in that s
 read is written only when it returns another object than the call before (a new sample): the same
 value is implied until then, and a replay gives it back at the same segment and ordinal (a replay
 that reads less often in one tick is back in step at the next). An exception a call raised is written in
-its place (and raised again by the replay at the same call); ``poll()`` is written only when it
-raised.
+its place (and raised again by the replay at the same call). ``poll()`` is not written: nothing it
+returns reaches the loop, and one that raises ends the run (or its start-up) in a tick that is then
+not compared.
 
 The ``/config`` message says which kind a recording is (``recording_kind``: ``transport`` for the
 raw buses and ports, ``driver_interface`` for this); a file without the key is a raw one (they came

@@ -104,7 +104,7 @@ wmr/DriverCall[] items
 MSG: wmr/DriverCall
 uint8 call               # rx: 0 latest, 1 take_fix, 2 fault, 3 enabled, 4 reset_fault's answer,
                          # 5 in_dead_zone, 6 count, 7 geometry; tx: 16 open, 17 activate,
-                         # 18 deactivate, 19 close, 20 poll (only when it raised), 21 command,
+                         # 18 deactivate, 19 close, 20 (reserved: poll), 21 command,
                          # 22 write, 23 quick_stop, 24 reset_fault
 uint8 phase              # 0 startup, 1 tick, 2 after the tick
 int32 tick               # the tick (-1 in the start-up phase)

@@ -14,20 +14,15 @@ an identity test. A fake's fault injection (``inject_fault``, ``inject_silence``
 from __future__ import annotations
 
 import time
+import types
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import Any
 
 from wmr.drivers.interfaces import (
     Driver,
     DriverSet,
-    ImuSample,
-    ObstacleState,
-    PositionFix,
-    RangeReading,
     RangeSensorGeometry,
-    TouchState,
-    WheelState,
 )
 from wmr.runtime.record.driver_calls import (
     ACTIVATE,
@@ -43,7 +38,6 @@ from wmr.runtime.record.driver_calls import (
     LATEST,
     N_CALLS,
     OPEN,
-    POLL,
     QUICK_STOP,
     RESET_ANSWER,
     RESET_FAULT,
@@ -53,12 +47,51 @@ from wmr.runtime.record.driver_calls import (
 from wmr.runtime.record.items import DCALL, ItemSink
 
 _mono = time.monotonic_ns
-_T = TypeVar("_T")
 _UNSET: Any = object()  # no read yet: the first one is always written
 
 
+def _own_copy(fn: Any) -> Any:
+    """``fn`` with a code object of its own. CPython specialises a function's attribute reads and
+    calls in its code object, for the types it meets: one body shared by six wrapper classes (and six
+    drivers) meets six, and runs unspecialised."""
+    return types.FunctionType(
+        fn.__code__.replace(), fn.__globals__, fn.__name__, fn.__defaults__, fn.__closure__
+    )
+
+
+def _reader(code: int, name: str, *, prop: bool = False) -> Any:
+    """The wrapper's read ``name`` (a method, or with ``prop`` a property) of the driver: its value,
+    written when it is another object than the one this read returned before. One frame, no helper
+    call (in the loop, between the stack's own work, each extra Python call costs a microsecond)."""
+
+    def read(self: _Recorded) -> Any:
+        try:
+            value = getattr(self._inner, name) if prop else getattr(self._inner, name)()
+        except Exception as exc:
+            self._raised(code, None, exc)
+            raise
+        count = self._count
+        c = count[code]
+        count[code] = c + 1
+        sink = self._sink
+        seg = sink.seg
+        if seg != self._seg[code]:
+            self._seg[code] = seg
+            self._base[code] = c
+        if value is not self._last[code]:
+            self._last[code] = value
+            sink.put((DCALL, 0, seg, _mono(), self._kind, code, c - self._base[code], value, None))
+        return value
+
+    read.__name__ = read.__qualname__ = name
+    fn = _own_copy(read)
+    return property(fn) if prop else fn
+
+
 class _Recorded:
-    """Forwarding and recording shared by the wrappers: the lifecycle, poll, reads and calls."""
+    """Forwarding and recording shared by the wrappers: the lifecycle, reads and calls. ``poll`` is
+    the driver's own, unwrapped: nothing it returns reaches the loop, and one that raises ends the
+    run (or its start-up) inside a tick that is then not compared."""
 
     def __init__(self, inner: Any, sink: ItemSink, kind: str) -> None:
         self._inner = inner
@@ -66,6 +99,7 @@ class _Recorded:
         self._kind = kind
         self.name: str = inner.name
         self.health = inner.health  # the driver's own counters (telemetry reads them)
+        self.poll: Callable[[float], None] = inner.poll
         self._count = [0] * N_CALLS  # calls of each name so far (the summary)
         self._seg = [-1] * N_CALLS  # the segment of each name's last call
         self._base = [0] * N_CALLS  # the count when that segment began (ordinal = count - base)
@@ -93,45 +127,16 @@ class _Recorded:
             self._base[code] = c
         return c - self._base[code]
 
-    # reads: written when the value is another object than the last one returned (_ordinal inlined:
-    # a read is the commonest call of a tick)
-    def _read(self, code: int, fn: Callable[[], _T]) -> _T:
-        try:
-            value = fn()
-        except Exception as exc:
-            self._raised(code, None, exc)
-            raise
+    def _read_value(self, code: int, value: Any) -> Any:
+        """A read's bookkeeping for ``value`` (the rare reads: what ``_reader`` does in one frame)."""
         sink = self._sink
         seg = sink.seg
-        c = self._count[code]
-        self._count[code] = c + 1
-        if seg != self._seg[code]:
-            self._seg[code] = seg
-            self._base[code] = c
+        k = self._ordinal(code, seg)
         if value is not self._last[code]:
             self._last[code] = value
-            sink.put((DCALL, 0, seg, _mono(), self._kind, code, c - self._base[code], value, None))
+            sink.put((DCALL, 0, seg, _mono(), self._kind, code, k, value, None))
         return value
 
-    def _read_attr(self, code: int, attr: str) -> Any:  # _read of a property (no closure made)
-        try:
-            value = getattr(self._inner, attr)
-        except Exception as exc:
-            self._raised(code, None, exc)
-            raise
-        sink = self._sink
-        seg = sink.seg
-        c = self._count[code]
-        self._count[code] = c + 1
-        if seg != self._seg[code]:
-            self._seg[code] = seg
-            self._base[code] = c
-        if value is not self._last[code]:
-            self._last[code] = value
-            sink.put((DCALL, 0, seg, _mono(), self._kind, code, c - self._base[code], value, None))
-        return value
-
-    # calls: every one written, with its arguments
     def _called(self, code: int, args: tuple[float, ...]) -> None:
         sink = self._sink
         seg = sink.seg
@@ -164,14 +169,6 @@ class _Recorded:
     def close(self) -> None:
         self._call(CLOSE, self._inner.close)
 
-    def poll(self, now_s: float) -> None:
-        try:
-            self._inner.poll(now_s)
-        except Exception as exc:
-            self._raised(POLL, (now_s,), exc)
-            raise
-        self._ordinal(POLL, self._sink.seg)  # written only when one raises: the ordinal places it
-
     def counts(self) -> dict[str, int]:
         """How many calls of each name the loop made (the recording's summary)."""
         return {CALL_NAMES[c]: n for c, n in enumerate(self._count) if n}
@@ -181,17 +178,9 @@ class RecordedWheelDrives(_Recorded):
     def inject_fault(self, text: str, *, wheel: int = 0, persistent: bool = False) -> None:
         self._inner.inject_fault(text, wheel=wheel, persistent=persistent)
 
-    @property
-    def enabled(self) -> bool:
-        return bool(self._read_attr(ENABLED, "enabled"))
-
-    @property
-    def fault(self) -> str:
-        return str(self._read_attr(FAULT, "fault"))
-
-    def latest(self) -> WheelState | None:
-        value: WheelState | None = self._read(LATEST, self._inner.latest)
-        return value
+    enabled = _reader(ENABLED, "enabled", prop=True)
+    fault = _reader(FAULT, "fault", prop=True)
+    latest = _reader(LATEST, "latest")
 
     def command(self, tau_r_nm: float, tau_l_nm: float) -> None:
         try:
@@ -199,7 +188,10 @@ class RecordedWheelDrives(_Recorded):
         except Exception as exc:
             self._raised(COMMAND, (tau_r_nm, tau_l_nm), exc)
             raise
-        self._called(COMMAND, (tau_r_nm, tau_l_nm))
+        sink = self._sink
+        seg = sink.seg
+        k = self._ordinal(COMMAND, seg)
+        sink.put((DCALL, 0, seg, _mono(), self._kind, COMMAND, k, (tau_r_nm, tau_l_nm), None))
 
     def write(self, now_s: float) -> None:
         try:
@@ -207,7 +199,9 @@ class RecordedWheelDrives(_Recorded):
         except Exception as exc:
             self._raised(WRITE, (now_s,), exc)
             raise
-        self._called(WRITE, (now_s,))
+        sink = self._sink
+        seg = sink.seg
+        sink.put((DCALL, 0, seg, _mono(), self._kind, WRITE, self._ordinal(WRITE, seg), (now_s,), None))
 
     def quick_stop(self) -> None:
         self._call(QUICK_STOP, self._inner.quick_stop)
@@ -219,60 +213,44 @@ class RecordedWheelDrives(_Recorded):
             self._raised(RESET_FAULT, (now_s,), exc)
             raise
         self._called(RESET_FAULT, (now_s,))
-        return str(self._read(RESET_ANSWER, lambda: why))
+        return str(self._read_value(RESET_ANSWER, why))
 
 
 class RecordedPositionSensor(_Recorded):
-    def take_fix(self) -> PositionFix | None:
-        value: PositionFix | None = self._read(TAKE_FIX, self._inner.take_fix)
-        return value
-
-    @property
-    def in_dead_zone(self) -> bool:
-        return bool(self._read_attr(IN_DEAD_ZONE, "in_dead_zone"))
+    take_fix = _reader(TAKE_FIX, "take_fix")
+    in_dead_zone = _reader(IN_DEAD_ZONE, "in_dead_zone", prop=True)
 
 
 class RecordedImu(_Recorded):
-    def latest(self) -> ImuSample | None:
-        value: ImuSample | None = self._read(LATEST, self._inner.latest)
-        return value
+    latest = _reader(LATEST, "latest")
 
 
-class _Geometry(_Recorded):
-    """``geometry()`` is optional on ranges and obstacle detectors (the safety stage asks with
-    ``hasattr``): a driver without one answers what its absence means to the supervisor."""
-
-    _absent: Any = None
-
-    def geometry(self) -> Any:
-        inner = self._inner
-        return self._read(GEOMETRY, inner.geometry if hasattr(inner, "geometry") else lambda: self._absent)
-
-
-class RecordedRangeSensors(_Geometry):
-    _absent: Any = ()
-
-    @property
-    def count(self) -> int:
-        return int(self._read_attr(COUNT, "count"))
-
-    def latest(self) -> tuple[RangeReading | None, ...]:
-        return self._read(LATEST, self._inner.latest)
+class RecordedRangeSensors(_Recorded):
+    count = _reader(COUNT, "count", prop=True)
+    latest = _reader(LATEST, "latest")
 
     def geometry(self) -> tuple[RangeSensorGeometry, ...]:
-        return tuple(super().geometry())
+        inner = self._inner
+        if not hasattr(inner, "geometry"):  # optional (the safety stage asks with hasattr): none is ()
+            return tuple(self._read_value(GEOMETRY, ()))
+        return tuple(self._geometry())
+
+    _geometry = _reader(GEOMETRY, "geometry")
 
 
-class RecordedObstacleDetector(_Geometry):
-    def latest(self) -> ObstacleState | None:
-        value: ObstacleState | None = self._read(LATEST, self._inner.latest)
-        return value
+class RecordedObstacleDetector(_Recorded):
+    latest = _reader(LATEST, "latest")
+
+    def geometry(self) -> Any:
+        if not hasattr(self._inner, "geometry"):  # optional: none is None (as its absence means)
+            return self._read_value(GEOMETRY, None)
+        return self._geometry()
+
+    _geometry = _reader(GEOMETRY, "geometry")
 
 
 class RecordedTouchSensor(_Recorded):
-    def latest(self) -> TouchState | None:
-        value: TouchState | None = self._read(LATEST, self._inner.latest)
-        return value
+    latest = _reader(LATEST, "latest")
 
 
 _WRAPPERS: dict[str, type[_Recorded]] = {

@@ -172,7 +172,7 @@ class _Served:
         self._call(CLOSE)
 
     def poll(self, now_s: float) -> None:
-        self._call(POLL, (now_s,))
+        return None  # not recorded: nothing a poll returns reaches the loop
 
     def counts(self) -> dict[str, int]:
         return {CALL_NAMES[c]: n for c, n in enumerate(self._count) if n}

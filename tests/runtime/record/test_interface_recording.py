@@ -125,9 +125,8 @@ def test_the_summary_and_its_counters(fake_run: tuple[Path, dict[str, object]]) 
     drives = counts["drives"]
     # A command and a write a tick, more in the start-up (zero torque while waiting for a fix), one of
     # each in the shutdown (and a zero command before a quick stop, which a loaded machine's overruns
-    # may cause); a poll of every driver in each.
+    # may cause).
     assert drives["command"] >= drives["write"] > ticks
-    assert all(counts[k]["poll"] == counts["drives"]["poll"] for k in counts)
     assert counts["imu"]["latest"] >= ticks and counts["position"]["take_fix"] >= ticks
     assert all(counts[k]["open"] == counts[k]["activate"] == counts[k]["close"] == 1 for k in counts)
     # Reads are written when they change: a new wheel sample each tick; the 200 Hz IMU's fewer.
