@@ -484,7 +484,7 @@ class Cia402Drives(DeviceDriver[Cia402Settings]):
             if all(p.reached(n.state, target) for n in self._nodes):
                 return True
             now = self._transports.monotonic()
-            if now > deadline:
+            if now >= deadline:  # (as _pump: at the deadline itself it no longer waits)
                 if not raise_on_timeout:
                     return False
                 self.health.timeouts += 1

@@ -250,6 +250,7 @@ class CaptureResult:
     serial_bytes: dict[str, int]
     logs: list[str]
     recording: str = ""
+    stalled: bool = False  # a driver's wait stalled on the capture's clock (ended says where)
 
     def as_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -340,6 +341,8 @@ def replay_capture_dir(
     except (StartupError, DriverError) as exc:
         ended = f"{type(exc).__name__}: {exc}"
     wall = time.perf_counter() - t0
+    if factory.stalls and factory.stalls[0] not in ended:  # (a start-up error already says it)
+        ended = f"{ended}; {factory.stalls[0]}"
     rec_text = ""
     if rec is not None:
         rec_text = rec.close(ended).text()
@@ -357,6 +360,7 @@ def replay_capture_dir(
         {k: s._pos for k, s in factory.serials.items()},
         [line for line in logs.getvalue().splitlines() if line],
         rec_text,
+        bool(factory.stalls),
     )
 
 
@@ -364,9 +368,10 @@ def replay_capture(
     directory: Path, *, other: Path | None = None, realtime: bool = False, as_json: bool = False,
     record_out: Path | None = None,
 ) -> int:  # fmt: skip
-    """``wmr replay DIR``: exit 0 when the stack ran to the end of the capture, 1 when it did not start."""
+    """``wmr replay DIR``: exit 0 when the stack ran to the end of the capture, 1 when it did not start
+    or a driver's wait stalled on the capture's clock."""
     r = replay_capture_dir(directory, other=other, realtime=realtime, record_out=record_out)
-    ok = r.ticks > 0 and not r.ended.startswith(("StartupError", "Driver"))
+    ok = r.ticks > 0 and not r.stalled and not r.ended.startswith(("StartupError", "Driver"))
     if as_json:
         print(json.dumps(r.as_dict()))
         return 0 if ok else 1

@@ -5,19 +5,28 @@ it arrives; a ``VirtualTime`` is the replay's clock. ``CaptureCanBus`` and ``Cap
 input once the clock has passed its time (a blocking ``recv(timeout)`` moves the clock on to the next
 frame, or by the timeout); ``CaptureTransportFactory`` opens them for the drivers, and is the drivers'
 own clock too (their blocking phases' deadlines and sleeps run on the virtual clock).
+
+On a virtual clock only waiting moves time: a blocking phase that reads the clock again and again
+without receiving, reading or sleeping would never see its deadline pass. The drivers' clock counts
+such reads and, past ``STALL_READS`` of them with nothing moved, raises ``DriverClockStalled`` (a
+DriverTimeout), so a replay ends in bounded time and says why instead of spinning.
 """
 
 from __future__ import annotations
 
 import bisect
 import math
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
 import can
 from wmr.drivers.candump import LoggedFrame
+from wmr.drivers.errors import DriverTimeout
+from wmr.drivers.lifecycle import DeviceDriver
 from wmr.drivers.transport import SerialLike, TransportFactory
 from wmr.runtime.config.runtime_config import RuntimeConfig
 
@@ -205,6 +214,31 @@ class CaptureSerial:
         return None
 
 
+#: Reads of the drivers' clock in a row with nothing moved (the clock, a frame, a serial byte): a wait
+#: loop reads it a few times per step, so this many is a busy wait (well under a second of it).
+STALL_READS = 100_000
+
+
+class DriverClockStalled(DriverTimeout):
+    """A driver kept reading the capture's clock while nothing moved it (a wait that neither receives
+    nor sleeps): on a real clock its deadline would pass, on the capture's it never would."""
+
+
+def _waiter() -> str:
+    """Which driver's wait reads the clock, from the calling frames: "cia402's deactivate (_drive_to)"."""
+    name, outer, inner = "", "", ""
+    f: FrameType | None = sys._getframe(2)
+    while f is not None:
+        me = f.f_locals.get("self")
+        if isinstance(me, DeviceDriver) and (not name or me.name == name):
+            name, outer = me.name, f.f_code.co_name
+            inner = inner or outer
+        f = f.f_back
+    if not name:
+        return "a driver's wait"
+    return f"{name}'s {outer}" + (f" ({inner})" if inner != outer else "")
+
+
 class CaptureTransportFactory(TransportFactory):
     """The capture's buses and ports; the drivers' own clock is the capture's (``clock``, in s from
     when the factory was made) and their sleeps move it on, so their deadlines are deterministic."""
@@ -223,8 +257,35 @@ class CaptureTransportFactory(TransportFactory):
         }
         self.buses: list[CaptureCanBus] = []
         self.serials: dict[str, CaptureSerial] = {}
+        self.stalls: list[str] = []  # each DriverClockStalled raised, in order
+        self._seen: tuple[int, int, int] = (-1, 0, 0)
+        self._still = 0
 
     def monotonic(self) -> float:
+        moved = (
+            self.clock.now_ns,
+            sum(b._pos for b in self.buses),
+            sum(s._pos for s in self.serials.values()),
+        )
+        if moved != self._seen:
+            self._seen, self._still = moved, 0
+        else:
+            self._still += 1
+            if self._still >= STALL_READS:
+                self._still = 0
+                t = (self.clock.now_ns - self._origin_ns) / 1e9
+                when = (
+                    "after the end of the capture"
+                    if self.clock.ended
+                    else ("in the run" if self.started() else "in the start-up")
+                )
+                why = (
+                    f"{_waiter()} stalled {when}: the drivers' clock stood still at {t:.6f} s for "
+                    f"{STALL_READS} reads with nothing received, read or slept (on a capture only waiting "
+                    "moves it)"
+                )
+                self.stalls.append(why)
+                raise DriverClockStalled(why)
         return (self.clock.now_ns - self._origin_ns) / 1e9
 
     def sleep(self, seconds: float) -> None:

@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import itertools
 import math
+import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
+from typing import Any
 
 import can
 import pytest
@@ -23,6 +25,7 @@ from wmr.drivers.interfaces import WheelDrives
 from wmr.drivers.settings import SettingError, describe_settings
 from wmr.drivers.sim.emulators.cia402_drive import Cia402DriveEmulator
 from wmr.drivers.sim.world import SimWorld
+from wmr.drivers.transport import TransportFactory
 
 TICK = 0.002
 _channels = itertools.count()
@@ -454,6 +457,117 @@ def test_a_rebooted_drive_is_reconfigured_by_activate(make_rig: Callable[..., Ri
     assert rig.drives.enabled and rig.emu.od_value(2, 0x1A00, 0) == 3 and rig.emu.od_value(2, 0x6060) == 10
     rig.tick(0.03, (1.0, 1.0))
     assert rig.world.torque == (1.0, 1.0) and rig.drives.fault == ""
+
+
+# ---------------------------------------------------------------- a clock that only waiting moves
+
+
+class _WaitedBus(can.BusABC):
+    """The test's bus; once the clock is frozen, a receive that finds nothing moves the clock on by
+    exactly the time it was asked to wait, as a capture replay's clock (runtime/record) does."""
+
+    def __init__(self, inner: can.BusABC, clock: _WaitedClock) -> None:
+        super().__init__(channel="waited")
+        self._inner, self._clock = inner, clock
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        t = self._clock.t
+        if t is None:
+            return self._inner.recv(timeout)
+        msg = self._inner.recv(0.0)
+        if msg is None and timeout:
+            self._clock.t = t + timeout
+        return msg
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._inner.send(msg, timeout)
+
+    def shutdown(self) -> None:
+        self._inner.shutdown()
+        super().shutdown()
+
+
+class _WaitedClock(TransportFactory):
+    """The real clock until ``freeze()``, then one at 1.0 s that only the driver's waits move: with
+    binary fractions near 1 s every wait ends exactly at its deadline, and nothing else moves it."""
+
+    def __init__(self) -> None:
+        self.t: float | None = None
+
+    def freeze(self) -> None:
+        self.t = 1.0
+
+    def open_can_bus(self, interface: str, channel: str, *, owner: str = "", **kwargs: Any) -> can.BusABC:
+        return _WaitedBus(super().open_can_bus(interface, channel, owner=owner, **kwargs), self)
+
+    def monotonic(self) -> float:
+        return time.monotonic() if self.t is None else self.t
+
+    def sleep(self, seconds: float) -> None:
+        if self.t is None:
+            time.sleep(seconds)
+        else:
+            self.t += seconds
+
+
+@pytest.mark.parametrize("phase", ["deactivate", "activate", "reset_fault"])
+def test_a_wait_whose_clock_lands_on_its_deadline_ends(phase: str) -> None:
+    """A state-machine wait on silent drives ends at its deadline on a clock that only its own
+    waits move (a capture replay): landing exactly on the deadline is a timeout, not one more cycle
+    that neither waits nor times out (which spun for ever in a capture replay's shutdown)."""
+    channel = f"cia402-test-{next(_channels)}"
+    world = SimWorld()
+    emu = Cia402DriveEmulator(world, channel=channel).start()
+    clock = _WaitedClock()
+    drives = Cia402Drives(_settings(channel, stop_mode="disable"), transports=clock)
+    got: list[object] = []
+    thread: threading.Thread | None = None
+
+    def blocking() -> None:
+        try:
+            if phase == "deactivate":
+                drives.deactivate()
+                got.append(drives.health.last_error)
+            elif phase == "activate":
+                drives.activate()
+            else:
+                got.append(drives.reset_fault(last))
+        except DriverTimeout as exc:
+            got.append(exc)
+
+    try:
+        drives.open()
+        last = 0.0
+        if phase != "activate":
+            drives.activate()
+        if phase == "reset_fault":
+            emu.set_fault(0x4310, node=1)
+            deadline = time.monotonic() + 1.0
+            while drives.fault == "" and time.monotonic() < deadline:
+                last = time.monotonic()
+                drives.poll(last)
+                drives.write(last)
+                time.sleep(TICK)
+            assert "0x4310" in drives.fault
+        emu.inject_silence(60.0)  # no answer any more
+        time.sleep(0.02)
+        clock.freeze()
+        thread = threading.Thread(target=blocking, daemon=True)
+        thread.start()
+        thread.join(timeout=10.0)
+        assert not thread.is_alive(), f"{phase} never returned: its wait spun at its deadline"
+        assert clock.t is not None and clock.t > 1.0
+        (result,) = got
+        if phase == "deactivate":
+            assert result == "deactivate: the drives did not confirm the stop"
+        elif phase == "activate":
+            assert isinstance(result, DriverTimeout) and "did not reach operation enabled" in str(result)
+        else:
+            assert isinstance(result, str) and result.startswith("still faulted after a fault reset")
+    finally:
+        if thread is None or not thread.is_alive():  # (a spinning one still holds the driver)
+            drives.close()
+        emu.stop()
 
 
 # ---------------------------------------------------------------- settings
