@@ -148,7 +148,13 @@ def export_can(
     tx: bool = False,
     channel: str | None = None,
 ) -> tuple[int, list[str]]:
-    """Write the log; returns (frames written, streams used). ValueError for an unknown stream."""
+    """Write the log; returns (frames written, streams used). ValueError for an unknown stream, or a
+    recording at the driver interface (fake drivers: no bus traffic)."""
+    if rec.driver_calls:
+        raise ValueError(
+            f"{rec.path} is a recording at the driver interface (fake drivers): it holds no bus traffic "
+            "(the emulated robot's has: wmr run --config configs/sim-emulated.yaml --record FILE)"
+        )
     can_streams = {k: s for k, s in rec.streams.items() if s.kind == "can"}
     if streams:
         unknown = [k for k in streams if k not in can_streams]

@@ -263,3 +263,11 @@ def test_the_shipped_emulated_config_records_the_raw_devices(tmp_path: Path) -> 
     assert {s.owner for s in rec.streams.values()} == {"cia402", "sensorboard", "stargazer", "witmotion_imu"}
     proc = _wmr(tmp_path, "replay", str(out))
     assert proc.returncode == 0 and "IDENTICAL" in proc.stdout, proc.stdout + proc.stderr[-2000:]
+
+
+def test_export_can_says_a_driver_interface_recording_has_no_bus_traffic(
+    fake_run: tuple[Path, dict[str, object]], tmp_path: Path
+) -> None:
+    out, _ = fake_run
+    proc = _wmr(tmp_path, "export-can", str(out), str(tmp_path / "x.log"))
+    assert proc.returncode == 2 and "at the driver interface" in proc.stderr, proc.stderr
