@@ -271,3 +271,43 @@ def test_export_can_says_a_driver_interface_recording_has_no_bus_traffic(
     out, _ = fake_run
     proc = _wmr(tmp_path, "export-can", str(out), str(tmp_path / "x.log"))
     assert proc.returncode == 2 and "at the driver interface" in proc.stderr, proc.stderr
+
+
+def test_a_writer_that_falls_behind_marks_the_gap_and_the_replay_compares_up_to_it(tmp_path: Path) -> None:
+    """The disk stalls once (0.4 s) while the loop runs on fakes: calls are dropped and counted, the gap
+    is marked, and the replay serves and compares what precedes it (identical up to the gap)."""
+    import time
+
+    from wmr.runtime.config.runtime_config import load_config
+    from wmr.runtime.loop.runtime import Runtime
+    from wmr.runtime.loop.sdnotify import SdNotifier
+    from wmr.runtime.record.reader import read_recording
+    from wmr.runtime.record.recorder import Recorder
+    from wmr.runtime.record.replay import replay_file
+    from wmr.runtime.telemetry.config import TelemetryConfig
+
+    cfg = dataclasses.replace(load_config(), telemetry=TelemetryConfig())
+    path = tmp_path / "gap.mcap"
+    # Room for ~100 ms of calls (about 4 items a tick): the start-up and a loaded machine's writer lag
+    # fit, the 0.4 s stall does not.
+    rec = Recorder(path, cfg, buffer_items=400)
+    writer = rec.writer
+    add = writer.add_message
+    stalled: list[bool] = []
+
+    def add_message(channel: int, log_time: int, data: bytes) -> None:
+        if not stalled and writer.ticks > 150:
+            stalled.append(True)
+            time.sleep(0.4)
+        add(channel, log_time, data)
+
+    writer.add_message = add_message  # type: ignore[method-assign]
+    summary = Runtime(cfg, rec.ports(notifier=SdNotifier(None))).run(2.0)
+    s = rec.close(summary.reason)
+    assert stalled and s.dropped > 0 and s.gaps >= 1 and not s.error, s
+    r = read_recording(path)
+    gap_tick = r.first_gap_tick()
+    assert gap_tick is not None and 100 < gap_tick <= len(r.ticks)  # ticks lost in the gap are cut off
+    result = replay_file(path)
+    assert result.identical and result.compared_ticks == gap_tick, (result.first, result.notes)
+    assert any("gap(s)" in n for n in result.notes)
