@@ -311,3 +311,18 @@ def test_a_writer_that_falls_behind_marks_the_gap_and_the_replay_compares_up_to_
     result = replay_file(path)
     assert result.identical and result.compared_ticks == gap_tick, (result.first, result.notes)
     assert any("gap(s)" in n for n in result.notes)
+
+
+@pytest.mark.parametrize(
+    "garbage", [b"", b"\xff" * 7, b"\x01\x00\x00\x00" + b"\x00" * 13 + b"\xff\xff\xff\x7f"]
+)
+def test_a_malformed_driver_call_message_is_one_line(
+    fake_run: tuple[Path, dict[str, object]], tmp_path: Path, garbage: bytes
+) -> None:
+    out, _ = fake_run
+    bad = tmp_path / "bad.mcap"
+    _rewrite(out, bad, lambda topic, data: garbage if topic == "/drivers/imu/rx" else data)
+    proc = _wmr(tmp_path, "replay", str(bad))
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "/drivers/imu/rx" in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr
