@@ -82,12 +82,12 @@ SHORTENED: dict[tuple[str, str], tuple[str, str]] = {
         "wmr run --config sim-0.1.yaml --duration 1 --no-status --json",
         "20 s of real time",
     ),
-    ("docs/replay.md", "wmr run --record run.mcap --duration 5"): (
-        "wmr run --record run.mcap --duration 1",
+    ("docs/replay.md", "wmr run --record sim.mcap --duration 5"): (
+        "wmr run --record sim.mcap --duration 1",
         "5 s of real time",
     ),
-    ("docs/replay.md", "wmr run --config configs/sim-emulated.yaml --record run.mcap --duration 5"): (
-        "wmr run --config configs/sim-emulated.yaml --record run.mcap --duration 2",
+    ("docs/replay.md", "wmr run --config configs/sim-emulated.yaml --record emu.mcap --duration 5"): (
+        "wmr run --config configs/sim-emulated.yaml --record emu.mcap --duration 2",
         "5 s of real time",
     ),
     ("docs/telemetry.md", "wmr telemetry --record run.mcap --duration 30"): (
@@ -279,8 +279,8 @@ PLACEHOLDERS: dict[tuple[str, str], tuple[Callable[[Path, Context], None], str]]
         for name in ("ca.crt", "dashboard.crt", "dashboard.key", "operator-alice.crt", "operator-alice.key")
     },
     ("docs/replay.md", "etc/wmr/robot.yaml"): (
-        _copy(lambda ctx: ROOT / "configs" / "sim.yaml"),
-        "the simulated robot stands in for the real one (no CAN bus, no serial devices here)",
+        _copy(lambda ctx: ROOT / "configs" / "sim-emulated.yaml"),
+        "the emulated robot stands in for the real one: its real drivers against device emulators",
     ),
     ("docs/deploy.md", "etc/wmr/robot.yaml"): (
         _robot_yaml_installed,
