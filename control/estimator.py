@@ -37,24 +37,20 @@ covariance kept as its 21 upper-triangle entries and F P F^T written out for the
 from __future__ import annotations
 
 import math
-from collections import deque
 
+from wmr.control.estimator_history import DelayHistory, consistent
 from wmr.control.estimator_math import (
     DIAG,
     FIX,
     INFLATE,
     N_STATES,
-    N_UPPER,
     RELOC,
     STATE_NAMES,
     YAW,
-    Cov,
-    Entry,
     Meas,
     State,
     correct,
     innovation,
-    pack,
     propagate,
     unpack,
     wrap_angle,
@@ -65,29 +61,17 @@ from wmr.control.types import Measurement
 __all__ = ["N_STATES", "STATE_NAMES", "EstimatorHealth", "EstimatorSettings", "PoseEstimator", "wrap_angle"]
 
 
-class PoseEstimator:
+class PoseEstimator(DelayHistory):
     """The EKF. Call ``reset`` (or feed a first fix), then ``predict`` once a tick and the updates as
     measurements arrive. All times are the runtime's clock in seconds."""
 
     def __init__(self, settings: EstimatorSettings | None = None) -> None:
         self.settings = settings if settings is not None else EstimatorSettings()
         st = self.settings
-        self._q = (
-            st.position_noise**2,
-            st.gyro_noise**2,
-            st.gyro_bias_walk**2,
-            st.v_slip_walk**2,
-            st.u_skid_walk**2,
-            st.encoder_yaw_noise**2,
-        )
-        self._r_fix = (st.fix_std_xy_m**2, st.fix_std_xy_m**2, st.fix_std_yaw_rad**2)
-        self._r_yaw = (st.imu_yaw_std_rad**2,)
+        self._init_history(st)
         self._buffer_s = st.buffer_s
         self._dt_max = st.dt_max_s
         self._hold = st.gyro_hold_s
-        self._buf: deque[Entry] = deque()
-        self._s: State = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-        self._p: Cov = (0.0,) * N_UPPER
         self._t = -math.inf
         self._initialised = False
         self._v_enc = 0.0
@@ -141,7 +125,7 @@ class PoseEstimator:
             st.initial_v_slip_std,
             st.initial_u_skid_std,
         )
-        p = [0.0] * N_UPPER
+        p = [0.0] * (N_STATES * (N_STATES + 1) // 2)
         for i, d in enumerate(DIAG):
             p[d] = sd[i] * sd[i]
         self._s = (x, y, wrap_angle(yaw), gyro_bias, 0.0, 0.0)
@@ -149,7 +133,7 @@ class PoseEstimator:
         self._t = t_s
         self._initialised = True
         self._g_used = None
-        self._buf.clear()
+        self._clear_history()
         self._ox = self._oy = self._oyaw = 0.0
         self._buf.append((t_s, self._s, self._p, 0.0, self._v_enc, self._w_enc, None, ()))
         self.reject_streak = 0
@@ -199,20 +183,32 @@ class PoseEstimator:
         buf = self._buf
         buf.append((t_s, s, p, dt, v_enc, w_enc, g, ()))
         horizon = t_s - self._buffer_s
+        c = self._c
         while buf[0][0] < horizon:
+            if c >= 0:  # a catch-up keeps the entries it has not re-propagated yet
+                if c == 0:
+                    break
+                c -= 1
             buf.popleft()
+        self._c = c
+        self._budget = self._per_tick
+        if c >= 0:  # a catch-up under way: this tick's share of it, through this tick's entry too
+            self._advance()
 
     # ------------------------------------------------------------------ updates
 
-    def update_fix(self, t_meas_s: float, x: float, y: float, yaw: float) -> bool:
-        """Fuse a StarGazer fix of (x, y, yaw) measured at t_meas_s; True if it entered the state.
+    def update_fix(self, t_meas_s: float, x: float, y: float, yaw: float) -> bool | None:
+        """Fuse a StarGazer fix of (x, y, yaw) measured at t_meas_s: True if accepted, False if not,
+        None while held (its entry not yet reached by a catch-up under way: decided when it is).
 
-        The fix is applied at the history entry nearest t_meas_s and the filter is re-propagated to the
-        current time. Before the first reset the first fix initialises the filter. A fix failing the
-        gate is rejected and counted; the ``relocalise_after``-th failing fix in a row that agrees with
-        the ones before is accepted as a re-localisation instead (pose reset to it, counted in
-        ``relocalisations`` and ``fixes_accepted``). Non-finite fixes are skipped and counted; fixes
-        older than the history are dropped (``fixes_stale``).
+        The fix is gated and applied at the history entry nearest t_meas_s; the entries after it are
+        re-propagated at most ``catchup_steps_per_tick`` a tick and the corrected branch replaces the
+        current estimate when it has caught up (docs/estimation.md, "Delay handling"). Before the
+        first reset the first fix initialises the filter. A fix failing the gate is rejected and
+        counted; the ``relocalise_after``-th failing fix in a row that agrees with the ones before
+        is accepted as a re-localisation instead (pose reset to it, counted in ``relocalisations``
+        and ``fixes_accepted``). Non-finite fixes are skipped and counted; fixes older than the
+        history are dropped (``fixes_stale``).
         """
         if not math.isfinite(t_meas_s + x + y + yaw):
             self.nonfinite_inputs += 1
@@ -226,57 +222,11 @@ class PoseEstimator:
         if k < 0:
             self.fixes_stale += 1
             return False
-        entry = self._buf[k]
-        s_k, p_k = entry[1], entry[2]
-        meas: Meas = (FIX, x, y, yaw)
-        idx, innov = innovation(s_k, meas)
-        self.last_innovation_m = math.hypot(innov[0], innov[1])
-        res = correct(s_k, p_k, idx, innov, self._r_fix, self.settings.gate_chi2)
-        if res is None:
-            self.fixes_rejected += 1
-            return False
-        d2 = res[0]
-        self.last_mahalanobis2 = d2
-        if d2 <= self.settings.gate_chi2:
-            self._commit(k, meas, (res[1], res[2]))
-            self._fix_taken(t_meas_s)
-            return True
-        last = self._last_rejected
-        consistent = last is not None and self._consistent(last, x, y, yaw, s_k)
-        self.reject_streak = self.reject_streak + 1 if consistent else 1
-        self._last_rejected = (t_meas_s, x, y, yaw, s_k[0], s_k[1], s_k[2])
-        if last is not None and consistent and self.reject_streak == self.settings.inflate_after:
-            k_first = self._locate(last[0])
-            if k_first >= 0 and k_first <= k:
-                self._commit(k_first, (INFLATE, 0.0, 0.0, 0.0))
-                self.slip_inflations += 1
-                s_k, p_k = self._buf[k][1], self._buf[k][2]
-                idx, innov = innovation(s_k, meas)
-                res = correct(s_k, p_k, idx, innov, self._r_fix, self.settings.gate_chi2)
-                if res is not None:
-                    self.last_mahalanobis2 = res[0]
-                    if res[0] <= self.settings.gate_chi2:
-                        self._commit(k, meas, (res[1], res[2]))
-                        self._fix_taken(t_meas_s)
-                        return True
-        n = self.settings.relocalise_after
-        if n > 0 and self.reject_streak >= n:
-            # The n-th consistent fix in a row is not rejected: it re-localises the filter.
-            self._commit(k, (RELOC, x, y, yaw))
-            self.relocalisations += 1
-            self._fix_taken(t_meas_s)
-            return True
-        self.fixes_rejected += 1
-        return False
+        return self._take(k, (FIX, x, y, yaw), t_meas_s)
 
-    def _fix_taken(self, t_meas_s: float) -> None:
-        self.fixes_accepted += 1
-        self.reject_streak = 0
-        self._last_rejected = None
-        self._last_fix_t = max(self._last_fix_t, t_meas_s)
-
-    def update_imu_yaw(self, t_s: float, yaw: float) -> bool:
-        """Fuse the IMU's absolute yaw (its frame + imu_yaw_offset_rad = map); True if it entered the state.
+    def update_imu_yaw(self, t_s: float, yaw: float) -> bool | None:
+        """Fuse the IMU's absolute yaw (its frame + imu_yaw_offset_rad = map): True if accepted, None
+        while held (as a fix).
 
         Ignored (False) unless ``use_imu_yaw``; gated on 1 dof; applied in the history like a fix.
         """
@@ -288,16 +238,81 @@ class PoseEstimator:
         k = self._locate(t_s)
         if k < 0:
             return False
-        meas: Meas = (YAW, yaw + self.settings.imu_yaw_offset_rad, 0.0, 0.0)
+        return self._take(k, (YAW, yaw + self.settings.imu_yaw_offset_rad, 0.0, 0.0), t_s)
+
+    def _take(self, k: int, meas: Meas, t_meas: float) -> bool | None:
+        """Decide on a measurement at entry k now if its prior is up to date, else hold it; then go on
+        with the catch-up within this tick's budget."""
+        self._seq += 1
+        seq = self._seq
+        if self._fresh(k):
+            r = self._decide(k, meas, t_meas, 0, seq)
+            if r is not None:
+                self._settle(-1)
+                return r
+        else:
+            self._defer(k, seq, meas, t_meas, 0)
+        return self._settle(seq)
+
+    def _decide(self, k: int, meas: Meas, t_meas: float, stage: int, seq: int) -> bool | None:
+        """Gate ``meas`` against the up-to-date entry k and act on it (None: held for a second gate)."""
         s_k, p_k = self._buf[k][1], self._buf[k][2]
         idx, innov = innovation(s_k, meas)
-        res = correct(s_k, p_k, idx, innov, self._r_yaw, self.settings.imu_yaw_gate_chi2)
-        if res is None or not res[0] <= self.settings.imu_yaw_gate_chi2:
-            self.imu_yaw_rejected += 1
+        st = self.settings
+        if meas[0] == YAW:
+            res = correct(s_k, p_k, idx, innov, self._r_yaw, st.imu_yaw_gate_chi2)
+            if res is None or not res[0] <= st.imu_yaw_gate_chi2:
+                self.imu_yaw_rejected += 1
+                return False
+            self._put(k, meas, (res[1], res[2]))
+            self.imu_yaw_accepted += 1
+            return True
+        if stage == 0:
+            self.last_innovation_m = math.hypot(innov[0], innov[1])
+        res = correct(s_k, p_k, idx, innov, self._r_fix, st.gate_chi2)
+        if res is None and stage == 0:
+            self.fixes_rejected += 1
             return False
-        self._commit(k, meas, (res[1], res[2]))
-        self.imu_yaw_accepted += 1
-        return True
+        if res is not None:
+            self.last_mahalanobis2 = res[0]
+            if res[0] <= st.gate_chi2:
+                self._put(k, meas, (res[1], res[2]))
+                self._fix_taken(t_meas)
+                return True
+        _, x, y, yaw = meas
+        if stage == 0:
+            last = self._last_rejected
+            agrees = last is not None and consistent(
+                last, x, y, yaw, s_k, st.relocalise_tol_m, st.relocalise_tol_rad
+            )
+            self.reject_streak = self.reject_streak + 1 if agrees else 1
+            self._last_rejected = (t_meas, x, y, yaw, s_k[0], s_k[1], s_k[2])
+            if last is not None and agrees and self.reject_streak == st.inflate_after:
+                k_first = self._locate(last[0])
+                if 0 <= k_first <= k:
+                    # Raise the slip covariance at the first of them, gate this one again on the
+                    # re-propagated prior (now if it is the same entry, else when the catch-up is there).
+                    self._put(k_first, (INFLATE, 0.0, 0.0, 0.0))
+                    self.slip_inflations += 1
+                    if k_first == k:
+                        return self._decide(k, meas, t_meas, 1, seq)
+                    self._defer(k, seq, meas, t_meas, 1)
+                    return None
+        n = st.relocalise_after
+        if n > 0 and self.reject_streak >= n:
+            # The n-th consistent fix in a row is not rejected: it re-localises the filter.
+            self._put(k, (RELOC, x, y, yaw))
+            self.relocalisations += 1
+            self._fix_taken(t_meas)
+            return True
+        self.fixes_rejected += 1
+        return False
+
+    def _fix_taken(self, t_meas_s: float) -> None:
+        self.fixes_accepted += 1
+        self.reject_streak = 0
+        self._last_rejected = None
+        self._last_fix_t = max(self._last_fix_t, t_meas_s)
 
     # ------------------------------------------------------------------ outputs
 
@@ -418,84 +433,17 @@ class PoseEstimator:
 
     # ------------------------------------------------------------------ internals
 
-    def _locate(self, t_meas: float) -> int:
-        """Index of the history entry nearest t_meas (the newest if t_meas is later), or -1 if t_meas is
-        older than the oldest entry by more than fix_time_tolerance_s."""
-        buf = self._buf
-        k = len(buf) - 1
-        while k > 0 and buf[k][0] > t_meas:
-            k -= 1
-        t_k = buf[k][0]
-        if t_k > t_meas:  # k == 0: older than everything kept
-            return 0 if t_k - t_meas <= self.settings.fix_time_tolerance_s else -1
-        if k + 1 < len(buf) and buf[k + 1][0] - t_meas < t_meas - t_k:
-            k += 1
-        return k
-
-    def _apply(self, s: State, p: Cov, meas: Meas) -> tuple[State, Cov]:
-        """Apply an already accepted measurement (no gate: the decision was taken when it arrived)."""
-        kind = meas[0]
-        if kind == RELOC:
-            return self._relocalised(s, p, meas)
-        if kind == INFLATE:
-            st = self.settings
-            q = list(p)
-            q[DIAG[4]] += st.initial_v_slip_std**2
-            q[DIAG[5]] += st.initial_u_skid_std**2
-            return s, tuple(q)
-        idx, innov = innovation(s, meas)
-        res = correct(s, p, idx, innov, self._r_yaw if kind == YAW else self._r_fix, math.inf)
-        if res is None:
-            return s, p
-        return res[1], res[2]
-
-    def _relocalised(self, s: State, p: Cov, meas: Meas) -> tuple[State, Cov]:
-        """Pose reset to the fix, pose covariance = fix noise, slip uncertainty back to its initial value.
-
-        The gyro bias (estimated before the jump) and the slip estimates are kept; the pose is
-        decorrelated from everything else.
-        """
-        _, zx, zy, zyaw = meas
-        st = self.settings
-        full = unpack(p)
-        for i in range(3):
-            for j in range(N_STATES):
-                full[i][j] = 0.0
-                full[j][i] = 0.0
-        for i in (4, 5):
-            for j in range(N_STATES):
-                full[i][j] = 0.0
-                full[j][i] = 0.0
-        full[0][0], full[1][1], full[2][2] = self._r_fix
-        full[4][4] = st.initial_v_slip_std**2
-        full[5][5] = st.initial_u_skid_std**2
-        yaw = s[2] + wrap_angle(zyaw - s[2])
-        return (zx, zy, yaw, s[3], s[4], s[5]), pack(full)
-
-    def _commit(self, k: int, meas: Meas, posterior: tuple[State, Cov] | None = None) -> None:
-        """Apply ``meas`` at history entry k (``posterior``: already computed), then re-propagate and
-        re-apply the measurements stored on later entries, up to now."""
-        buf = self._buf
-        before = self._s
-        t, s, p, dt, v, w, g, ms = buf[k]
-        s, p = self._apply(s, p, meas) if posterior is None else posterior
-        buf[k] = (t, s, p, dt, v, w, g, (*ms, meas))
-        q = self._q
-        for j in range(k + 1, len(buf)):
-            t, _, _, dt, v, w, g, ms = buf[j]
-            s, p = propagate(s, p, dt, v, w, g, q)
-            for m in ms:
-                s, p = self._apply(s, p, m)
-            buf[j] = (t, s, p, dt, v, w, g, ms)
-        self._s = s
-        self._p = p
+    def _landed(self, before: State, reloc: bool, moved: bool) -> None:
+        """The corrected branch replaced the current estimate (``before``): the output offset takes the
+        change, unless it is a re-localisation or too large (then the output lands on the state)."""
+        s = self._s
         dx = s[0] - before[0]
         dy = s[1] - before[1]
-        moved = math.hypot(dx, dy)
-        if meas[0] != INFLATE:
-            self.last_correction_m = moved
+        dist = math.hypot(dx, dy)
+        if moved:
+            self.last_correction_m = dist
         if self._tau > 0.0:
-            if meas[0] == RELOC or not moved <= self._jump_m:
+            if reloc or not dist <= self._jump_m:
                 self._ox = self._oy = self._oyaw = 0.0
                 self.output_jumps += 1
             else:
@@ -515,27 +463,3 @@ class PoseEstimator:
         self._ox = ox
         self._oy = oy
         self._oyaw = oyaw
-
-    def _consistent(
-        self,
-        last: tuple[float, float, float, float, float, float, float],
-        x: float,
-        y: float,
-        yaw: float,
-        s_k: State,
-    ) -> bool:
-        """Does this rejected fix agree with the previous rejected one, up to one rigid map offset?
-
-        With the offset (rotation d = fix yaw - estimated yaw), the fixes' displacement must equal the
-        estimate's displacement rotated by d, and d must not change.
-        """
-        _, zx0, zy0, zyaw0, ex0, ey0, eyaw0 = last
-        d = wrap_angle(yaw - s_k[2])
-        d0 = wrap_angle(zyaw0 - eyaw0)
-        if abs(wrap_angle(d - d0)) > self.settings.relocalise_tol_rad:
-            return False
-        c, sn = math.cos(d), math.sin(d)
-        ex, ey = s_k[0] - ex0, s_k[1] - ey0
-        rx = x - zx0 - (c * ex - sn * ey)
-        ry = y - zy0 - (sn * ex + c * ey)
-        return math.hypot(rx, ry) <= self.settings.relocalise_tol_m

@@ -35,6 +35,12 @@ class EstimatorSettings:
       rejected but taken as a re-localisation: the pose is reset onto it (N - 1 fixes were rejected).
       0 disables it.
     - ``buffer_s``: history kept for delayed fixes (older fixes are dropped as stale).
+    - ``catchup_steps_per_tick``: K, the most re-propagation work one tick does for delayed
+      measurements (a step through one history entry is one unit, a measurement update
+      UPDATE_STEPS): a fix d seconds old reaches the current estimate about d / (K - 1) s after it
+      arrived, the current estimate being predicted on its own meanwhile. 0: no bound (the whole
+      re-propagation in the tick the fix arrives, as before issue 15). 1 is refused (it would never
+      catch up).
     - ``fix_time_tolerance_s``: how far outside the history a fix time may lie and still be applied at
       the nearest entry.
     - ``gyro_hold_s``: a gyro sample is used for this long after it arrived (the gyro is slower than
@@ -69,6 +75,7 @@ class EstimatorSettings:
     relocalise_tol_m: float = 0.15
     relocalise_tol_rad: float = 0.15
     buffer_s: float = 0.5
+    catchup_steps_per_tick: int = 12
     fix_time_tolerance_s: float = 0.02
     gyro_hold_s: float = 0.02
     dt_max_s: float = 0.1
@@ -92,9 +99,11 @@ class EstimatorSettings:
                 if not isinstance(value, bool):
                     raise ValueError(f"use_imu_yaw must be a bool, got {value!r}")
                 continue
-            if f.name in ("relocalise_after", "inflate_after"):
+            if f.name in ("relocalise_after", "inflate_after", "catchup_steps_per_tick"):
                 if not (isinstance(value, int) and not isinstance(value, bool) and value >= 0):
                     raise ValueError(f"{f.name} must be an integer >= 0, got {value!r}")
+                if f.name == "catchup_steps_per_tick" and value == 1:
+                    raise ValueError("catchup_steps_per_tick must be 0 (no bound) or >= 2, got 1")
                 continue
             if isinstance(value, bool) or not isinstance(value, float | int) or not math.isfinite(value):
                 raise ValueError(f"{f.name} must be a finite number, got {value!r}")

@@ -283,8 +283,9 @@ def test_outlier_diagnostics() -> None:
     est.reset(0.0, 0.0, 0.0, 0.0)
     for k in range(1, 51):
         est.predict(k * DT, 0.0, 0.0, GYRO_BIAS)
-    assert est.update_fix(0.05, 0.002, -0.001, 0.001)
+    assert est.update_fix(0.1, 0.002, -0.001, 0.001)  # on time: applied and landed at once
     assert est.last_innovation_m == pytest.approx(math.hypot(0.002, 0.001))
+    assert not est.catching_up
     before = est.pose()
     assert not est.update_fix(0.08, 1.0, 0.0, 0.0)
     assert est.last_innovation_m == pytest.approx(1.0, abs=0.01)
@@ -316,7 +317,11 @@ def test_relocalisation_after_kidnap(circle: Run, circle_result: Result) -> None
     assert est.relocalisations == 1
     assert est.fixes_rejected == n_after - 1  # the 5th consistent fix in a row re-localises
     kid_fixes = sorted(tm for tm in res.accepted if tm >= circle.t[k0])
-    assert [res.accepted[tm] for tm in kid_fixes[:n_after]] == [False] * (n_after - 1) + [True]
+    # The second (inflate_after) is held for a second gate on the re-propagated, inflated prior (None)
+    # and rejected then: fixes_rejected above counts it.
+    expected = [False, None] + [False] * (n_after - 3) + [True]
+    assert [res.accepted[tm] for tm in kid_fixes[:n_after]] == expected
+    assert est.slip_inflations == 1
     assert all(res.accepted[tm] for tm in kid_fixes[n_after:])
 
     tx, ty = moved(circle.x, circle.y)  # the kidnapped truth (valid from t_kid on)
@@ -324,13 +329,16 @@ def test_relocalisation_after_kidnap(circle: Run, circle_result: Result) -> None
     err = np.hypot(res.state[:, 0] - tx, res.state[:, 1] - ty)
     t_reloc = kid_fixes[n_after - 1] + FIX_DELAY * DT
     # Until the re-localisation the estimate keeps following the odometry (no jump onto the fixes)...
-    k_r = round(t_reloc / DT)
-    pre = slice(k0, k_r)
+    k_r = round(t_reloc / DT)  # the tick the re-localising fix arrives
+    # Its correction reaches the current estimate when the 25 entries after it are re-propagated at
+    # catchup_steps_per_tick = 12 a tick (12 in the arrival tick, then 12 of 14, then the last 3).
+    k_l = k_r + 2
+    pre = slice(k0, k_l)
     assert np.hypot(np.diff(res.state[pre, 0]), np.diff(res.state[pre, 1])).max() < 0.005
     assert np.hypot(res.state[pre, 0] - circle.x[pre], res.state[pre, 1] - circle.y[pre]).max() < 0.03
     # ... then it lands on the kidnapped pose and tracks it: the output too, at once (not smoothed).
-    assert err[k_r] < 0.05
-    assert np.array_equal(res.out[k_r, :2], res.state[k_r, :2])
+    assert err[k_l] < 0.05
+    assert np.array_equal(res.out[k_l, :2], res.state[k_l, :2])
     assert est.output_jumps == 1
     late = t >= t_reloc + 1.0
     assert err[late].max() < 0.03
@@ -441,19 +449,27 @@ def test_delayed_fix_equals_fix_applied_on_time(circle: Run) -> None:
 
 
 def test_out_of_order_fixes_are_reapplied(circle: Run) -> None:
-    """A fix older than one already fused is applied in its place; the newer one is re-applied after it."""
+    """A fix older than one already fused is applied in its place; the newer one is re-applied after it.
+    In the same tick: (300, 350): the second is held (its entry not yet re-propagated) and decided when
+    the catch-up gets there; (350, 300): the second is behind the cursor, decided at once."""
     t = circle.t.tolist()
 
-    def run(order: tuple[int, int]) -> PoseEstimator:
-        est = PoseEstimator()
+    def run(order: tuple[int, int], settings: EstimatorSettings | None = None) -> PoseEstimator:
+        est = PoseEstimator(settings)
         est.reset(0.0, 0.0, 0.0, 0.0)
         for k in range(400):
             est.predict(t[k], circle.v_enc[k], circle.w_enc[k], circle.gyro[k])
-        for j in order:
-            assert est.update_fix(t[j], *circle.fix[j])
+        got = [est.update_fix(t[j], *circle.fix[j]) for j in order]
+        assert got == ([True, True] if settings is not None or order[0] > order[1] else [True, None])
+        for k in range(400, 420):
+            est.predict(t[k], circle.v_enc[k], circle.w_enc[k], circle.gyro[k])
+        assert not est.catching_up and est.fixes_accepted == 2
         return est
 
     a, b = run((300, 350)), run((350, 300))
+    unbounded = EstimatorSettings(catchup_steps_per_tick=0)
+    assert run((300, 350)).state() == run((300, 350), unbounded).state()
+    assert b.state() == run((350, 300), unbounded).state()
     assert a.state() == pytest.approx(b.state(), abs=1e-12)
     assert a.covariance_diag() == pytest.approx(b.covariance_diag(), abs=1e-15)
 
