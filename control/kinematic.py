@@ -13,6 +13,8 @@ from typing import NamedTuple
 from wmr.control.params import KinematicGains
 from wmr.control.types import Measurement, Reference
 
+_new = tuple.__new__  # a NamedTuple without its generated __new__ (a Python frame): every field, in order
+
 _TWO_PI = 2.0 * math.pi
 
 
@@ -64,4 +66,4 @@ class KinematicLaw:
         pe_dot = wd - w
         v_c_dot = ref.v_dot * cpe - vd * spe * pe_dot + k1 * xe_dot
         w_c_dot = ref.w_dot + ref.v_dot * lateral + vd * (k2 * ye_dot + k3 * cpe * pe_dot)
-        return KinematicOutput(v_c, w_c, v_c_dot, w_c_dot, xe, ye, pe)
+        return _new(KinematicOutput, (v_c, w_c, v_c_dot, w_c_dot, xe, ye, pe))

@@ -25,6 +25,10 @@ from wmr.control.params import PAPER_PLANT, PlantParams
 from wmr.control.types import SlipProfile, SlipSample
 
 _NO_SLIP_SAMPLE = SlipSample(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+#: delta_v, delta_w, their derivatives, u, and the slip's terms of v_dot and w_dot (Plant._slip_terms).
+_SlipTerms = tuple[float, float, float, float, float, float, float, float]
+#: A NamedTuple built without its generated __new__ (a Python frame): every field given, in order.
+_new = tuple.__new__
 
 
 class PlantState(NamedTuple):
@@ -87,7 +91,12 @@ class Plant:
         self._iw_r = p.wheel_inertia_kgm2 / p.wheel_radius_m
         self.t = 0.0
         self._s: tuple[float, ...] = (0.0,) * 7
-        self._slip_at: tuple[float, SlipSample] = (math.nan, _NO_SLIP_SAMPLE)
+        # No load and no ripple: load_torque is exactly (0.0, 0.0) at any t, so step skips it.
+        self._loaded = not all(
+            q == 0.0 and math.copysign(1.0, q) > 0.0
+            for q in (*plant_params.load_torque_nm, *plant_params.load_ripple_nm)
+        ) or not math.isfinite(self._ripple_w)
+        self._slip_at: tuple[float, SlipProfile | None, _SlipTerms] = (math.nan, None, (0.0,) * 8)
         self.reset()
 
     def reset(
@@ -145,8 +154,39 @@ class Plant:
         )
         return x_dot, y_dot, wb, (v + b * w) / r, (v - b * w) / r, v_dot, w_dot
 
+    def _slip_terms(self, sl: SlipSample) -> _SlipTerms:
+        """What the derivative reads of a slip sample: delta, delta_dot, u and the slip's own terms of
+        v_dot and w_dot, computed once per sample (the RK4 stages share them) exactly as _deriv does."""
+        u, thr, thl, u_dot, thr_dot, thl_dot = sl
+        r, b = self._r, self._b
+        return (
+            r * (thr + thl) * 0.5,
+            r * (thr - thl) / (2.0 * b),
+            r * (thr_dot + thl_dot) * 0.5,
+            r * (thr_dot - thl_dot) / (2.0 * b),
+            u,
+            self._iw_r * (thr_dot + thl_dot),
+            self._md * u_dot,
+            self._iw_r * b * (thr_dot - thl_dot),
+        )
+
+    def _slip_terms_at(self, t: float) -> _SlipTerms:
+        """The slip terms at t, from the cache when the last step ended at t with this profile."""
+        t_cached, profile, terms = self._slip_at
+        slip = self.slip
+        if t_cached != t or profile is not slip:
+            terms = self._slip_terms(slip.sample(t))
+            self._slip_at = (t, slip, terms)
+        return terms
+
     def step(self, tau_r_nm: float, tau_l_nm: float, dt_s: float) -> None:
-        """Advance by dt with the wheel torques held; non-finite torques are refused (ValueError)."""
+        """Advance by dt with the wheel torques held; non-finite torques are refused (ValueError).
+
+        RK4 with _deriv written out four times (the inner loop of every simulation: a call per stage,
+        the stage tuples and the slip samples were half its time, bench/sim_speed.py). The arithmetic
+        is _deriv's, operation for operation, so the result is the same to the bit
+        (tests/control/test_sim_identity.py); the slip terms are computed once per sample, and the
+        step's first sample is the last one of the step before."""
         if not (math.isfinite(tau_r_nm) and math.isfinite(tau_l_nm) and math.isfinite(dt_s) and dt_s >= 0.0):
             raise ValueError(
                 f"plant step needs finite torques and dt >= 0, got {tau_r_nm}, {tau_l_nm}, {dt_s}"
@@ -155,83 +195,96 @@ class Plant:
             return
         n = max(1, math.ceil(dt_s / self.max_substep_s - 1e-9))
         h = dt_s / n
-        s = self._s
+        x, y, p, a, c, v, w = self._s
         t = self.t
-        tr, tl = self.load_torque(t)
+        if self._loaded:
+            tr, tl = self.load_torque(t)
+        else:
+            tr = tl = 0.0  # what load_torque returns for a robot without load or ripple
         tr += tau_r_nm
         tl += tau_l_nm
         if self._rr_nm > 0.0:  # held over the step, like the drive torque
-            v0, w0 = s[5], s[6]
-            tr -= self._rr_nm * math.tanh((v0 + self._b * w0) / self._r / 0.05)
-            tl -= self._rr_nm * math.tanh((v0 - self._b * w0) / self._r / 0.05)
-        slip = self.slip.sample
-        deriv = self._deriv
-        sl0 = slip(t)
+            tr -= self._rr_nm * math.tanh((v + self._b * w) / self._r / 0.05)
+            tl -= self._rr_nm * math.tanh((v - self._b * w) / self._r / 0.05)
+        r, b, d = self._r, self._b, self._d
+        md, m, inv11, inv22 = self._md, self._m, self._inv_m11, self._inv_m22
+        fv = (tr + tl) / r  # the torque's terms of v_dot and w_dot, held over the step
+        fw = b * (tr - tl) / r
+        cos, sin = math.cos, math.sin
+        sample = self.slip.sample
+        terms = self._slip_terms
+        sl0 = self._slip_terms_at(t)
+        hh = 0.5 * h
+        h6 = h / 6.0
         for _ in range(n):
-            slm = slip(t + 0.5 * h)
-            sl1 = slip(t + h)
-            hh = 0.5 * h
-            # Unrolled RK4 over the 7 states, stage by stage, on purpose: the inner loop of every
-            # simulation (a loop over stages or tuple comprehensions cost ~2x here).
-            x, y, p, a, c, v, w = s
-            k1 = deriv(s, sl0, tr, tl)
-            k2 = deriv(
-                (
-                    x + hh * k1[0],
-                    y + hh * k1[1],
-                    p + hh * k1[2],
-                    a + hh * k1[3],
-                    c + hh * k1[4],
-                    v + hh * k1[5],
-                    w + hh * k1[6],
-                ),
-                slm,
-                tr,
-                tl,
-            )
-            k3 = deriv(
-                (
-                    x + hh * k2[0],
-                    y + hh * k2[1],
-                    p + hh * k2[2],
-                    a + hh * k2[3],
-                    c + hh * k2[4],
-                    v + hh * k2[5],
-                    w + hh * k2[6],
-                ),
-                slm,
-                tr,
-                tl,
-            )
-            k4 = deriv(
-                (
-                    x + h * k3[0],
-                    y + h * k3[1],
-                    p + h * k3[2],
-                    a + h * k3[3],
-                    c + h * k3[4],
-                    v + h * k3[5],
-                    w + h * k3[6],
-                ),
-                sl1,
-                tr,
-                tl,
-            )
-            h6 = h / 6.0
-            s = (
-                x + h6 * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0]),
-                y + h6 * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1]),
-                p + h6 * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2]),
-                a + h6 * (k1[3] + 2.0 * (k2[3] + k3[3]) + k4[3]),
-                c + h6 * (k1[4] + 2.0 * (k2[4] + k3[4]) + k4[4]),
-                v + h6 * (k1[5] + 2.0 * (k2[5] + k3[5]) + k4[5]),
-                w + h6 * (k1[6] + 2.0 * (k2[6] + k3[6]) + k4[6]),
-            )
+            slm = terms(sample(t + hh))
+            sl1 = terms(sample(t + h))
+            # stage 1: at the state, the slip at t
+            dv, dw, ddv, ddw, u, cv, cu, cw = sl0
+            cs, sn = cos(p), sin(p)
+            vb = v - dv
+            wb = w - dw
+            lat = d * wb + u
+            k1x = vb * cs - lat * sn
+            k1y = vb * sn + lat * cs
+            k1p = wb
+            k1a = (v + b * w) / r
+            k1c = (v - b * w) / r
+            k1v = ddv + (fv + md * wb * wb - cv + m * wb * u) * inv11
+            k1w = ddw + (fw - md * wb * vb - cu - cw) * inv22
+            # stage 2: half a step along k1, the slip at t + h/2
+            dv, dw, ddv, ddw, u, cv, cu, cw = slm
+            ps, vs, ws = p + hh * k1p, v + hh * k1v, w + hh * k1w
+            cs, sn = cos(ps), sin(ps)
+            vb = vs - dv
+            wb = ws - dw
+            lat = d * wb + u
+            k2x = vb * cs - lat * sn
+            k2y = vb * sn + lat * cs
+            k2p = wb
+            k2a = (vs + b * ws) / r
+            k2c = (vs - b * ws) / r
+            k2v = ddv + (fv + md * wb * wb - cv + m * wb * u) * inv11
+            k2w = ddw + (fw - md * wb * vb - cu - cw) * inv22
+            # stage 3: half a step along k2, the same slip
+            ps, vs, ws = p + hh * k2p, v + hh * k2v, w + hh * k2w
+            cs, sn = cos(ps), sin(ps)
+            vb = vs - dv
+            wb = ws - dw
+            lat = d * wb + u
+            k3x = vb * cs - lat * sn
+            k3y = vb * sn + lat * cs
+            k3p = wb
+            k3a = (vs + b * ws) / r
+            k3c = (vs - b * ws) / r
+            k3v = ddv + (fv + md * wb * wb - cv + m * wb * u) * inv11
+            k3w = ddw + (fw - md * wb * vb - cu - cw) * inv22
+            # stage 4: a whole step along k3, the slip at t + h
+            dv, dw, ddv, ddw, u, cv, cu, cw = sl1
+            ps, vs, ws = p + h * k3p, v + h * k3v, w + h * k3w
+            cs, sn = cos(ps), sin(ps)
+            vb = vs - dv
+            wb = ws - dw
+            lat = d * wb + u
+            k4x = vb * cs - lat * sn
+            k4y = vb * sn + lat * cs
+            k4p = wb
+            k4a = (vs + b * ws) / r
+            k4c = (vs - b * ws) / r
+            k4v = ddv + (fv + md * wb * wb - cv + m * wb * u) * inv11
+            k4w = ddw + (fw - md * wb * vb - cu - cw) * inv22
+            x = x + h6 * (k1x + 2.0 * (k2x + k3x) + k4x)
+            y = y + h6 * (k1y + 2.0 * (k2y + k3y) + k4y)
+            p = p + h6 * (k1p + 2.0 * (k2p + k3p) + k4p)
+            a = a + h6 * (k1a + 2.0 * (k2a + k3a) + k4a)
+            c = c + h6 * (k1c + 2.0 * (k2c + k3c) + k4c)
+            v = v + h6 * (k1v + 2.0 * (k2v + k3v) + k4v)
+            w = w + h6 * (k1w + 2.0 * (k2w + k3w) + k4w)
             t += h
             sl0 = sl1
-        self._s = s
+        self._s = (x, y, p, a, c, v, w)
         self.t = t
-        self._slip_at = (t, sl0)
+        self._slip_at = (t, self.slip, sl0)
 
     def zeta_dot(
         self, t_s: float, phi_rad: float, v_mps: float, w_radps: float, tau_r_nm: float, tau_l_nm: float
@@ -259,29 +312,28 @@ class Plant:
     def state(self) -> PlantState:
         x, y, phi, psr, psl, v, w = self._s
         r, b, d = self._r, self._b, self._d
-        t_cached, sl = self._slip_at
-        if t_cached != self.t:
-            sl = self.slip.sample(self.t)
-            self._slip_at = (self.t, sl)
-        dv = r * (sl.theta_r_radps + sl.theta_l_radps) * 0.5
-        dw = r * (sl.theta_r_radps - sl.theta_l_radps) / (2.0 * b)
+        t = self.t
+        dv, dw, _, _, u, _, _, _ = self._slip_terms_at(t)
         c, sn = math.cos(phi), math.sin(phi)
-        return PlantState(
-            self.t,
-            x,
-            y,
-            phi,
-            psr,
-            psl,
-            v,
-            w,
-            (v + b * w) / r,
-            (v - b * w) / r,
-            x - d * c,
-            y - d * sn,
-            v - dv,
-            sl.u_mps,
-            w - dw,
+        return _new(
+            PlantState,
+            (
+                t,
+                x,
+                y,
+                phi,
+                psr,
+                psl,
+                v,
+                w,
+                (v + b * w) / r,
+                (v - b * w) / r,
+                x - d * c,
+                y - d * sn,
+                v - dv,
+                u,
+                w - dw,
+            ),
         )
 
     def kinetic_energy(self) -> float:

@@ -28,6 +28,8 @@ from wmr.control.plant import Plant
 from wmr.control.slip import NoSlip
 from wmr.control.types import Measurement, SlipProfile, Trajectory
 
+_new = tuple.__new__  # a NamedTuple without its generated __new__ (a Python frame): every field, in order
+
 #: Time constant of the estimated slip and skid in the pure simulation: the EKF's tracking lag on its
 #: slip states (docs/estimation.md), so a controller fed with them is not judged on an oracle.
 BODY_MOTION_LAG_S = 0.2
@@ -103,15 +105,27 @@ SIGNALS = (
 
 
 def simulate(setup: SimSetup, controller: TrackingController) -> SimResult:
-    """Run the closed loop for duration_s at dt_s; sample k holds the state at t_k and the torque over [t_k, t_k+1)."""
+    """Run the closed loop for duration_s at dt_s; sample k holds the state at t_k and the torque over [t_k, t_k+1).
+
+    Written for speed (issue 15, docs/benchmarks.md "Simulator speed"): one unpack of the plant's
+    state and of the reference, the Measurement built without its NamedTuple constructor, the clamp
+    skipped when the torque is within the limit, the 23 signals appended flat to one list and read
+    into the arrays in one pass. The result is that of the plain loop, to the bit
+    (tests/control/test_sim_identity.py).
+    """
     plant = setup.plant()
     controller.reset(*setup.initial_velocity)
     n = round(setup.duration_s / setup.dt_s)
     dt = setup.dt_s
     lim = setup.torque_limit_nm
-    rows: list[tuple[float, ...]] = []
-    append = rows.append
+    nlim = -lim
+    flat: list[float] = []
+    record = flat.extend
     sample = setup.trajectory.sample
+    state = plant.state
+    step = plant.step
+    update = controller.update
+    applied = controller.applied
     invalid = 0
     lag = -math.expm1(-dt / BODY_MOTION_LAG_S)  # exact first-order step: 1 - e^(-dt / T)
     slip_v = skid_u = 0.0
@@ -119,38 +133,37 @@ def simulate(setup: SimSetup, controller: TrackingController) -> SimResult:
     cut_short = ""
     isfinite = math.isfinite
     for k in range(n + 1):
-        st = plant.state()
-        ref = sample(st.t_s)
-        meas = Measurement(
-            st.x_p_m, st.y_p_m, st.phi_rad, st.v_mps, st.w_radps, slip_v, skid_u, st.yaw_rate_radps
-        )
-        cmd, status = controller.update(meas, ref, dt)
-        if not cmd.valid:
+        t, _, _, phi, _, _, v, w, psr_dot, psl_dot, x, y, forward, lateral, yaw = state()
+        ref = sample(t)
+        cmd, status = update(_new(Measurement, (x, y, phi, v, w, slip_v, skid_u, yaw)), ref, dt)
+        right, left, valid = cmd
+        if not valid:
             invalid += 1
-        if not isfinite(cmd.right_nm + cmd.left_nm):
+        if not isfinite(right + left):
             nonfinite_torque += 1
-        tr = min(lim, max(-lim, cmd.right_nm))
-        tl = min(lim, max(-lim, cmd.left_nm))
-        controller.applied(tr, tl)
+        # min(lim, max(-lim, tau)) is tau itself within the limit (NaN falls through to the clamp)
+        tr = right if nlim <= right <= lim else min(lim, max(nlim, right))
+        tl = left if nlim <= left <= lim else min(lim, max(nlim, left))
+        applied(tr, tl)
         # The status of this step (PI reports zeros for the ESO and adaptive-gain signals).
         v_c, w_c, _, _, _, d_v, d_w, mu_v, mu_w = status
-        append((
-            st.t_s, st.x_p_m, st.y_p_m, st.phi_rad, ref.x_m, ref.y_m, ref.phi_rad, st.v_mps, st.w_radps,
-            ref.v_mps, ref.w_radps, v_c, w_c, st.forward_mps, st.yaw_rate_radps, tr, tl, st.psi_r_dot,
-            st.psi_l_dot, d_v, d_w, mu_v, mu_w,
+        x_d, y_d, phi_d, v_d, w_d, _, _, _ = ref
+        record((
+            t, x, y, phi, x_d, y_d, phi_d, v, w, v_d, w_d, v_c, w_c, forward, yaw, tr, tl, psr_dot, psl_dot,
+            d_v, d_w, mu_v, mu_w,
         ))  # fmt: skip
-        if not isfinite(st.x_p_m + st.y_p_m + st.phi_rad + st.v_mps + st.w_radps):
-            cut_short = f"state not finite at t = {st.t_s:.3f} s"
+        if not isfinite(x + y + phi + v + w):
+            cut_short = f"state not finite at t = {t:.3f} s"
             break
         if k < n:
-            slip_v += lag * (st.v_mps - st.forward_mps - slip_v)
-            skid_u += lag * (st.lateral_mps - skid_u)
+            slip_v += lag * (v - forward - slip_v)
+            skid_u += lag * (lateral - skid_u)
             try:
-                plant.step(tr, tl, dt)
+                step(tr, tl, dt)
             except (ArithmeticError, ValueError) as exc:  # math domain errors of a blown-up state
-                cut_short = f"plant failed at t = {st.t_s:.3f} s ({exc})"
+                cut_short = f"plant failed at t = {t:.3f} s ({exc})"
                 break
-    data = np.array(rows, dtype=np.float64)
+    data = np.fromiter(flat, np.float64, len(flat)).reshape(-1, len(SIGNALS))
     signals = {name: data[:, i].copy() for i, name in enumerate(SIGNALS)}
     metrics = signal_metrics(signals)
     return SimResult(controller.name, dt, signals, metrics, invalid, nonfinite_torque, cut_short)

@@ -23,6 +23,10 @@ from wmr.control.checks import check_finite_init_fields as _check_finite
 from wmr.control.timed_csv import MAX_CSV_ROWS, check_timed_columns, parse_timed_csv
 from wmr.control.types import NO_SLIP, SlipProfile, SlipSample
 
+#: ``_new(SlipSample, (...))`` is ``SlipSample(...)`` without the NamedTuple's generated __new__ (a Python
+#: frame, a third of a sample's cost): every field given, in order.
+_new = tuple.__new__
+
 __all__ = [
     "MAX_CSV_ROWS",
     "PAPER_SLIP_END_S",
@@ -83,13 +87,16 @@ class PaperSlip:
             return NO_SLIP
         e1 = math.exp(-t_s)
         e3 = e1 * e1 * e1
-        return SlipSample(
-            0.5 * e1,
-            0.5 * e3 + 0.1 * e1,
-            0.5 * e3 - 0.1 * e1,
-            -0.5 * e1,
-            -1.5 * e3 - 0.1 * e1,
-            -1.5 * e3 + 0.1 * e1,
+        return _new(
+            SlipSample,
+            (
+                0.5 * e1,
+                0.5 * e3 + 0.1 * e1,
+                0.5 * e3 - 0.1 * e1,
+                -0.5 * e1,
+                -1.5 * e3 - 0.1 * e1,
+                -1.5 * e3 + 0.1 * e1,
+            ),
         )
 
 
@@ -144,7 +151,7 @@ class StepSlip:
         if e == 0.0:
             return NO_SLIP
         u, tr, tl = self.u_mps, self.theta_r_radps, self.theta_l_radps
-        return SlipSample(e * u, e * tr, e * tl, de * u, de * tr, de * tl)
+        return _new(SlipSample, (e * u, e * tr, e * tl, de * u, de * tr, de * tl))
 
 
 @dataclass(frozen=True, slots=True)
@@ -184,13 +191,16 @@ class SinusoidSlip:
         w = self._w
         a = w * t_s + self.phase_rad
         s, c = math.sin(a), w * math.cos(a)
-        return SlipSample(
-            self.u_offset + self.u_amp * s,
-            self.theta_r_offset + self.theta_r_amp * s,
-            self.theta_l_offset + self.theta_l_amp * s,
-            self.u_amp * c,
-            self.theta_r_amp * c,
-            self.theta_l_amp * c,
+        return _new(
+            SlipSample,
+            (
+                self.u_offset + self.u_amp * s,
+                self.theta_r_offset + self.theta_r_amp * s,
+                self.theta_l_offset + self.theta_l_amp * s,
+                self.u_amp * c,
+                self.theta_r_amp * c,
+                self.theta_l_amp * c,
+            ),
         )
 
 
@@ -260,7 +270,7 @@ class RandomSlip:
         u, du = _eval_channel(cu, self.u_max, t_s)
         tr, dtr = _eval_channel(cr, self.theta_max, t_s)
         tl, dtl = _eval_channel(cl, self.theta_max, t_s)
-        return SlipSample(u, tr, tl, du, dtr, dtl)
+        return _new(SlipSample, (u, tr, tl, du, dtr, dtl))
 
 
 _CSV_COLUMNS = ("t", "u", "theta_r", "theta_l")
@@ -326,7 +336,7 @@ class CsvSlip:
         i = min(bisect_right(ts, t_s) - 1, len(ts) - 2)
         dt = t_s - ts[i]
         (u, tr, tl), (du, dtr, dtl) = self._v[i], self._slopes[i]
-        return SlipSample(u + du * dt, tr + dtr * dt, tl + dtl * dt, du, dtr, dtl)
+        return _new(SlipSample, (u + du * dt, tr + dtr * dt, tl + dtl * dt, du, dtr, dtl))
 
 
 def parse_slip_csv(text: str, name: str = "csv", max_rows: int = MAX_CSV_ROWS) -> CsvSlip:
@@ -360,15 +370,8 @@ class ScaledSlip:
 
     def sample(self, t_s: float) -> SlipSample:
         k = self.factor
-        s = self.base.sample(t_s)
-        return SlipSample(
-            k * s.u_mps,
-            k * s.theta_r_radps,
-            k * s.theta_l_radps,
-            k * s.u_dot,
-            k * s.theta_r_dot,
-            k * s.theta_l_dot,
-        )
+        u, tr, tl, du, dtr, dtl = self.base.sample(t_s)
+        return _new(SlipSample, (k * u, k * tr, k * tl, k * du, k * dtr, k * dtl))
 
 
 _KINDS: dict[str, Any] = {

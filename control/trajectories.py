@@ -18,6 +18,10 @@ from wmr.control.checks import check_finite_init_fields as _check_finite
 from wmr.control.timed_csv import MAX_CSV_ROWS, check_timed_columns, parse_timed_csv
 from wmr.control.types import Reference, Trajectory
 
+#: ``_new(Reference, (...))`` is ``Reference(...)`` without the NamedTuple's generated __new__ (a Python
+#: frame, half a sample's cost): every field given, in order, speed_scale too.
+_new = tuple.__new__
+
 __all__ = [
     "MAX_CSV_ROWS",
     "PAPER_CIRCLE",
@@ -63,7 +67,7 @@ def _from_derivatives(
     cross = xd * ydd - yd * xdd
     cross_dot = xd * yddd - yd * xddd
     w = cross / v2
-    return Reference(x, y, phi, v, w, dot / v, cross_dot / v2 - 2.0 * w * dot / v2)
+    return _new(Reference, (x, y, phi, v, w, dot / v, cross_dot / v2 - 2.0 * w * dot / v2, 1.0))
 
 
 @dataclass(frozen=True, slots=True)
@@ -90,9 +94,8 @@ class Line:
         return "line"
 
     def sample(self, t_s: float) -> Reference:
-        return Reference(
-            self.x0_m + self.vx_mps * t_s, self.y0_m + self.vy_mps * t_s, self._phi, self._v, 0.0, 0.0, 0.0
-        )
+        x, y = self.x0_m + self.vx_mps * t_s, self.y0_m + self.vy_mps * t_s
+        return _new(Reference, (x, y, self._phi, self._v, 0.0, 0.0, 0.0, 1.0))
 
 
 @dataclass(frozen=True, slots=True)
@@ -126,15 +129,8 @@ class Circle:
     def sample(self, t_s: float) -> Reference:
         r, w = self.radius_m, self.omega_radps
         s = self.phase_rad - w * t_s
-        return Reference(
-            self.cx_m + r * math.sin(s),
-            self.cy_m + r * math.cos(s),
-            self._phi0 + w * t_s,
-            r * abs(w),
-            w,
-            0.0,
-            0.0,
-        )
+        x, y = self.cx_m + r * math.sin(s), self.cy_m + r * math.cos(s)
+        return _new(Reference, (x, y, self._phi0 + w * t_s, r * abs(w), w, 0.0, 0.0, 1.0))
 
 
 @dataclass(frozen=True, slots=True)
