@@ -215,7 +215,7 @@ class Runtime:
         self.safety.transition_listeners.append(self._on_transition)
         self.paths.view = self._path_view
         if self.telemetry is not None:
-            self.telemetry.attach(ds, self.safety.status, self.paths, self.estimator)
+            self.telemetry.attach(ds, self.safety.status, self.paths, self.estimator, self.safety.inputs)
             self.safety.transition_listeners.append(self.telemetry.on_transition)
         self._refuse_startup_commands()
         self.motion_start_s = start_s

@@ -1,5 +1,11 @@
-"""The loop's telemetry stage: a state sample every N ticks, safety events as they happen, a cached
+"""The loop's telemetry stage: a tick record every N ticks, safety events as they happen, a cached
 status for the zenoh queryable, and the operator-link check. Nothing here blocks the loop.
+
+The loop fills a preallocated record of the tick's values (runtime/telemetry/tick_record.py) in the
+sender's ring and advances an index; the sender's thread (runtime/telemetry/sender.py) builds the
+state and odometry samples from it, encodes and puts them, and the scene once a second from the path
+ahead the loop sampled. A full ring drops the record (counted in the status reply's ``telemetry``
+block, ``records_dropped``; logged and sent as a ``telemetry_dropped`` event at most once a second).
 
 It opens before any device is touched. A node that cannot open (port taken, bad certificate) is a
 start-up error when ``telemetry.required`` is true (the robot expects its operators' commands: it must
@@ -19,15 +25,21 @@ from wmr.control.types import Reference
 from wmr.drivers.interfaces import DriverSet
 from wmr.runtime import __version__
 from wmr.runtime.config.runtime_config import RuntimeConfig
-from wmr.runtime.log import Log
+from wmr.runtime.log import Log, Throttle
 from wmr.runtime.loop.commands import CommandBox
 from wmr.runtime.loop.path_stage import LoopView, PathStage
 from wmr.runtime.loop.paths import PathProgress
 from wmr.runtime.loop.timing import LoopStats
-from wmr.runtime.safety import SafetyOutput, Transition
+from wmr.runtime.safety import SafetyInputs, SafetyOutput, Transition
 from wmr.runtime.telemetry.publisher import TelemetryError, TelemetryNode
-from wmr.runtime.telemetry.scene import Cone, cones, drivers_proximity, path_ahead, scene_sample
-from wmr.runtime.telemetry.schema import odom_sample, state_sample, wrap_pi
+from wmr.runtime.telemetry.scene import Cone, cones, path_ahead, scene_sample
+from wmr.runtime.telemetry.sender import TelemetrySender
+from wmr.runtime.telemetry.tick_record import fill
+
+#: How long closing waits for the sender to send what is queued and end.
+SENDER_JOIN_S = 1.0
+_mono = time.monotonic_ns
+_wall = time.time
 
 
 class TelemetryStage:
@@ -57,6 +69,12 @@ class TelemetryStage:
         self._stop_sent = False
         self._view: Callable[[], LoopView] | None = None  # the path stage's: the scene's path ahead
         self._cones: tuple[list[Cone], Cone | None] = ([], None)
+        self._estimator: PoseEstimator | None = None
+        self._inputs: SafetyInputs | None = None
+        self._prox: tuple[bool, bool, bool] | None = None  # (any, obstacle detector, touch sensor)
+        self.sender: TelemetrySender | None = None  # while the node is open
+        self._full_log = Throttle(1.0)
+        self._error_log = Throttle(1.0)
 
     def attach(
         self,
@@ -64,14 +82,20 @@ class TelemetryStage:
         safety_status: Callable[[], dict[str, object]],
         paths: PathStage | None = None,
         estimator: PoseEstimator | None = None,
+        inputs: SafetyInputs | None = None,
     ) -> None:
-        """The opened drivers, the supervisor's status (the status reply shows them) and the path stage
-        (it plans the paths sent to cmd/path; its view gives the scene's path ahead), once they exist."""
+        """The opened drivers, the supervisor's status (the status reply shows them), the path stage
+        (it plans the paths sent to cmd/path; its view gives the scene's path ahead), the estimator
+        (odometry's covariances) and the supervisor's inputs (the proximity block's readings)."""
         self.drivers = drivers
         self._safety_status = safety_status
-        self._estimator = estimator  # odometry's covariances
+        self._estimator = estimator
+        self._inputs = inputs
         self._view = paths.view if paths is not None else None
         self._cones = cones(drivers)
+        has_obstacle, has_touch = drivers.obstacle is not None, drivers.touch is not None
+        if drivers.ranges is not None or has_obstacle or has_touch:
+            self._prox = (True, has_obstacle, has_touch)
         if self.node is not None:
             self.node.path_handler = paths.prepare if paths is not None else None
 
@@ -84,6 +108,10 @@ class TelemetryStage:
                 "info", "telemetry_open", robot=self.cfg.robot_id, listen=",".join(self.cfg.telemetry.listen)
             )
             self.node.offer_event("started", robot=self.cfg.robot_id, version=__version__)
+            self.sender = TelemetrySender(
+                self.node, self.cfg.robot_id, scene=self._scene_sample, on_error=self._sender_error
+            ).start()
+            self.node.sender = self.sender  # its counters in the status reply
         except TelemetryError as exc:
             self.node = None
             if self.cfg.telemetry.required:
@@ -96,6 +124,14 @@ class TelemetryStage:
             )
 
     def close(self) -> None:
+        sender, self.sender = self.sender, None
+        if sender is not None and not sender.close(SENDER_JOIN_S):
+            self._say(
+                "warn",
+                "telemetry_sender_stuck",
+                pending=sender.head - sender.tail,
+                consequence=f"not ended within {SENDER_JOIN_S:g} s: closing the node under it",
+            )
         if self.node is not None:
             self.node.offer_event("stopping")
             self.node.close()
@@ -142,99 +178,94 @@ class TelemetryStage:
         paths: PathProgress | None = None,
         path_time_s: float = 0.0,
     ) -> None:
-        node = self.node
-        if node is None:
+        sender = self.sender
+        if sender is None:
             return
         if now_s >= self._next_refresh:
             self._refresh(now_s)
-            self._scene(now_s, node)
+            self._offer_scene(now_s, sender)
         self._countdown -= 1
         if self._countdown > 0:
             return
         self._countdown = self.every
+        rec = sender.claim()
+        if rec is None:
+            self._ring_full(now_s, sender)
+            return
         s = self.stats
-        x, y, yaw = pose
-        yaw = wrap_pi(yaw)  # every published angle in (-pi, pi]: the reference's heading too (below)
-        # One keyword a field, written out: the publish stage's hot path (no dict or loop built per sample).
-        node.offer_state(
-            state_sample(
-                robot=self.cfg.robot_id,
-                t_s=now_s,
-                tick=tick,
-                x=x,
-                y=y,
-                yaw=yaw,
-                x_d=ref.x_m,
-                y_d=ref.y_m,
-                phi_d=wrap_pi(ref.phi_rad),
-                v_d=ref.v_mps,
-                w_d=ref.w_radps,
-                x_e=status.x_e,
-                y_e=status.y_e,
-                phi_e=status.phi_e,
-                v=v,
-                w=w,
-                v_c=status.v_c,
-                w_c=status.w_c,
-                tau_cmd_r=cmd[0],
-                tau_cmd_l=cmd[1],
-                tau_r=tau[0],
-                tau_l=tau[1],
-                d_v=status.d_hat_v,
-                d_w=status.d_hat_w,
-                mu_v=status.mu_hat_v,
-                mu_w=status.mu_hat_w,
-                safety=out.state.value,
-                reasons=out.reasons,
-                wake_p99_us=self._wake_p99,
-                compute_p99_us=self._compute_p99,
-                overruns=s.overruns,
-                missed_ticks=s.missed_ticks,
-                mono_ns=time.monotonic_ns(),
-                path=paths.state(path_time_s) if paths is not None and paths.plan is not None else None,
-                proximity=drivers_proximity(self.drivers, out.clearance_m)
-                if self.drivers is not None
-                else None,
-            )
+        fill(
+            rec,
+            tick,
+            now_s,
+            _mono(),
+            _wall(),
+            pose,
+            ref,
+            status,
+            v,
+            w,
+            cmd[0],
+            cmd[1],
+            tau[0],
+            tau[1],
+            out,
+            self._wake_p99,
+            self._compute_p99,
+            s.overruns,
+            s.missed_ticks,
+            paths,
+            path_time_s,
+            self._prox,
+            self._inputs,
+            self._estimator,
         )
-        est = self._estimator
-        if est is not None:  # at the state's rate: odometry for planners (nav_msgs/Odometry's fields)
-            xx, xy, xa, yy, ya, aa = est.pose_covariance()
-            _, _, _, gyro_var, slip_var, skid_var = est.covariance_diag()
-            node.offer_odom(
-                odom_sample(
-                    robot=self.cfg.robot_id,
-                    t_s=now_s,
-                    mono_ns=time.monotonic_ns(),
-                    unix_s=time.time(),
-                    x=x,
-                    y=y,
-                    yaw=yaw,
-                    v=v,
-                    w=w,
-                    pose_cov=((xx, xy, xa), (xy, yy, ya), (xa, ya, aa)),
-                    twist_var=(slip_var, skid_var, gyro_var),  # what the encoders' v and the gyro's w lack
-                )
-            )
+        sender.publish()
 
-    def _scene(self, now_s: float, node: TelemetryNode) -> None:
-        """Once a second: the body, the cones and the reference path ahead (runtime/telemetry/scene.py)."""
+    def last_record(self, tick: int) -> list[Any] | None:
+        """The record this stage handed over for ``tick`` (the Foxglove recorder's tap copies it), if any."""
+        sender = self.sender
+        if sender is None or sender.head == 0:
+            return None
+        rec = sender.last()
+        return rec if rec[0] == tick else None
+
+    def _ring_full(self, now_s: float, sender: TelemetrySender) -> None:
+        n = self._full_log.ready(now_s)
+        if not n:
+            return
+        fields: dict[str, object] = {"lost": n, "total": sender.dropped, "capacity": sender.capacity}
+        self._say(
+            "warn", "telemetry_ring_full", **fields, consequence="state samples dropped: the sender is behind"
+        )
+        if self.node is not None:
+            self.node.offer_event("telemetry_dropped", level="warn", **fields)
+
+    def _sender_error(self, exc: BaseException) -> None:  # the sender's thread
+        n = self._error_log.ready(time.monotonic())
+        if n:
+            self._say("error", "telemetry_sender_error", error=repr(exc), count=n)
+
+    def _offer_scene(self, now_s: float, sender: TelemetrySender) -> None:
+        """Once a second: the reference path ahead, sampled here (the loop's trajectory); the sender
+        builds the scene around it (runtime/telemetry/scene.py)."""
         view = self._view
         if view is None:
             return
         trajectory, tau = view()[:2]
+        sender.offer_scene(now_s, path_ahead(trajectory, tau))
+
+    def _scene_sample(self, t_s: float, path: list[tuple[float, float, float]]) -> dict[str, Any]:
+        """The scene around ``path`` (the sender's thread: the cones and the model are fixed)."""
         ring, det = self._cones
         model = self.cfg.model
-        node.offer_scene(
-            scene_sample(
-                robot=self.cfg.robot_id,
-                t_s=now_s,
-                half_track_m=model.half_track_m,
-                wheel_radius_m=model.wheel_radius_m,
-                sensors=ring,
-                detector=det,
-                path=path_ahead(trajectory, tau),
-            )
+        return scene_sample(
+            robot=self.cfg.robot_id,
+            t_s=t_s,
+            half_track_m=model.half_track_m,
+            wheel_radius_m=model.wheel_radius_m,
+            sensors=ring,
+            detector=det,
+            path=path,
         )
 
     def _refresh(self, now_s: float) -> None:

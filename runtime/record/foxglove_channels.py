@@ -7,16 +7,16 @@ topics it knows), and a recording without them (every one made before, tests/dat
 included) replays as before. docs/replay.md lists them.
 
 *The loop side* (``FoxgloveTap``, a tick hook and observer of the recorder) does nothing on most ticks:
-at the telemetry rate (``telemetry.rate_hz``, also when telemetry is off) it reads what the runtime
-holds at the end of the tick into one tuple of plain values (immutable: the tick's pose, reference,
-controller status, torques, safety output, covariances), once a second the scene too, and appends it to
-the recorder's queue. It never drops a driver input for that: when the queue is full, the tuple is not
-queued (counted in ``skipped``), and no gap is marked (the replay's inputs are whole).
+at the telemetry rate (``telemetry.rate_hz``, also when telemetry is off) it takes the tick's record
+(runtime/telemetry/tick_record.py: the tick's pose, reference, controller status, torques, safety
+output, covariances, as plain values and immutable tuples), a copy of the one the telemetry stage
+handed its sender on this tick, else one filled here, once a second the scene too, and appends it to
+the recorder's queue. It never drops a driver input for that: when the queue is full, the record is
+not queued (counted in ``skipped``), and no gap is marked (the replay's inputs are whole).
 
-*The writer side* (``FoxgloveWriter``, in the writer thread) builds the state and odometry samples of
-runtime/telemetry/schema.py from it (``samples``: what the telemetry stage publishes), maps them to
-Foxglove messages, encodes them (protobuf, JSON) and writes them with their schemas, while the loop
-sleeps.
+*The writer side* (``FoxgloveWriter``, in the writer thread) builds the state and odometry samples
+from it (``tick_record.samples``: what the telemetry sender publishes), maps them to Foxglove
+messages, encodes them (protobuf, JSON) and writes them with their schemas, while the loop sleeps.
 """
 
 from __future__ import annotations
@@ -25,8 +25,8 @@ import time
 from collections import deque
 from typing import TYPE_CHECKING, Any
 
-from wmr.runtime.telemetry.scene import cones, path_ahead, proximity_block, scene_sample
-from wmr.runtime.telemetry.schema import odom_sample, state_sample, wrap_pi
+from wmr.runtime.telemetry.scene import cones, path_ahead, scene_sample
+from wmr.runtime.telemetry.tick_record import fill, new_record, samples
 
 if TYPE_CHECKING:
     from wmr.runtime.config.runtime_config import RuntimeConfig
@@ -77,28 +77,29 @@ class FoxgloveTap:
             return
         q.append((FOX, 0, 0, _mono(), self._values(rt, tick, now_s, tau_r, tau_l), scene))
 
-    def _values(self, rt: Runtime, tick: int, now_s: float, tau_r: float, tau_l: float) -> tuple[Any, ...]:
-        """What the samples are built from, as the tick left it: plain values and immutable tuples."""
+    def _values(self, rt: Runtime, tick: int, now_s: float, tau_r: float, tau_l: float) -> list[Any]:
+        """The tick's record: the telemetry stage's of this tick, copied, else filled here from what the
+        tick left (the same layout and values: runtime/telemetry/tick_record.py)."""
+        stage = rt.telemetry
+        rec = stage.last_record(tick) if stage is not None else None
+        if rec is not None:
+            return rec.copy()
         safety = rt.safety
         assert safety is not None and rt.path_sample is not None
         inp, out = safety.inputs, safety.output
-        est = rt.estimator
-        progress = rt.paths.progress
         ds = rt.drivers
         prox = None
         if ds is not None and (ds.ranges is not None or ds.obstacle is not None or ds.touch is not None):
-            prox = (
-                inp.ranges,
-                out.clearance_m,
-                inp.obstacle_detected if ds.obstacle is not None else None,
-                inp.obstacle_distance_m,
-                inp.touch_pressed if ds.touch is not None else None,
-            )
+            prox = (True, ds.obstacle is not None, ds.touch is not None)
         s = rt.stats
-        return (
+        rec = new_record()
+        fill(
+            rec,
             tick,
             now_s,
-            est.pose(),
+            time.monotonic_ns(),
+            time.time(),
+            rt.estimator.pose(),
             safety.scaler.scaled(rt.path_sample),
             rt.controller.status,
             inp.v_mps,
@@ -107,19 +108,18 @@ class FoxgloveTap:
             inp.tau_l_nm,
             tau_r,
             tau_l,
-            out.state.value,
-            out.reasons,
+            out,
             self._wake_p99,
             self._compute_p99,
             s.overruns,
             s.missed_ticks,
-            time.monotonic_ns(),
-            time.time(),
-            progress.state(safety.scaler.tau) if progress.plan is not None else None,
+            rt.paths.progress,
+            safety.scaler.tau,
             prox,
-            est.pose_covariance(),
-            est.covariance_diag(),
+            inp,
+            rt.estimator,
         )
+        return rec
 
     def _scene(self, rt: Runtime, now_s: float) -> dict[str, Any] | None:
         ds = rt.drivers
@@ -157,67 +157,6 @@ class FoxgloveWriter:
         if scene is not None:
             out.write(m.scene(scene, log_time_ns), log_time_ns)
         out.write(m.state(state, log_time_ns), log_time_ns)
-        out.write(m.odom(odom, log_time_ns), log_time_ns)
+        if odom is not None:
+            out.write(m.odom(odom, log_time_ns), log_time_ns)
         return out.messages - before_n, out.bytes - before_b
-
-
-def samples(robot: str, values: tuple[Any, ...]) -> tuple[dict[str, Any], dict[str, Any]]:
-    """The state and odometry samples (runtime/telemetry/schema.py) of one queued ``FoxgloveTap`` tuple."""
-    (
-        tick, now_s, (x, y, yaw), ref, st, v, w, cmd_r, cmd_l, tau_r, tau_l, state_name, reasons,
-        wake_p99, compute_p99, overruns, missed, mono, unix_s, path, prox, pose_cov, diag,
-    ) = values  # fmt: skip
-    yaw = wrap_pi(yaw)
-    state = state_sample(
-        robot=robot,
-        t_s=now_s,
-        tick=tick,
-        x=x,
-        y=y,
-        yaw=yaw,
-        x_d=ref.x_m,
-        y_d=ref.y_m,
-        phi_d=wrap_pi(ref.phi_rad),
-        v_d=ref.v_mps,
-        w_d=ref.w_radps,
-        x_e=st.x_e,
-        y_e=st.y_e,
-        phi_e=st.phi_e,
-        v=v,
-        w=w,
-        v_c=st.v_c,
-        w_c=st.w_c,
-        tau_cmd_r=cmd_r,
-        tau_cmd_l=cmd_l,
-        tau_r=tau_r,
-        tau_l=tau_l,
-        d_v=st.d_hat_v,
-        d_w=st.d_hat_w,
-        mu_v=st.mu_hat_v,
-        mu_w=st.mu_hat_w,
-        safety=state_name,
-        reasons=reasons,
-        wake_p99_us=wake_p99,
-        compute_p99_us=compute_p99,
-        overruns=overruns,
-        missed_ticks=missed,
-        mono_ns=mono,
-        path=path,
-        proximity=proximity_block(*prox) if prox is not None else None,
-    )
-    xx, xy, xa, yy, ya, aa = pose_cov
-    _, _, _, gyro_var, slip_var, skid_var = diag
-    odom = odom_sample(
-        robot=robot,
-        t_s=now_s,
-        mono_ns=mono,
-        unix_s=unix_s,
-        x=x,
-        y=y,
-        yaw=yaw,
-        v=v,
-        w=w,
-        pose_cov=((xx, xy, xa), (xy, yy, ya), (xa, ya, aa)),
-        twist_var=(slip_var, skid_var, gyro_var),
-    )
-    return state, odom

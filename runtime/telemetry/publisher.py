@@ -3,7 +3,8 @@
 Keys (``<id>`` is robot_id):
 
 - ``wmr/<id>/telemetry/state``: declared publisher, congestion control DROP, priority DATA_HIGH,
-  express. ``offer_state(sample)`` serialises and puts in the caller's thread and never blocks: when
+  express. ``offer_state(sample)`` serialises and puts in the caller's thread, the telemetry sender's
+  (runtime/telemetry/sender.py: the loop only fills a record of its ring), and never blocks: when
   zenoh's queue is full the sample is dropped by zenoh. What we can count (a put that raised) is in
   ``drops``; zenoh 1.x does not report its own DROP discards to the application (no per-publisher
   counter in the Python API, and the admin space's ``_stats`` come back empty in the 1.10 wheel:
@@ -171,6 +172,7 @@ class TelemetryNode:
         self.commands = 0
         self.commands_refused = 0
         self.offer_cost = Histogram("telemetry_offer_state")
+        self.sender: Any = None  # the loop's TelemetrySender (runtime/telemetry/sender.py): its counters
         self._session: zenoh.Session | None = None
         self._state_pub: zenoh.Publisher | None = None
         self._odom_pub: zenoh.Publisher | None = None
@@ -470,6 +472,7 @@ class TelemetryNode:
             "offer_state_mean_us": round(h.sum_ns / h.count / 1000.0, 2) if h.count else None,
             "offer_state_max_us": round(h.max_ns / 1000.0, 1) if h.count else None,
             "operator_links": len(self._operators),
+            **(self.sender.counters() if self.sender is not None else {}),
         }
 
     def _on_status(self, query: zenoh.Query) -> None:
