@@ -18,7 +18,7 @@ loop:
     cpu_affinity: []
     mlockall: false
     gc_freeze: true
-    gc_collect_interval_s: 1.0
+    gc_collect_interval_s: 0.02
 
 trajectory: {kind: circle, radius_m: 1.0, omega_radps: -1.0}
 

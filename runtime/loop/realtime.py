@@ -42,7 +42,7 @@ class RealtimeConfig:
         True, doc="gc.freeze() after start-up and automatic collection off on the hot path"
     )
     gc_collect_interval_s: float = setting(
-        1.0, unit="s", gt=0.0, doc="generation-0 collection at a safe point, at most this often"
+        0.02, unit="s", gt=0.0, doc="generation-0 collection at a safe point, at most this often"
     )
 
 
@@ -75,9 +75,14 @@ def apply_realtime(cfg: RealtimeConfig) -> list[tuple[str, str, str]]:
     return results
 
 
-def freeze_heap() -> None:
-    """Move everything allocated during start-up out of the collector's sight and stop automatic collection."""
-    gc.collect()
+def freeze_heap(*, collect: bool = True) -> None:
+    """Move everything allocated so far out of the collector's sight and stop automatic collection.
+
+    ``collect``: a full collection first (tens of ms on the runtime's heap: before the loop's first
+    deadline, never inside a tick); without it the freeze alone is a few list splices.
+    """
+    if collect:
+        gc.collect()
     gc.freeze()
     gc.disable()
 

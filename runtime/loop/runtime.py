@@ -225,8 +225,8 @@ class Runtime:
         for setting, outcome, detail in rt_results:
             level = "info" if outcome == "applied" else "warn"
             self.log(level, "realtime", setting=setting, outcome=outcome, detail=detail)
-        if cfg.loop.realtime.gc_freeze:
-            freeze_heap()
+        if cfg.loop.realtime.gc_freeze:  # what start-up added since run() froze the heap: no collection here
+            freeze_heap(collect=False)
         return rt_results
 
     # ------------------------------------------------------------------ the loop
@@ -245,6 +245,8 @@ class Runtime:
             self._open()
             ds = self.drivers
             assert ds is not None
+            if cfg.loop.realtime.gc_freeze:  # the full collection (tens of ms) before the first deadline
+                freeze_heap()
             t0_ns = sched.start()
             self.notifier.status("starting: waiting for drives and a position fix")
             start_s = self._await_startup(sched, t0_ns)
