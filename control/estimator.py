@@ -12,9 +12,11 @@ for P (docs/model.md):
 Updates: StarGazer fixes of (x, y, yaw), delayed (the fix carries its measurement time), gated by the
 squared Mahalanobis distance (chi-square, 3 dof); optionally the IMU's own yaw (off by default).
 Delayed measurements are applied where they belong: every tick appends (t, state, covariance, inputs,
-measurements applied) to a short history; a fix measured at t_meas is applied to the entry nearest
-t_meas and the filter is re-propagated to now through the stored inputs, re-applying the measurements
-stored on later entries. Fixes that fail the gate but agree with each other (they move as the odometry
+measurements applied) to a short history; a fix measured at t_meas is gated and applied at the entry
+nearest t_meas, and the entries after it are re-propagated through the stored inputs, re-applying the
+measurements stored on them, at most ``catchup_steps_per_tick`` a tick (control/estimator_history.py):
+the current estimate goes on being predicted meanwhile, and the corrected branch replaces it when it
+has caught up (a 50 ms old fix, a few ticks later). Fixes that fail the gate but agree with each other (they move as the odometry
 says the robot moved, up to one rigid offset) mean the filter, not the sensor, is wrong: at the second
 such fix in a row the slip covariance is raised and the fix gated again (a skid faster than the random
 walk); at the fifth the filter re-localises onto it (a kidnap).
