@@ -24,6 +24,7 @@ __all__ = [
     "Meas",
     "State",
     "correct",
+    "correct_general",
     "innovation",
     "inverse",
     "pack",
@@ -176,7 +177,21 @@ def correct(
 
     Returns (squared Mahalanobis distance, state, covariance); the state is unchanged when the
     distance exceeds ``gate``. None when the innovation covariance is not positive definite.
+    The two measurements the estimator has, the pose (x, y, yaw) and the yaw alone, are written out
+    (a 3x3 inverse by cofactors: about a fifth of the general path's time); any other selection
+    takes the general path.
     """
+    if idx == _POSE:
+        return _correct_pose(s, p, innov, r, gate)
+    if idx == _YAW_ONLY:
+        return _correct_yaw(s, p, innov[0], r[0], gate)
+    return correct_general(s, p, idx, innov, r, gate)
+
+
+def correct_general(
+    s: State, p: Cov, idx: tuple[int, ...], innov: list[float], r: tuple[float, ...], gate: float
+) -> tuple[float, State, Cov] | None:
+    """``correct`` for any selection: Gauss-Jordan inverse, dense products."""
     full = unpack(p)
     m = len(idx)
     sm = [[full[i][j] + (r[a] if a == b else 0.0) for b, j in enumerate(idx)] for a, i in enumerate(idx)]
@@ -199,3 +214,82 @@ def correct(
     if not all(math.isfinite(e) for e in new_s) or not all(new_p[d] > 0.0 for d in DIAG):
         return None
     return d2, (new_s[0], new_s[1], new_s[2], new_s[3], new_s[4], new_s[5]), new_p
+
+
+_POSE = (0, 1, 2)
+_YAW_ONLY = (2,)
+_PAIRS = tuple((i, j) for i in range(N_STATES) for j in range(i, N_STATES))  # packed order
+
+
+def _finish(s: State, new_s: list[float], new_p: Cov, d2: float) -> tuple[float, State, Cov] | None:
+    if not math.isfinite(sum(new_s)) or not all(new_p[d] > 0.0 for d in DIAG):
+        return None
+    return d2, (new_s[0], new_s[1], new_s[2], new_s[3], new_s[4], new_s[5]), new_p
+
+
+def _correct_pose(
+    s: State, p: Cov, innov: list[float], r: tuple[float, ...], gate: float
+) -> tuple[float, State, Cov] | None:
+    """``correct`` for H = [I3 0]: C = P H^T (the first three columns), S = C[:3] + R, w = S^-1 y,
+    x += C w, P -= C S^-1 C^T."""
+    (p00, p01, p02, p03, p04, p05, p11, p12, p13, p14, p15,
+     p22, p23, p24, p25, _, _, _, _, _, _) = p  # fmt: skip
+    s00 = p00 + r[0]
+    s11 = p11 + r[1]
+    s22 = p22 + r[2]
+    c00 = s11 * s22 - p12 * p12
+    c01 = p02 * p12 - p01 * s22
+    c02 = p01 * p12 - p02 * s11
+    det = s00 * c00 + p01 * c01 + p02 * c02
+    m2 = s00 * s11 - p01 * p01
+    # positive definite: the leading minors are positive (as the pivots of the general path)
+    if not (s00 > 0.0 and m2 > 0.0 and det > 0.0 and math.isfinite(det)):
+        return None
+    inv = 1.0 / det
+    i00 = c00 * inv
+    i01 = c01 * inv
+    i02 = c02 * inv
+    i11 = (s00 * s22 - p02 * p02) * inv
+    i12 = (p01 * p02 - s00 * p12) * inv
+    i22 = m2 * inv
+    y0, y1, y2 = innov
+    w0 = i00 * y0 + i01 * y1 + i02 * y2
+    w1 = i01 * y0 + i11 * y1 + i12 * y2
+    w2 = i02 * y0 + i12 * y1 + i22 * y2
+    d2 = y0 * w0 + y1 * w1 + y2 * w2
+    if not d2 <= gate:
+        return d2, s, p
+    cols = (
+        (p00, p01, p02),
+        (p01, p11, p12),
+        (p02, p12, p22),
+        (p03, p13, p23),
+        (p04, p14, p24),
+        (p05, p15, p25),
+    )
+    gains = [
+        (a * i00 + b * i01 + c * i02, a * i01 + b * i11 + c * i12, a * i02 + b * i12 + c * i22)
+        for a, b, c in cols
+    ]
+    new_s = [si + a * w0 + b * w1 + c * w2 for si, (a, b, c) in zip(s, cols, strict=True)]
+    new_p = tuple(
+        p[n] - (gains[i][0] * cols[j][0] + gains[i][1] * cols[j][1] + gains[i][2] * cols[j][2])
+        for n, (i, j) in enumerate(_PAIRS)
+    )
+    return _finish(s, new_s, new_p, d2)
+
+
+def _correct_yaw(s: State, p: Cov, y: float, r: float, gate: float) -> tuple[float, State, Cov] | None:
+    """``correct`` for H = e_yaw: C = P[:, yaw], S = P[yaw][yaw] + r."""
+    sv = p[11] + r
+    if not (sv > 0.0 and math.isfinite(sv)):
+        return None
+    d2 = y * y / sv
+    if not d2 <= gate:
+        return d2, s, p
+    col = (p[2], p[7], p[11], p[12], p[13], p[14])
+    w = y / sv
+    new_s = [si + c * w for si, c in zip(s, col, strict=True)]
+    gains = [c / sv for c in col]
+    new_p = tuple(p[n] - gains[i] * col[j] for n, (i, j) in enumerate(_PAIRS))
+    return _finish(s, new_s, new_p, d2)

@@ -263,3 +263,37 @@ def test_stored_measurements_count_against_the_budget() -> None:
 def test_catchup_setting_is_validated(value: object) -> None:
     with pytest.raises(ValueError, match="catchup_steps_per_tick"):
         EstimatorSettings(catchup_steps_per_tick=value)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("idx", [(0, 1, 2), (2,)])
+def test_measurement_updates_match_numpy(idx: tuple[int, ...]) -> None:
+    """The written-out pose and yaw updates (the gate's cost in a fix tick) equal numpy's Kalman update
+    and the general path's to rounding; a non positive definite S is refused."""
+    from wmr.control.estimator_math import correct, correct_general, pack, unpack
+
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(6, 6)) * 0.05
+    p = a @ a.T + np.eye(6) * 1e-4
+    pf = pack(p.tolist())
+    s = (0.3, -0.2, 0.7, 0.01, 0.05, -0.1)
+    r = (1e-4, 2e-4, 3e-4)[: len(idx)]
+    y = [0.004, -0.003, 0.002][: len(idx)]
+    h = np.eye(6)[list(idx)]
+    sm = h @ p @ h.T + np.diag(r)
+    k = p @ h.T @ np.linalg.inv(sm)
+    res = correct(s, pf, idx, y, r, math.inf)
+    assert res is not None
+    d2, s1, p1 = res
+    assert d2 == pytest.approx(float(np.array(y) @ np.linalg.solve(sm, np.array(y))), rel=1e-12)
+    assert np.allclose(s1, np.array(s) + k @ np.array(y), rtol=0.0, atol=1e-15)
+    assert np.allclose(np.array(unpack(p1)), p - k @ h @ p, rtol=0.0, atol=1e-15)
+    general = correct_general(s, pf, idx, y, r, math.inf)
+    assert general is not None and general[0] == pytest.approx(d2, rel=1e-12)
+    assert np.allclose(general[1], s1, rtol=0.0, atol=1e-15) and np.allclose(
+        general[2], p1, rtol=0.0, atol=1e-15
+    )
+    gated = correct(s, pf, idx, y, r, 0.5 * d2)
+    assert gated == (d2, s, pf)
+    bad = list(pf)
+    bad[0] = bad[6] = bad[11] = -1.0
+    assert correct(s, tuple(bad), idx, y, r, math.inf) is None
