@@ -25,7 +25,9 @@ from wmr.control.controller import ZERO_STATUS, ControllerStatus, ControlStep, f
 from wmr.control.eso import Eso, ObserverUnstable
 from wmr.control.kinematic import KinematicLaw, KinematicOutput
 from wmr.control.params import PAPER_ROBOT, KinematicGains, RobotParams
-from wmr.control.types import ZERO_TORQUE_INVALID, Measurement, Reference, WheelTorques, step_inputs_finite
+from wmr.control.types import ZERO_TORQUE_INVALID, Measurement, Reference, WheelTorques
+
+_isfinite = math.isfinite
 
 
 class Switching(Enum):
@@ -92,7 +94,7 @@ class AsmcController:
     ) -> None:
         self.params = params
         self.law = KinematicLaw(kinematic)
-        self.gains = gains if gains is not None else AsmcGains()
+        self.gains = gains if gains is not None else AsmcGains()  # also sets the step's copy, _g
         self.observers = observers
         self.name = "eso-asmc" if observers is not None else "asmc"
         self._m11, self._m22, self._md, self._half_r, self._b, self._s2v, self._s2w = model_constants(params)
@@ -116,6 +118,31 @@ class AsmcController:
             self.observers[1].reset(w_radps)
 
     @property
+    def gains(self) -> AsmcGains:
+        return self._gains
+
+    @gains.setter
+    def gains(self, gains: AsmcGains) -> None:
+        self._gains = gains
+        # What the step reads of the gains, in one tuple (one unpack, not fourteen attribute reads).
+        self._g = (
+            gains.lambda_v,
+            gains.lambda_w,
+            gains.mu_v,
+            gains.mu_w,
+            gains.eta,
+            gains.mu_min,
+            gains.mu_max,
+            # the switching as two flags: an Enum member read costs more than the sign itself
+            gains.switching is Switching.SIGN,
+            gains.switching is Switching.TANH,
+            gains.boundary_layer,
+            gains.integral_limit,
+            gains.leakage_per_s,
+            gains.anti_windup,
+        )
+
+    @property
     def status(self) -> ControllerStatus:
         """The status as of the last update or reset (D_hat and mu_hat held there between steps)."""
         return self._status
@@ -128,13 +155,22 @@ class AsmcController:
             self._applied = (tau_r_nm, tau_l_nm)
 
     def update(self, m: Measurement, ref: Reference, dt_s: float) -> ControlStep:
-        if not step_inputs_finite(m, ref, dt_s):
+        v, w = m.v_mps, m.w_radps
+        # step_inputs_finite(m, ref, dt_s), inline: a call less per tick
+        if not (
+            dt_s > 0.0
+            and _isfinite(dt_s)
+            and _isfinite(m.x_m + m.y_m + m.phi_rad + v + w)
+            and _isfinite(ref.x_m + ref.y_m + ref.phi_rad + ref.v_mps + ref.w_radps + ref.v_dot + ref.w_dot)
+        ):
             return ZERO_TORQUE_INVALID, self._status
-        return self._dynamic(m.v_mps, m.w_radps, self.law.compute(m, ref), dt_s)
+        return self._dynamic(v, w, self.law.compute(m, ref), dt_s)
 
     def _dynamic(self, v: float, w: float, k: KinematicOutput, dt_s: float) -> ControlStep:
         """The sliding-mode stage on zeta = (v, w) towards zeta_c of ``k`` (with the ESO if any)."""
-        g = self.gains
+        lam_v, lam_w, mu_v_ref, mu_w_ref, eta, mu_min, mu_max, sign, tanh, phi, lim, leak, anti_windup = (
+            self._g
+        )
         prev = self._status
         _, _, _, _, _, d_v, d_w, mu_v0, mu_w0 = prev  # the held D_hat and mu_hat (one unpack: cheap)
         obs = self.observers
@@ -156,41 +192,42 @@ class AsmcController:
         v_c, w_c, v_c_dot, w_c_dot, x_e, y_e, phi_e = k  # one unpack, not seven field reads
         e_v = v_c - v
         e_w = w_c - w
-        if g.anti_windup and self._held:
+        if anti_windup and self._held:
             int_v, int_w = self.int_v, self.int_w
         else:
             int_v = self.int_v + e_v * dt_s
             int_w = self.int_w + e_w * dt_s
-        lim = g.integral_limit
         if lim > 0.0:
             int_v = min(lim, max(-lim, int_v))
             int_w = min(lim, max(-lim, int_w))
-        s_v = e_v + g.lambda_v * int_v
-        s_w = e_w + g.lambda_w * int_w
-        mu_v = mu_v0 + g.eta * abs(s_v) * dt_s
-        mu_w = mu_w0 + g.eta * abs(s_w) * dt_s
-        if g.leakage_per_s > 0.0:
-            mu_v -= g.leakage_per_s * (mu_v0 - g.mu_v) * dt_s
-            mu_w -= g.leakage_per_s * (mu_w0 - g.mu_w) * dt_s
-        mu_v = min(g.mu_max, max(g.mu_min, mu_v))
-        mu_w = min(g.mu_max, max(g.mu_min, mu_w))
+        s_v = e_v + lam_v * int_v
+        s_w = e_w + lam_w * int_w
+        mu_v = mu_v0 + eta * abs(s_v) * dt_s
+        mu_w = mu_w0 + eta * abs(s_w) * dt_s
+        if leak > 0.0:
+            mu_v -= leak * (mu_v0 - mu_v_ref) * dt_s
+            mu_w -= leak * (mu_w0 - mu_w_ref) * dt_s
+        # the projection onto [mu_min, mu_max]; strictly inside it, min(max(...)) is mu itself
+        if not mu_min < mu_v < mu_max:
+            mu_v = min(mu_max, max(mu_min, mu_v))
+        if not mu_min < mu_w < mu_max:
+            mu_w = min(mu_max, max(mu_min, mu_w))
 
-        sw = g.switching
-        if sw is Switching.SIGN:
-            sw_v = float((s_v > 0.0) - (s_v < 0.0))
-            sw_w = float((s_w > 0.0) - (s_w < 0.0))
-        elif sw is Switching.TANH:
-            sw_v = math.tanh(s_v / g.boundary_layer)
-            sw_w = math.tanh(s_w / g.boundary_layer)
+        if sign:  # sign(s): 0.0 at 0 and for NaN
+            sw_v = 1.0 if s_v > 0.0 else -1.0 if s_v < 0.0 else 0.0
+            sw_w = 1.0 if s_w > 0.0 else -1.0 if s_w < 0.0 else 0.0
+        elif tanh:
+            sw_v = math.tanh(s_v / phi)
+            sw_w = math.tanh(s_w / phi)
         else:
-            sw_v = min(1.0, max(-1.0, s_v / g.boundary_layer))
-            sw_w = min(1.0, max(-1.0, s_w / g.boundary_layer))
+            sw_v = min(1.0, max(-1.0, s_v / phi))
+            sw_w = min(1.0, max(-1.0, s_w / phi))
 
         md = self._md
         f_v = md * w * w / self._m11
         f_w = -md * v * w / self._m22
-        a_v = v_c_dot - f_v + g.lambda_v * e_v + mu_v * sw_v - d_v
-        a_w = w_c_dot - f_w + g.lambda_w * e_w + mu_w * sw_w - d_w
+        a_v = v_c_dot - f_v + lam_v * e_v + mu_v * sw_v - d_v
+        a_w = w_c_dot - f_w + lam_w * e_w + mu_w * sw_w - d_w
         force = self._m11 * a_v
         moment_b = self._m22 * a_w / self._b
         tau_r = self._half_r * (force + moment_b)

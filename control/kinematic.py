@@ -16,6 +16,7 @@ from wmr.control.types import Measurement, Reference
 _new = tuple.__new__  # a NamedTuple without its generated __new__ (a Python frame): every field, in order
 
 _TWO_PI = 2.0 * math.pi
+_PI = math.pi
 
 
 def wrap_angle(a: float) -> float:
@@ -53,7 +54,9 @@ class KinematicLaw:
         dy = ref.y_m - m.y_m
         xe = c * dx + s * dy
         ye = c * dy - s * dx
-        pe = wrap_angle(ref.phi_rad - phi)
+        pe = (ref.phi_rad - phi + _PI) % _TWO_PI - _PI  # wrap_angle, inline (a call less per tick)
+        if pe >= _PI:
+            pe = -_PI
         vd, wd = ref.v_mps, ref.w_radps
         cpe, spe = math.cos(pe), math.sin(pe)
         w = m.w_radps

@@ -59,7 +59,11 @@ class _NoSlip:
 
 
 class Plant:
-    """RK4 integration of the skidding, slipping WMR, with substeps no longer than ``max_substep_s``."""
+    """RK4 integration of the skidding, slipping WMR, with substeps no longer than ``max_substep_s``.
+
+    ``wheel_angles=False`` leaves psi_r, psi_l out of the integration (they stay 0): the pure
+    simulation's plant, which records only the wheel rates; everything else is unchanged, to the bit.
+    """
 
     def __init__(
         self,
@@ -67,6 +71,7 @@ class Plant:
         slip: SlipProfile | None = None,
         *,
         max_substep_s: float = 0.001,
+        wheel_angles: bool = True,
     ) -> None:
         if not (max_substep_s > 0.0 and math.isfinite(max_substep_s)):
             raise ValueError(f"max_substep_s must be finite and > 0, got {max_substep_s!r}")
@@ -81,6 +86,9 @@ class Plant:
         self.load_ripple_nm = plant_params.load_ripple_nm
         self._ripple_w = 2.0 * math.pi * plant_params.load_ripple_hz
         self.max_substep_s = max_substep_s
+        #: Integrate the wheel angles psi_r, psi_l (False: they stay where reset put them, 0; nothing in
+        #: the dynamics reads them, and the pure simulation records only their rates).
+        self.wheel_angles = wheel_angles
         self._inv_m11 = 1.0 / p.m11
         self._inv_m22 = 1.0 / p.m22
         self._md = p.mass_kg * p.centroid_offset_m
@@ -212,13 +220,12 @@ class Plant:
         fw = b * (tr - tl) / r
         cos, sin = math.cos, math.sin
         sample = self.slip.sample
-        terms = self._slip_terms
         sl0 = self._slip_terms_at(t)
         hh = 0.5 * h
         h6 = h / 6.0
+        angles = self.wheel_angles
+        iw_r, b2 = self._iw_r, 2.0 * b
         for _ in range(n):
-            slm = terms(sample(t + hh))
-            sl1 = terms(sample(t + h))
             # stage 1: at the state, the slip at t
             dv, dw, ddv, ddw, u, cv, cu, cw = sl0
             cs, sn = cos(p), sin(p)
@@ -228,60 +235,64 @@ class Plant:
             k1x = vb * cs - lat * sn
             k1y = vb * sn + lat * cs
             k1p = wb
-            k1a = (v + b * w) / r
-            k1c = (v - b * w) / r
             k1v = ddv + (fv + md * wb * wb - cv + m * wb * u) * inv11
             k1w = ddw + (fw - md * wb * vb - cu - cw) * inv22
-            # stage 2: half a step along k1, the slip at t + h/2
-            dv, dw, ddv, ddw, u, cv, cu, cw = slm
-            ps, vs, ws = p + hh * k1p, v + hh * k1v, w + hh * k1w
-            cs, sn = cos(ps), sin(ps)
-            vb = vs - dv
-            wb = ws - dw
+            # stage 2: half a step along k1, the slip at t + h/2 (its terms as _slip_terms computes them,
+            # written out here and at t + h: a call and a tuple less per sample)
+            u, thr, thl, u_dot, thr_dot, thl_dot = sample(t + hh)
+            dv, dw = r * (thr + thl) * 0.5, r * (thr - thl) / b2
+            ddv, ddw = r * (thr_dot + thl_dot) * 0.5, r * (thr_dot - thl_dot) / b2
+            cv, cu, cw = iw_r * (thr_dot + thl_dot), md * u_dot, iw_r * b * (thr_dot - thl_dot)
+            p2, v2, w2 = p + hh * k1p, v + hh * k1v, w + hh * k1w
+            cs, sn = cos(p2), sin(p2)
+            vb = v2 - dv
+            wb = w2 - dw
             lat = d * wb + u
             k2x = vb * cs - lat * sn
             k2y = vb * sn + lat * cs
             k2p = wb
-            k2a = (vs + b * ws) / r
-            k2c = (vs - b * ws) / r
             k2v = ddv + (fv + md * wb * wb - cv + m * wb * u) * inv11
             k2w = ddw + (fw - md * wb * vb - cu - cw) * inv22
             # stage 3: half a step along k2, the same slip
-            ps, vs, ws = p + hh * k2p, v + hh * k2v, w + hh * k2w
-            cs, sn = cos(ps), sin(ps)
-            vb = vs - dv
-            wb = ws - dw
+            p3, v3, w3 = p + hh * k2p, v + hh * k2v, w + hh * k2w
+            cs, sn = cos(p3), sin(p3)
+            vb = v3 - dv
+            wb = w3 - dw
             lat = d * wb + u
             k3x = vb * cs - lat * sn
             k3y = vb * sn + lat * cs
             k3p = wb
-            k3a = (vs + b * ws) / r
-            k3c = (vs - b * ws) / r
             k3v = ddv + (fv + md * wb * wb - cv + m * wb * u) * inv11
             k3w = ddw + (fw - md * wb * vb - cu - cw) * inv22
             # stage 4: a whole step along k3, the slip at t + h
-            dv, dw, ddv, ddw, u, cv, cu, cw = sl1
-            ps, vs, ws = p + h * k3p, v + h * k3v, w + h * k3w
-            cs, sn = cos(ps), sin(ps)
-            vb = vs - dv
-            wb = ws - dw
+            u, thr, thl, u_dot, thr_dot, thl_dot = sample(t + h)
+            dv, dw = r * (thr + thl) * 0.5, r * (thr - thl) / b2
+            ddv, ddw = r * (thr_dot + thl_dot) * 0.5, r * (thr_dot - thl_dot) / b2
+            cv, cu, cw = iw_r * (thr_dot + thl_dot), md * u_dot, iw_r * b * (thr_dot - thl_dot)
+            p4, v4, w4 = p + h * k3p, v + h * k3v, w + h * k3w
+            cs, sn = cos(p4), sin(p4)
+            vb = v4 - dv
+            wb = w4 - dw
             lat = d * wb + u
             k4x = vb * cs - lat * sn
             k4y = vb * sn + lat * cs
             k4p = wb
-            k4a = (vs + b * ws) / r
-            k4c = (vs - b * ws) / r
             k4v = ddv + (fv + md * wb * wb - cv + m * wb * u) * inv11
             k4w = ddw + (fw - md * wb * vb - cu - cw) * inv22
+            if angles:  # psi_dot = (v +- b w) / r at each stage's state: nothing else depends on psi
+                a = a + h6 * (
+                    (v + b * w) / r + 2.0 * ((v2 + b * w2) / r + (v3 + b * w3) / r) + (v4 + b * w4) / r
+                )
+                c = c + h6 * (
+                    (v - b * w) / r + 2.0 * ((v2 - b * w2) / r + (v3 - b * w3) / r) + (v4 - b * w4) / r
+                )
             x = x + h6 * (k1x + 2.0 * (k2x + k3x) + k4x)
             y = y + h6 * (k1y + 2.0 * (k2y + k3y) + k4y)
             p = p + h6 * (k1p + 2.0 * (k2p + k3p) + k4p)
-            a = a + h6 * (k1a + 2.0 * (k2a + k3a) + k4a)
-            c = c + h6 * (k1c + 2.0 * (k2c + k3c) + k4c)
             v = v + h6 * (k1v + 2.0 * (k2v + k3v) + k4v)
             w = w + h6 * (k1w + 2.0 * (k2w + k3w) + k4w)
             t += h
-            sl0 = sl1
+            sl0 = (dv, dw, ddv, ddw, u, cv, cu, cw)
         self._s = (x, y, p, a, c, v, w)
         self.t = t
         self._slip_at = (t, self.slip, sl0)
@@ -313,7 +324,10 @@ class Plant:
         x, y, phi, psr, psl, v, w = self._s
         r, b, d = self._r, self._b, self._d
         t = self.t
-        dv, dw, _, _, u, _, _, _ = self._slip_terms_at(t)
+        t_cached, profile, terms = self._slip_at  # _slip_terms_at, inline: once per tick
+        if t_cached != t or profile is not self.slip:
+            terms = self._slip_terms_at(t)
+        dv, dw, _, _, u, _, _, _ = terms
         c, sn = math.cos(phi), math.sin(phi)
         return _new(
             PlantState,

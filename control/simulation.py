@@ -18,6 +18,7 @@ gives the same run without slip, load and plant mismatch, for the disturbance me
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -55,9 +56,12 @@ class SimSetup:
         if not self.torque_limit_nm > 0.0:
             raise ValueError(f"torque_limit_nm must be > 0, got {self.torque_limit_nm!r}")
 
-    def plant(self) -> Plant:
-        """The simulated robot of this setup, placed at its initial pose and velocity."""
-        plant = Plant(self.plant_params, self.slip, max_substep_s=self.max_substep_s)
+    def plant(self, *, wheel_angles: bool = True) -> Plant:
+        """The simulated robot of this setup, placed at its initial pose and velocity (``wheel_angles``:
+        Plant's, False when nothing reads the wheel angles)."""
+        plant = Plant(
+            self.plant_params, self.slip, max_substep_s=self.max_substep_s, wheel_angles=wheel_angles
+        )
         plant.reset(*self.initial_pose, *self.initial_velocity)
         return plant
 
@@ -102,25 +106,30 @@ SIGNALS = (
     "mu_v",
     "mu_w",
 )
+#: One recorded sample: SIGNALS as native doubles (exactly the floats, as np.float64 holds them).
+_ROW = struct.Struct(f"{len(SIGNALS)}d")
 
 
 def simulate(setup: SimSetup, controller: TrackingController) -> SimResult:
     """Run the closed loop for duration_s at dt_s; sample k holds the state at t_k and the torque over [t_k, t_k+1).
 
-    Written for speed (issue 15, docs/benchmarks.md "Simulator speed"): one unpack of the plant's
-    state and of the reference, the Measurement built without its NamedTuple constructor, the clamp
-    skipped when the torque is within the limit, the 23 signals appended flat to one list and read
-    into the arrays in one pass. The result is that of the plain loop, to the bit
+    Written for speed (issue 15, docs/benchmarks.md "Simulator speed"): the plant without its wheel
+    angles (no signal is one), one unpack of the plant's state and of the reference, the Measurement built without its NamedTuple constructor, the clamp
+    skipped when the torque is within the limit, the 23 signals packed as doubles into one buffer
+    that becomes the arrays without a conversion. The result is that of the plain loop, to the bit
     (tests/control/test_sim_identity.py).
     """
-    plant = setup.plant()
+    plant = setup.plant(wheel_angles=False)  # no signal is a wheel angle
     controller.reset(*setup.initial_velocity)
     n = round(setup.duration_s / setup.dt_s)
     dt = setup.dt_s
     lim = setup.torque_limit_nm
     nlim = -lim
-    flat: list[float] = []
-    record = flat.extend
+    row = _ROW
+    buf = bytearray(row.size * (n + 1))  # the signals, row by row, as doubles: no tuple per step
+    record = row.pack_into
+    size = row.size
+    off = 0
     sample = setup.trajectory.sample
     state = plant.state
     step = plant.step
@@ -148,10 +157,11 @@ def simulate(setup: SimSetup, controller: TrackingController) -> SimResult:
         # The status of this step (PI reports zeros for the ESO and adaptive-gain signals).
         v_c, w_c, _, _, _, d_v, d_w, mu_v, mu_w = status
         x_d, y_d, phi_d, v_d, w_d, _, _, _ = ref
-        record((
-            t, x, y, phi, x_d, y_d, phi_d, v, w, v_d, w_d, v_c, w_c, forward, yaw, tr, tl, psr_dot, psl_dot,
-            d_v, d_w, mu_v, mu_w,
-        ))  # fmt: skip
+        record(
+            buf, off, t, x, y, phi, x_d, y_d, phi_d, v, w, v_d, w_d, v_c, w_c, forward, yaw, tr, tl, psr_dot,
+            psl_dot, d_v, d_w, mu_v, mu_w,
+        )  # fmt: skip
+        off += size
         if not isfinite(x + y + phi + v + w):
             cut_short = f"state not finite at t = {t:.3f} s"
             break
@@ -163,7 +173,7 @@ def simulate(setup: SimSetup, controller: TrackingController) -> SimResult:
             except (ArithmeticError, ValueError) as exc:  # math domain errors of a blown-up state
                 cut_short = f"plant failed at t = {t:.3f} s ({exc})"
                 break
-    data = np.fromiter(flat, np.float64, len(flat)).reshape(-1, len(SIGNALS))
+    data = np.frombuffer(buf, np.float64, off // 8).reshape(-1, len(SIGNALS))
     signals = {name: data[:, i].copy() for i, name in enumerate(SIGNALS)}
     metrics = signal_metrics(signals)
     return SimResult(controller.name, dt, signals, metrics, invalid, nonfinite_torque, cut_short)
