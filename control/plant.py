@@ -220,7 +220,9 @@ class Plant:
         fw = b * (tr - tl) / r
         cos, sin = math.cos, math.sin
         sample = self.slip.sample
-        sl0 = self._slip_terms_at(t)
+        t_cached, profile, sl0 = self._slip_at  # _slip_terms_at, inline: the last step ended at t
+        if t_cached != t or profile is not self.slip:
+            sl0 = self._slip_terms_at(t)
         hh = 0.5 * h
         h6 = h / 6.0
         angles = self.wheel_angles
@@ -321,6 +323,11 @@ class Plant:
         )
 
     def state(self) -> PlantState:
+        return _new(PlantState, self.state_values())
+
+    def state_values(self) -> tuple[float, ...]:
+        """``state()`` as a plain tuple, in PlantState's field order: for the pure simulation's loop,
+        where building and unpacking the NamedTuple cost more than the numbers in it."""
         x, y, phi, psr, psl, v, w = self._s
         r, b, d = self._r, self._b, self._d
         t = self.t
@@ -329,25 +336,22 @@ class Plant:
             terms = self._slip_terms_at(t)
         dv, dw, _, _, u, _, _, _ = terms
         c, sn = math.cos(phi), math.sin(phi)
-        return _new(
-            PlantState,
-            (
-                t,
-                x,
-                y,
-                phi,
-                psr,
-                psl,
-                v,
-                w,
-                (v + b * w) / r,
-                (v - b * w) / r,
-                x - d * c,
-                y - d * sn,
-                v - dv,
-                u,
-                w - dw,
-            ),
+        return (
+            t,
+            x,
+            y,
+            phi,
+            psr,
+            psl,
+            v,
+            w,
+            (v + b * w) / r,
+            (v - b * w) / r,
+            x - d * c,
+            y - d * sn,
+            v - dv,
+            u,
+            w - dw,
         )
 
     def kinetic_energy(self) -> float:

@@ -131,7 +131,7 @@ def simulate(setup: SimSetup, controller: TrackingController) -> SimResult:
     size = row.size
     off = 0
     sample = setup.trajectory.sample
-    state = plant.state
+    state = plant.state_values  # plant.state() as a plain tuple
     step = plant.step
     update = controller.update
     applied = controller.applied

@@ -14,7 +14,7 @@ import math
 import numpy as np
 import pytest
 from wmr.control.asmc import AsmcController, AsmcGains, Switching
-from wmr.control.controller import TrackingController
+from wmr.control.controller import ControllerStatus, ControlStep, TrackingController
 from wmr.control.eso import FalEso, LinearEso
 from wmr.control.params import PAPER_PLANT, PAPER_ROBOT
 from wmr.control.pi import PiController
@@ -23,7 +23,7 @@ from wmr.control.simulation import BODY_MOTION_LAG_S, SIGNALS, SimResult, SimSet
 from wmr.control.slip import PaperSlip, RandomSlip, StepSlip
 from wmr.control.slip_asmc import SlipAsmcController
 from wmr.control.trajectories import PAPER_CIRCLE, PAPER_LINE, FigureEight
-from wmr.control.types import Measurement, SlipSample
+from wmr.control.types import Measurement, Reference, SlipSample, WheelTorques
 
 
 class _ReferencePlant(Plant):
@@ -63,7 +63,9 @@ class _ReferencePlant(Plant):
 
     def step(self, tau_r_nm: float, tau_l_nm: float, dt_s: float) -> None:
         if not (math.isfinite(tau_r_nm) and math.isfinite(tau_l_nm) and math.isfinite(dt_s) and dt_s >= 0.0):
-            raise ValueError("plant step needs finite torques and dt >= 0")
+            raise ValueError(
+                f"plant step needs finite torques and dt >= 0, got {tau_r_nm}, {tau_l_nm}, {dt_s}"
+            )
         if dt_s == 0.0:
             return
         n = max(1, math.ceil(dt_s / self.max_substep_s - 1e-9))
@@ -220,3 +222,40 @@ def test_the_plant_alone_is_bit_identical_to_the_straightforward_one() -> None:
         fast.step(*tau, 0.001)
         ref.step(*tau, 0.001)
         assert fast.state() == ref.state(), k
+
+
+class _NanAt:
+    """ESO-ASMC whose command turns NaN from step ``k`` on: the run is cut short by the plant."""
+
+    def __init__(self, k: int) -> None:
+        self.inner = _eso_asmc()
+        self.name = "nan-at"
+        self.k = k
+        self.n = 0
+
+    @property
+    def status(self) -> ControllerStatus:
+        return self.inner.status
+
+    def reset(self, v_mps: float = 0.0, w_radps: float = 0.0) -> None:
+        self.inner.reset(v_mps, w_radps)
+
+    def applied(self, tau_r_nm: float, tau_l_nm: float) -> None:
+        self.inner.applied(tau_r_nm, tau_l_nm)
+
+    def update(self, m: Measurement, ref: Reference, dt_s: float) -> ControlStep:
+        cmd, status = self.inner.update(m, ref, dt_s)
+        self.n += 1
+        return (WheelTorques(math.nan, cmd.left_nm, True), status) if self.n > self.k else (cmd, status)
+
+
+@pytest.mark.parametrize("limit", [math.inf, 20.0])
+def test_a_nan_command_gives_the_same_run_cut_short_or_clamped(limit: float) -> None:
+    """No limit: NaN becomes -inf through the clamp and the plant refuses it (the run ends there);
+    20 N m: it becomes -20 N m and the run goes on. Both paths as the straightforward loop has them."""
+    setup = SimSetup(PAPER_CIRCLE, PaperSlip(), duration_s=0.5, torque_limit_nm=limit)
+    fast, ref = simulate(setup, _NanAt(100)), _reference_simulate(setup, _NanAt(100))
+    assert fast.cut_short == ref.cut_short and (fast.cut_short != "") == math.isinf(limit)
+    assert fast.nonfinite_torque_steps == ref.nonfinite_torque_steps > 0
+    for name in SIGNALS:
+        assert np.array_equal(fast.signals[name], ref.signals[name], equal_nan=True), name
