@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import math
 
-from wmr.control.estimator_history import DelayHistory, consistent
+from wmr.control.estimator_history import UPDATE_STEPS, DelayHistory, consistent
 from wmr.control.estimator_math import (
     DIAG,
     FIX,
@@ -248,6 +248,7 @@ class PoseEstimator(DelayHistory):
         self._seq += 1
         seq = self._seq
         if self._fresh(k):
+            self._budget -= UPDATE_STEPS  # its gate, from the tick's budget (a held one pays when gated)
             r = self._decide(k, meas, t_meas, 0, seq)
             if r is not None:
                 self._settle(-1)

@@ -331,7 +331,8 @@ def test_relocalisation_after_kidnap(circle: Run, circle_result: Result) -> None
     # Until the re-localisation the estimate keeps following the odometry (no jump onto the fixes)...
     k_r = round(t_reloc / DT)  # the tick the re-localising fix arrives
     # Its correction reaches the current estimate when the 25 entries after it are re-propagated at
-    # catchup_steps_per_tick = 12 a tick (12 in the arrival tick, then 12 of 14, then the last 3).
+    # catchup_steps_per_tick = 12 a tick (6 in the arrival tick beside the gate, then 12 of 20, the
+    # last 9).
     k_l = k_r + 2
     pre = slice(k0, k_l)
     assert np.hypot(np.diff(res.state[pre, 0]), np.diff(res.state[pre, 1])).max() < 0.005

@@ -60,8 +60,9 @@ def test_work_per_tick_is_bounded_and_the_fix_lands_bit_for_bit(rate_hz: float, 
     z = _fix_at(rate_hz, n0 - backlog, 0.015, -0.01, 0.005)
     steps0 = est.catchup_steps
     assert est.update_fix(t_meas, *z) is True and twin.update_fix(t_meas, *z) is True
-    assert est.catchup_steps - steps0 == K and est.catching_up
-    assert est.catchup_backlog == backlog - K
+    first = K - UPDATE_STEPS  # the arrival tick's budget, less the fix's own gate
+    assert est.catchup_steps - steps0 == first and est.catching_up
+    assert est.catchup_backlog == backlog - first
     assert est.fixes_accepted == 1 and est.last_fix_age(n0 / rate_hz) == pytest.approx(delay_s)
     assert est.state() == none.state()  # not landed: the current estimate has not moved
     assert est.last_correction_m == 0.0
@@ -78,7 +79,7 @@ def test_work_per_tick_is_bounded_and_the_fix_lands_bit_for_bit(rate_hz: float, 
             assert est.state() == none.state()
         assert ticks < 1000
     # The backlog shrinks by K - 1 a tick (each tick adds its own entry): delay / (K - 1) in time.
-    assert ticks == math.ceil((backlog - K) / (K - 1))
+    assert ticks == math.ceil((backlog - first) / (K - 1))
     assert est.state() == twin.state() and est.covariance() == twin.covariance()
     assert est.corrections_landed == 1 and est.last_correction_m > 0.01
     for j in range(k + 1, k + 50):
@@ -129,8 +130,8 @@ def test_closed_loop_circle_lands_on_the_unbounded_filter(circle: Run, imu_yaw: 
     assert a_busy.any() and not np.array_equal(a_s, b_s)
     assert a.fixes_accepted == b.fixes_accepted == 40 and a.corrections_landed >= 40
     # each fix: the 25 entries after it at K = 12 a tick, within its arrival tick and the next two;
-    # with IMU yaw updates stored on every second or third entry (UPDATE_STEPS each): five
-    assert a_busy.sum() == (5 if imu_yaw else 2) * 40
+    # with IMU yaw updates (gated, stored on every second or third entry: UPDATE_STEPS each): seven
+    assert a_busy.sum() == (7 if imu_yaw else 2) * 40
     if imu_yaw:
         held = [i for i, r in enumerate(a_yaw) if r is None]
         assert held and all(r is not None for r in b_yaw)
@@ -247,16 +248,17 @@ def test_a_small_budget_catches_up_a_whole_history() -> None:
 
 
 def test_stored_measurements_count_against_the_budget() -> None:
-    """A fix older than one already fused re-applies it on the way: that entry costs 1 + UPDATE_STEPS."""
+    """The gate of a new fix costs UPDATE_STEPS of its tick's budget; a fix older than one already
+    fused re-applies it on the way: that entry costs 1 + UPDATE_STEPS."""
     rate = 1000.0
     est = _drive(rate, 1000)
-    assert est.update_fix(0.99, est.x, est.y, est.yaw_continuous) is True  # lands at once (2 entries)
+    assert est.update_fix(0.997, est.x, est.y, est.yaw_continuous) is True  # 3 entries: lands at once
     assert not est.catching_up
     _tick(est, rate, 1001)
     steps = est.catchup_steps
-    assert est.update_fix(0.985, est.x, est.y, est.yaw_continuous) is True  # 16 entries back, one stored
-    assert est.catchup_steps - steps == K - UPDATE_STEPS
-    assert est.catching_up
+    # 6 entries back: 1 unit for the first, 1 + UPDATE_STEPS for the one holding the fix at 0.997
+    assert est.update_fix(0.995, est.x, est.y, est.yaw_continuous) is True
+    assert est.catchup_steps - steps == 2 and est.catchup_backlog == 4
 
 
 @pytest.mark.parametrize("value", [1, -1, 2.5, True])
