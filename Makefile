@@ -40,6 +40,7 @@ bench: $(STAMP)
 	-$(BIN)/python -m bench.sim_speed
 	-$(BIN)/python -m bench.montecarlo
 	-$(BIN)/python -m bench.tick_compute
+	-$(BIN)/python -m bench.tick_tail
 	-$(BIN)/python -m bench.loop_latency
 	-$(BIN)/python -m bench.telemetry
 	-$(BIN)/python -m bench.recording
