@@ -89,6 +89,7 @@ class Plant:
         #: Integrate the wheel angles psi_r, psi_l (False: they stay where reset put them, 0; nothing in
         #: the dynamics reads them, and the pure simulation records only their rates).
         self.wheel_angles = wheel_angles
+        self._substeps = (math.nan, 1, 0.0, max_substep_s)  # dt, substeps, their length, for max_substep_s
         self._inv_m11 = 1.0 / p.m11
         self._inv_m22 = 1.0 / p.m22
         self._md = p.mass_kg * p.centroid_offset_m
@@ -201,8 +202,11 @@ class Plant:
             )
         if dt_s == 0.0:
             return
-        n = max(1, math.ceil(dt_s / self.max_substep_s - 1e-9))
-        h = dt_s / n
+        dt_last, n, h, substep = self._substeps  # the substeps of the last dt (the loop's is constant)
+        if dt_s != dt_last or substep != self.max_substep_s:
+            n = max(1, math.ceil(dt_s / self.max_substep_s - 1e-9))
+            h = dt_s / n
+            self._substeps = (dt_s, n, h, self.max_substep_s)
         x, y, p, a, c, v, w = self._s
         t = self.t
         if self._loaded:
