@@ -38,6 +38,7 @@ lint: $(STAMP)
 bench: $(STAMP)
 	-$(BIN)/python -m bench.controller_step
 	-$(BIN)/python -m bench.sim_speed
+	-$(BIN)/python -m bench.sim_speed --vs-naive
 	-$(BIN)/python -m bench.montecarlo
 	-$(BIN)/python -m bench.tick_compute
 	-$(BIN)/python -m bench.tick_tail

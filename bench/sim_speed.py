@@ -15,7 +15,7 @@ verdict on stderr. Exit 0 when every run is at least 50x faster than real time, 
 
 ``--vs-naive`` (issue 15): the paper circle with eso-asmc through ``simulate`` against the plain
 reference implementation of the same closed loop, bench/naive_sim.py, in the same process, alternating
-(sim, naive, naive, sim, ...) over ``--repeats`` pairs (default 7). It prints the best wall time of each,
+(sim, naive, naive, sim, ...) over ``--repeats`` pairs (default 9). It prints the best wall time of each,
 their real-time factors, the ratio naive wall / simulate wall (the simulator's speed relative to the
 reference: above 1 it is faster) and the median of the pairs' ratios, and that both computed the same
 run (Table 3 metrics within 1e-9). Target: ratio of the best times >= 1.0. ``--profile``: where the time
@@ -213,14 +213,14 @@ def _profile(duration_s: float) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.sim_speed", description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=10.0, help="simulated seconds per run (default 10)")
-    ap.add_argument("--repeats", type=int, help="runs per case, best kept (default 3; --vs-naive: pairs, 7)")
+    ap.add_argument("--repeats", type=int, help="runs per case, best kept (default 3; --vs-naive: pairs, 9)")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     mode = ap.add_mutually_exclusive_group()
     mode.add_argument("--vs-naive", action="store_true", help="the paper circle against bench/naive_sim.py")
     mode.add_argument("--profile", action="store_true", help="cProfile of the paper circle with eso-asmc")
     args = ap.parse_args(argv)
     if args.repeats is None:
-        args.repeats = 7 if args.vs_naive else 3
+        args.repeats = 9 if args.vs_naive else 3
     if not (args.duration > 0.0 and args.repeats >= 1):
         ap.error("--duration must be > 0 and --repeats >= 1")
     if args.vs_naive:
