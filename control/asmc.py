@@ -149,7 +149,7 @@ class AsmcController:
 
     def applied(self, tau_r_nm: float, tau_l_nm: float) -> None:
         """Tell the controller the torque that was really applied (after limits and safety)."""
-        if math.isfinite(tau_r_nm) and math.isfinite(tau_l_nm):
+        if _isfinite(tau_r_nm) and _isfinite(tau_l_nm):
             cmd = self._applied
             self._held = tau_r_nm != cmd[0] or tau_l_nm != cmd[1]
             self._applied = (tau_r_nm, tau_l_nm)
@@ -232,7 +232,7 @@ class AsmcController:
         moment_b = self._m22 * a_w / self._b
         tau_r = self._half_r * (force + moment_b)
         tau_l = self._half_r * (force - moment_b)
-        if not (math.isfinite(tau_r) and math.isfinite(tau_l)):
+        if not (_isfinite(tau_r) and _isfinite(tau_l)):
             # The observer's and the kinematic law's outputs stand; the adaptive gain is not taken.
             self._status = ControllerStatus(v_c, w_c, x_e, y_e, phi_e, d_v, d_w, mu_v0, mu_w0)
             return ZERO_TORQUE_INVALID, self._status

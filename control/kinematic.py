@@ -17,6 +17,7 @@ _new = tuple.__new__  # a NamedTuple without its generated __new__ (a Python fra
 
 _TWO_PI = 2.0 * math.pi
 _PI = math.pi
+_cos, _sin = math.cos, math.sin  # one global read a call, not two
 
 
 def wrap_angle(a: float) -> float:
@@ -49,7 +50,7 @@ class KinematicLaw:
     def compute(self, m: Measurement, ref: Reference) -> KinematicOutput:
         k1, k2, k3 = self._k1, self._k2, self._k3
         phi = m.phi_rad
-        c, s = math.cos(phi), math.sin(phi)
+        c, s = _cos(phi), _sin(phi)
         dx = ref.x_m - m.x_m
         dy = ref.y_m - m.y_m
         xe = c * dx + s * dy
@@ -58,7 +59,7 @@ class KinematicLaw:
         if pe >= _PI:
             pe = -_PI
         vd, wd = ref.v_mps, ref.w_radps
-        cpe, spe = math.cos(pe), math.sin(pe)
+        cpe, spe = _cos(pe), _sin(pe)
         w = m.w_radps
         lateral = k2 * ye + k3 * spe
         v_c = vd * cpe + k1 * xe

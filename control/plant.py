@@ -29,6 +29,7 @@ _NO_SLIP_SAMPLE = SlipSample(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 _SlipTerms = tuple[float, float, float, float, float, float, float, float]
 #: A NamedTuple built without its generated __new__ (a Python frame): every field given, in order.
 _new = tuple.__new__
+_cos, _sin = math.cos, math.sin  # one global read a call, not two
 
 
 class PlantState(NamedTuple):
@@ -339,7 +340,7 @@ class Plant:
         if t_cached != t or profile is not self.slip:
             terms = self._slip_terms_at(t)
         dv, dw, _, _, u, _, _, _ = terms
-        c, sn = math.cos(phi), math.sin(phi)
+        c, sn = _cos(phi), _sin(phi)
         return (
             t,
             x,

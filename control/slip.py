@@ -26,6 +26,7 @@ from wmr.control.types import NO_SLIP, SlipProfile, SlipSample
 #: ``_new(SlipSample, (...))`` is ``SlipSample(...)`` without the NamedTuple's generated __new__ (a Python
 #: frame, a third of a sample's cost): every field given, in order.
 _new = tuple.__new__
+_exp = math.exp  # one global read a call, not two
 
 __all__ = [
     "MAX_CSV_ROWS",
@@ -85,7 +86,7 @@ class PaperSlip:
     def sample(self, t_s: float) -> SlipSample:
         if t_s < 0.0:
             return NO_SLIP
-        e1 = math.exp(-t_s)
+        e1 = _exp(-t_s)
         e3 = e1 * e1 * e1
         return _new(
             SlipSample,

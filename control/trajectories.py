@@ -37,6 +37,7 @@ __all__ = [
 
 _TWO_PI = 2.0 * math.pi
 _HALF_PI = 0.5 * math.pi
+_cos, _sin = math.cos, math.sin  # one global read a call, not two
 #: Below this speed (m/s) the heading of a spline is undefined and the knot heading is kept.
 _SPEED_EPS = 1e-9
 
@@ -113,6 +114,7 @@ class Circle:
     cy_m: float = 0.0
     phase_rad: float = 0.0
     _phi0: float = field(init=False, repr=False, compare=False)
+    _v: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         _check_finite(self)
@@ -121,6 +123,7 @@ class Circle:
             raise ValueError(f"omega_radps must be != 0, got {self.omega_radps!r}")
         phi0 = -self.phase_rad + (math.pi if self.omega_radps > 0.0 else 0.0)
         object.__setattr__(self, "_phi0", phi0)
+        object.__setattr__(self, "_v", self.radius_m * abs(self.omega_radps))  # the speed, once
 
     @property
     def name(self) -> str:
@@ -129,8 +132,8 @@ class Circle:
     def sample(self, t_s: float) -> Reference:
         r, w = self.radius_m, self.omega_radps
         s = self.phase_rad - w * t_s
-        x, y = self.cx_m + r * math.sin(s), self.cy_m + r * math.cos(s)
-        return _new(Reference, (x, y, self._phi0 + w * t_s, r * abs(w), w, 0.0, 0.0, 1.0))
+        x, y = self.cx_m + r * _sin(s), self.cy_m + r * _cos(s)
+        return _new(Reference, (x, y, self._phi0 + w * t_s, self._v, w, 0.0, 0.0, 1.0))
 
 
 @dataclass(frozen=True, slots=True)
