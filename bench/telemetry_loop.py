@@ -28,6 +28,7 @@ import json
 import socket
 import subprocess
 import sys
+from array import array
 from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any
@@ -86,6 +87,54 @@ def _hist(h: Histogram) -> dict[str, Any]:
     }
 
 
+class PhaseProbe:
+    """A tick hook: each tick's wake latency and the previous tick's compute time (the loop's own
+    histograms' sums, differenced), by the tick's phase in the telemetry period: ``record`` is a tick
+    that hands a record over (tick index 0 mod N), ``after`` the tick after it (the sender works
+    while the loop sleeps before it), ``other`` the ticks the sender should have left alone. The same
+    phases with telemetry off are the yardstick: the difference is the GIL interference."""
+
+    PHASES = ("record", "after", "other")
+
+    def __init__(self, every: int) -> None:
+        self.every = every
+        self.wake: dict[str, array[int]] = {p: array("q") for p in self.PHASES}
+        self.tick: dict[str, array[int]] = {p: array("q") for p in self.PHASES}
+        self._w = 0
+        self._t = 0
+
+    def _phase(self, k: int) -> str:
+        r = k % self.every
+        return "record" if r == 0 else "after" if r == 1 else "other"
+
+    def __call__(self, rt: Runtime, now_s: float) -> None:
+        st = rt.stats
+        w, t = st.wake.sum_ns, st.tick.sum_ns
+        k = st.ticks  # this tick's index; telemetry offers on ticks 0, N, 2N, ...
+        if k > 1:
+            self.wake[self._phase(k)].append(w - self._w)
+            self.tick[self._phase(k - 1)].append(t - self._t)
+        self._w, self._t = w, t
+
+    def summary(self) -> dict[str, Any]:
+        def q(xs: array[int]) -> dict[str, Any]:
+            v = sorted(xs)
+            if not v:
+                return {"count": 0}
+
+            def pick(p: float) -> float:
+                return round(v[min(len(v) - 1, int(len(v) * p))] / 1e3, 1)
+
+            return {
+                "count": len(v),
+                "p50_us": pick(0.5),
+                "p99_us": pick(0.99),
+                "max_us": round(v[-1] / 1e3, 1),
+            }
+
+        return {p: {"wake": q(self.wake[p]), "tick": q(self.tick[p])} for p in self.PHASES}
+
+
 def measure(rate_hz: float, seconds: float, telemetry: bool) -> dict[str, Any]:
     endpoint = f"tcp/127.0.0.1:{_free_port()}"  # the child's: the robot connects to it
     cfg = load_config()
@@ -119,7 +168,8 @@ def measure(rate_hz: float, seconds: float, telemetry: bool) -> dict[str, Any]:
     try:
         if child.stdout.readline().strip() != "ready":
             raise RuntimeError("the subscriber process did not start")
-        rt = Runtime(cfg, robot_ports(cfg, notifier=SdNotifier(None)))
+        probe = PhaseProbe(cfg.telemetry.every(rate_hz))
+        rt = Runtime(cfg, robot_ports(cfg, notifier=SdNotifier(None), tick_hooks=[probe]))
         summary = rt.run(seconds)
         out_text, _ = child.communicate("", timeout=20.0)
         received = json.loads(out_text.splitlines()[-1])
@@ -139,6 +189,7 @@ def measure(rate_hz: float, seconds: float, telemetry: bool) -> dict[str, Any]:
         "stages": {name: _hist(st.stages[name]) for name in STAGES},
         "overruns": st.overruns,
         "missed_ticks": st.missed_ticks,
+        "phases": probe.summary(),
         "received": received,
         "node": nodes[0].counters() if nodes else None,
     }
@@ -164,6 +215,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             continue
         print(f"{name:12} {h['p50_us']:8.1f} {h['p99_us']:8.1f} {h['p99_9_us']:8.1f} {h['max_us']:8.1f} "
               f"{h['mean_us']:8.2f}")  # fmt: skip
+    for phase, v in res["phases"].items():
+        print(f"{phase}: wake {v['wake']}, tick {v['tick']}")
     if res["node"]:
         print("node:", json.dumps(res["node"]))
     return 0
