@@ -16,7 +16,7 @@ import math
 import random
 import threading
 from collections import deque
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Generic, TypeVar
 
@@ -99,6 +99,8 @@ class SimWorld:
 
     def advance(self, now_s: float) -> None:
         """Integrate the plant up to runtime time now_s with the held torques (never backwards)."""
+        if now_s == self._now:  # every fake advances first: after the first of a tick, nothing to do
+            return
         if not math.isfinite(now_s):
             raise ValueError(f"advance needs a finite time, got {now_s!r}")
         with self.lock:
@@ -119,8 +121,8 @@ class SimWorld:
             self.plant.step(self._torque[0], self._torque[1], step)
         else:
             self._step_braking(step)
+        self._state = None  # before the time: a caller that finds the world at now_s finds it fresh
         self._now = now_s
-        self._state = None
 
     def _step_braking(self, step: float) -> None:
         """The drives' own speed loop at BRAKE_LOOP_S: the stop does not depend on the host loop."""
@@ -340,10 +342,14 @@ class Delayed(Generic[T]):
     def push(self, made_s: float, item: T) -> None:
         self._q.append((made_s + self.latency_s, item))
 
-    def arrived(self, now_s: float) -> list[T]:
+    def arrived(self, now_s: float) -> Sequence[T]:
+        """The items due by now_s, oldest first; on most polls none: nothing allocated then."""
+        q = self._q
+        if not q or q[0][0] > now_s + _EPS_S:
+            return ()
         out: list[T] = []
-        while self._q and self._q[0][0] <= now_s + _EPS_S:
-            out.append(self._q.popleft()[1])
+        while q and q[0][0] <= now_s + _EPS_S:
+            out.append(q.popleft()[1])
         return out
 
     def clear(self) -> None:
