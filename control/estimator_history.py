@@ -4,7 +4,7 @@ Every tick appends an entry (t, state, covariance, dt, v, w, gyro used, measurem
 history. A measurement accepted at an older entry k is applied *there*, and the entries after it are
 re-propagated from it through their stored inputs, re-applying the measurements stored on them: the
 corrected branch. That work is bounded per tick: at most ``catchup_steps_per_tick`` units (a step is
-one unit, a measurement update UPDATE_STEPS), while the current estimate goes on being predicted on
+one unit, a measurement update UPDATE_STEPS, the gate of a new one included), while the current estimate goes on being predicted on
 its own branch. When the corrected branch reaches the newest entry it replaces the current estimate
 (it *lands*, ``_landed``). A measurement whose entry the catch-up has not reached yet is held
 (pending) and decided when it gets there, against the corrected prior: every decision is taken on

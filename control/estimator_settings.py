@@ -36,8 +36,8 @@ class EstimatorSettings:
       0 disables it.
     - ``buffer_s``: history kept for delayed fixes (older fixes are dropped as stale).
     - ``catchup_steps_per_tick``: K, the most re-propagation work one tick does for delayed
-      measurements (a step through one history entry is one unit, a measurement update
-      UPDATE_STEPS): a fix d seconds old reaches the current estimate about d / (K - 1) s after it
+      measurements (a step through one history entry is one unit, a measurement update, a new
+      fix's gate included, UPDATE_STEPS): a fix d seconds old reaches the current estimate about d / (K - 1) s after it
       arrived, the current estimate being predicted on its own meanwhile. 0: no bound (the whole
       re-propagation in the tick the fix arrives, as before issue 15). 1 is refused (it would never
       catch up).
