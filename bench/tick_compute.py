@@ -11,7 +11,8 @@ estimate, reference, control, safety, write and publish (metrics record, watchdo
 figures come from the runtime's own 1 us histograms (runtime/loop/timing.py: each percentile is the upper
 edge of its 1 us bin, so a stage under 1 us reads 1.0). The notifier is disabled explicitly (as it is
 without NOTIFY_SOCKET), and the config's real-time settings are used as they are (gc frozen and off on
-the hot path, a generation-0 collection at a safe point at most once a second; no SCHED_FIFO).
+the hot path, a generation-0 collection at a safe point at most every 0.02 s,
+``loop.realtime.gc_collect_interval_s``; no SCHED_FIFO).
 An overrun is a tick whose work ended after the next deadline; missed ticks are deadlines skipped.
 
 Targets at 1 kHz: tick p50 <= 100 us and p99 <= 300 us. Other rates are reported against the same
