@@ -80,12 +80,14 @@ class Plant:
         p = plant_params.robot
         self.params = p
         self.slip: SlipProfile = slip if slip is not None else _NoSlip()
-        self.load_torque_nm = plant_params.load_torque_nm
+        self._ripple_w = 2.0 * math.pi * plant_params.load_ripple_hz
+        self._load = plant_params.load_torque_nm
         # Rolling resistance: a drag torque m g Crr r / 2 per wheel against its rotation, smoothed
         # through zero (tanh over 0.05 rad/s) so the integration stays smooth at standstill.
         self._rr_nm = plant_params.rolling_resistance * p.mass_kg * 9.80665 * p.wheel_radius_m / 2.0
-        self.load_ripple_nm = plant_params.load_ripple_nm
-        self._ripple_w = 2.0 * math.pi * plant_params.load_ripple_hz
+        self._ripple = plant_params.load_ripple_nm
+        self._loaded = True
+        self._check_loaded()
         self.max_substep_s = max_substep_s
         #: Integrate the wheel angles psi_r, psi_l (False: they stay where reset put them, 0; nothing in
         #: the dynamics reads them, and the pure simulation records only their rates).
@@ -101,13 +103,33 @@ class Plant:
         self._iw_r = p.wheel_inertia_kgm2 / p.wheel_radius_m
         self.t = 0.0
         self._s: tuple[float, ...] = (0.0,) * 7
-        # No load and no ripple: load_torque is exactly (0.0, 0.0) at any t, so step skips it.
-        self._loaded = not all(
-            q == 0.0 and math.copysign(1.0, q) > 0.0
-            for q in (*plant_params.load_torque_nm, *plant_params.load_ripple_nm)
-        ) or not math.isfinite(self._ripple_w)
         self._slip_at: tuple[float, SlipProfile | None, _SlipTerms] = (math.nan, None, (0.0,) * 8)
         self.reset()
+
+    @property
+    def load_torque_nm(self) -> tuple[float, float]:
+        return self._load
+
+    @load_torque_nm.setter
+    def load_torque_nm(self, value: tuple[float, float]) -> None:
+        self._load = value
+        self._check_loaded()
+
+    @property
+    def load_ripple_nm(self) -> tuple[float, float]:
+        return self._ripple
+
+    @load_ripple_nm.setter
+    def load_ripple_nm(self, value: tuple[float, float]) -> None:
+        self._ripple = value
+        self._check_loaded()
+
+    def _check_loaded(self) -> None:
+        """No load and no ripple (positive zeros): load_torque is exactly (0.0, 0.0) at any t, and step
+        skips it."""
+        self._loaded = not all(
+            q == 0.0 and math.copysign(1.0, q) > 0.0 for q in (*self._load, *self._ripple)
+        ) or not math.isfinite(self._ripple_w)
 
     def reset(
         self,
@@ -323,8 +345,8 @@ class Plant:
         """The matched disturbance on each wheel at t: a constant plus a sinusoidal ripple (N m)."""
         ripple = math.sin(self._ripple_w * t_s)
         return (
-            self.load_torque_nm[0] + self.load_ripple_nm[0] * ripple,
-            self.load_torque_nm[1] + self.load_ripple_nm[1] * ripple,
+            self._load[0] + self._ripple[0] * ripple,
+            self._load[1] + self._ripple[1] * ripple,
         )
 
     def state(self) -> PlantState:

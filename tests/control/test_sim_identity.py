@@ -259,3 +259,21 @@ def test_a_nan_command_gives_the_same_run_cut_short_or_clamped(limit: float) -> 
     assert fast.nonfinite_torque_steps == ref.nonfinite_torque_steps > 0
     for name in SIGNALS:
         assert np.array_equal(fast.signals[name], ref.signals[name], equal_nan=True), name
+
+
+def test_a_load_set_on_a_running_plant_is_applied() -> None:
+    """The step skips load_torque for a robot without load; setting one later must end that."""
+    fast, ref = Plant(PAPER_PLANT, PaperSlip()), _ReferencePlant(PAPER_PLANT, PaperSlip())
+    unloaded = Plant(PAPER_PLANT, PaperSlip())
+    for k in range(200):
+        unloaded.step(2.0, 1.0, 0.001)
+        if k == 50:
+            for p in (fast, ref):
+                p.load_torque_nm = (1.5, -0.5)
+        if k == 120:
+            for p in (fast, ref):
+                p.load_ripple_nm = (0.0, 0.4)
+        fast.step(2.0, 1.0, 0.001)
+        ref.step(2.0, 1.0, 0.001)
+        assert fast.state() == ref.state(), k
+    assert fast.state().v_mps != unloaded.state().v_mps
