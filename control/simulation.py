@@ -114,10 +114,10 @@ def simulate(setup: SimSetup, controller: TrackingController) -> SimResult:
     """Run the closed loop for duration_s at dt_s; sample k holds the state at t_k and the torque over [t_k, t_k+1).
 
     Written for speed (issue 15, docs/benchmarks.md "Simulator speed"): the plant without its wheel
-    angles (no signal is one), one unpack of the plant's state and of the reference, the Measurement built without its NamedTuple constructor, the clamp
-    skipped when the torque is within the limit, the 23 signals packed as doubles into one buffer
-    that becomes the arrays without a conversion. The result is that of the plain loop, to the bit
-    (tests/control/test_sim_identity.py).
+    angles (no signal is one), one unpack of the plant's state and of the reference, the Measurement
+    built without its NamedTuple constructor, the clamp skipped when the torque is within the limit,
+    the 23 signals packed as doubles into one buffer that becomes the arrays without a conversion.
+    The result is that of the plain loop, to the bit (tests/control/test_sim_identity.py).
     """
     plant = setup.plant(wheel_angles=False)  # no signal is a wheel angle
     controller.reset(*setup.initial_velocity)
