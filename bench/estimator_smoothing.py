@@ -8,8 +8,8 @@ ESO-ASMC, fake drivers with the StarGazer at 10 Hz and 50 ms late, 1 cm / 0.01 r
 each ``estimator.output_smoothing_s``, with the sensors' seeds 1..N (StarGazer seed k, IMU seed
 k + 1). Per run, from a tick observer:
 
-- ``fix_step_all_nm``: max over the fix ticks (a fix or a re-localisation entered the filter on
-  that tick) of the torque step max(|d tau_r|, |d tau_l|) from the tick before, whole run;
+- ``fix_step_all_nm``: max over the fix ticks (a fix's or a re-localisation's correction reached the
+  current estimate on that tick: docs/estimation.md, "Delay handling") of the torque step max(|d tau_r|, |d tau_l|) from the tick before, whole run;
   ``fix_step_nm``, ``fix_step_mean_nm``: the same from 1.1 s on; ``other_step_nm``,
   ``other_step_p99_nm``: max and p99 of the step over all other ticks from 1.1 s on (the start-up
   speed ramp ends at 1.0 s with a step of the reference's acceleration: 3.3 N m, not the estimator's).
@@ -22,9 +22,12 @@ k + 1). Per run, from a tick observer:
   smoothing holds back); the lag of a correction is the time constant itself (63 % passed on after
   tau, 95 % after 3 tau).
 
-Target, with the default: no torque step at a fix larger than 0.1 N m (unsmoothed: up to ~2.5),
-no step on the other ticks larger than without smoothing (the decay makes none of its own), and
-est_rms_m after 2 s no more than 5 % above the unsmoothed one. Exit 0 when met. A simulation: the figures do not depend on the machine.
+Target, with the default: no torque step at a fix from 1.1 s on larger than 0.1 N m (unsmoothed: up
+to ~1.6), no step on the other ticks larger than without smoothing (the decay makes none of its own),
+and est_rms_m after 2 s no more than 5 % above the unsmoothed one. (From 1.1 s: since issue 15 a
+correction reaches the current estimate two ticks after its fix arrives, and one of them lands on
+the very tick of the reference's 3.3 N m step, 1.004 s after the motion started, which the whole-run
+figure therefore holds.) Exit 0 when met. A simulation: the figures do not depend on the machine.
 """
 
 from __future__ import annotations
@@ -77,8 +80,9 @@ def run(tau_s: float, seed: int, duration_s: float) -> dict[str, float]:
 
     def observe(tick: int, now_s: float, tau_r: float, tau_l: float, state: str) -> None:
         est = rt.estimator
-        fixed = est.fixes_accepted != accepted[0]  # a fix (or a re-localisation) entered this tick
-        accepted[0] = est.fixes_accepted
+        # a fix's (or a re-localisation's) correction reached the current estimate on this tick
+        fixed = est.corrections_landed != accepted[0]
+        accepted[0] = est.corrections_landed
         s = est.state()
         x, y, _ = est.pose()
         truth = world.state()
@@ -184,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
         )
     d = results[default_tau]
     base = results.get(0.0)
-    met = d["fix_step_all_worst_nm"] <= 0.1 and (
+    met = d["fix_step_worst_nm"] <= 0.1 and (
         base is None
         or (
             d["other_step_worst_nm"] <= base["other_step_worst_nm"]
@@ -192,10 +196,11 @@ def main(argv: list[str] | None = None) -> int:
         )
     )
     message = (
-        f"output_smoothing_s={default_tau:g}: worst torque step at a fix {d['fix_step_all_worst_nm']:.3f} N m, "
+        f"output_smoothing_s={default_tau:g}: worst torque step at a fix from 1.1 s "
+        f"{d['fix_step_worst_nm']:.3f} N m, "
         f"elsewhere {d['other_step_worst_nm']:.3f} N m"
         + (
-            f" (unsmoothed {base['fix_step_all_worst_nm']:.3f} and {base['other_step_worst_nm']:.3f}); est RMS after 2 s "
+            f" (unsmoothed {base['fix_step_worst_nm']:.3f} and {base['other_step_worst_nm']:.3f}); est RMS after 2 s "
             f"{100 * d['est_rms_late_m']:.3f} cm (unsmoothed {100 * base['est_rms_late_m']:.3f})"
             if base is not None
             else ""
