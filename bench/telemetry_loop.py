@@ -201,7 +201,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=10.0, help="run length in s (default 10)")
     ap.add_argument("--telemetry", choices=("on", "off"), default="on")
     ap.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    ap.add_argument(
+        "--switch-interval-us", type=float, default=None, help="sys.setswitchinterval for the run"
+    )
+    ap.add_argument("--sender-yield-us", type=float, default=None, help="the sender's sleep between pieces")
+    ap.add_argument(
+        "--sender-poll-ms", type=float, default=None, help="the sender polls; the loop never wakes it"
+    )
     args = ap.parse_args(argv)
+    if args.switch_interval_us is not None:
+        sys.setswitchinterval(args.switch_interval_us / 1e6)
+    if args.sender_yield_us is not None:
+        from wmr.runtime.telemetry import sender
+
+        sender.YIELD_S = args.sender_yield_us / 1e6
+    if args.sender_poll_ms is not None:  # the loop does not wake the sender: it looks every so often
+        from wmr.runtime.telemetry import sender
+
+        def publish(self: sender.TelemetrySender) -> None:
+            self.head += 1
+
+        sender.TelemetrySender.publish = publish  # type: ignore[method-assign]
+        sender.IDLE_WAKE_S = args.sender_poll_ms / 1e3
     res = measure(args.rate, args.seconds, args.telemetry == "on")
     if args.json:
         print(json.dumps(res), flush=True)

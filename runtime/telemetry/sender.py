@@ -42,6 +42,9 @@ if TYPE_CHECKING:
 RING_CAPACITY = 64
 #: The sender wakes at least this often without a record (the scene, a stop).
 IDLE_WAKE_S = 0.1
+#: A sleep between the pieces of a record's work (the state's put, the odometry's), letting a loop
+#: that woke meanwhile take the GIL: 0 = none (docs/benchmarks.md, "Telemetry off the loop thread").
+YIELD_S = 0.0
 
 SceneBuilder = Callable[[float, Any], dict[str, Any]]
 
@@ -177,6 +180,8 @@ class TelemetrySender:
             try:
                 state, odom = samples(robot, slots[t & mask])
                 node.offer_state(state)
+                if YIELD_S:
+                    time.sleep(YIELD_S)
                 if odom is not None:
                     node.offer_odom(odom)
                 self.sent += 1
@@ -185,6 +190,8 @@ class TelemetrySender:
             self.tail = t + 1  # the slot is the loop's again
             self.cost.record(clock() - t0)
             n += 1
+            if YIELD_S:
+                time.sleep(YIELD_S)
 
     def _send_scene(self) -> None:
         sc = self._scene
