@@ -8,7 +8,7 @@ configs/sim.yaml (fake drivers, ESO-ASMC on the paper's circle, telemetry off) r
 its objects reused:
 
 1. ``wmr run --record``'s loop side (runtime/record/foxglove_channels.py ``FoxgloveTap.on_tick``): a tick
-   that queues the samples' values (read from the runtime into one tuple, appended), and a tick that
+   that queues the samples' values (the tick's record, runtime/telemetry/tick_record.py), and a tick that
    does not (the countdown only: 9 of 10 at a 500 Hz loop and 50 Hz);
 2. the telemetry stage's additions: the state sample's ``proximity`` block from the drivers
    (``drivers_proximity``, on each published tick) and the scene (``path_ahead`` + ``scene_sample``,
@@ -41,9 +41,10 @@ from wmr.runtime.config.runtime_config import load_config
 from wmr.runtime.foxglove.messages import FleetMapper
 from wmr.runtime.loop.runtime import Runtime
 from wmr.runtime.ports import robot_ports
-from wmr.runtime.record.foxglove_channels import FoxgloveTap, FoxgloveWriter, samples
+from wmr.runtime.record.foxglove_channels import FoxgloveTap, FoxgloveWriter
 from wmr.runtime.telemetry.scene import cones, drivers_proximity, path_ahead, scene_sample
 from wmr.runtime.telemetry.schema import dumps
+from wmr.runtime.telemetry.tick_record import samples
 
 from bench.common import (
     TimingStats,
