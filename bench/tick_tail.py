@@ -2,7 +2,7 @@
 
 Usage: ``python -m bench.tick_tail [--duration S] [--rates 1000,500] [--slow FACTOR] [--slow-rate HZ]
 [--slow-method competitor|cgroup] [--cpu N] [--tree PATH] [--base PATH] [--base-first] [--pairs N]
-[--latency-seconds S] [--no-subscriber] [--json]``
+[--latency-seconds S] [--logs DIR] [--no-subscriber] [--json]``
 
 What is measured: ``python -m wmr run --config C --duration S --json --no-status`` as its own process,
 the checkout at ``--tree`` (default: this one) put on PYTHONPATH as the ``wmr`` package, where C is that
@@ -174,9 +174,15 @@ def cfs_quota(factor: float) -> Iterator[dict[str, Any]]:
 
 
 def run_once(
-    tree: Path, label: str, rate_hz: float, seconds: float, slow: dict[str, Any] | None, subscriber: bool
+    tree: Path,
+    label: str,
+    rate_hz: float,
+    seconds: float,
+    slow: dict[str, Any] | None,
+    subscriber: bool,
+    logs: Path | None = None,
 ) -> dict[str, Any]:
-    """One ``wmr run`` of ``tree`` at ``rate_hz`` for ``seconds``; its figures."""
+    """One ``wmr run`` of ``tree`` at ``rate_hz`` for ``seconds``; its figures (``logs``: its stderr kept there)."""
     with tempfile.TemporaryDirectory(prefix="wmr-tick-tail-") as d:
         tmp = Path(d)
         env = {**os.environ, "PYTHONPATH": str(link_tree(tree, tmp / "path"))}
@@ -213,6 +219,10 @@ def run_once(
         text = (tmp / "run.json").read_text()
         if rc != 0 or not text.strip():
             raise RuntimeError(f"wmr run ({label}) exited {rc}: {(tmp / 'run.err').read_text()[-2000:]}")
+        if logs is not None:
+            logs.mkdir(parents=True, exist_ok=True)
+            name = f"{label}-{rate_hz:g}hz{'-slow' if slow is not None else ''}-{time.strftime('%H%M%S')}.err"
+            shutil.copy(tmp / "run.err", logs / name)
         summary = json.loads(text)
         samples = sum(
             1 for line in (tmp / "sub.out").read_text().splitlines() if '"wmr.telemetry.state/' in line
@@ -315,12 +325,15 @@ def run_all(args: argparse.Namespace, rates: Sequence[float]) -> dict[str, Any]:
     if args.base:
         trees.append(("base", Path(args.base).resolve()))
     runs = []
+    logs = Path(args.logs) if args.logs else None
     for rate, slowed in plan(args, rates):
         for i in range(args.pairs):
             order = trees if (i + args.base_first) % 2 == 0 else trees[::-1]
             for label, path in order:
                 if not slowed:
-                    runs.append(run_once(path, label, rate, args.duration, None, not args.no_subscriber))
+                    runs.append(
+                        run_once(path, label, rate, args.duration, None, not args.no_subscriber, logs)
+                    )
                     continue
                 ctx = (
                     competitor(args.cpu, args.slow)
@@ -329,7 +342,7 @@ def run_all(args: argparse.Namespace, rates: Sequence[float]) -> dict[str, Any]:
                 )
                 with ctx as slow:
                     slow["factor"] = args.slow
-                    run = run_once(path, label, rate, args.duration, slow, not args.no_subscriber)
+                    run = run_once(path, label, rate, args.duration, slow, not args.no_subscriber, logs)
                 run["slow"] = dict(slow)
                 runs.append(run)
     for r in runs:
@@ -421,6 +434,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     ap.add_argument("--pairs", type=int, default=1, help="runs of each tree per configuration (default 1)")
     ap.add_argument("--latency-seconds", type=int, default=10, help="bare wake-latency reference (0: skip)")
+    ap.add_argument(
+        "--logs", default=None, metavar="DIR", help="keep each run's stderr (its log lines) in DIR"
+    )
     ap.add_argument("--no-subscriber", action="store_true", help="no telemetry subscriber process")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the tables")
     args = ap.parse_args(argv)
