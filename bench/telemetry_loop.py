@@ -16,6 +16,12 @@ p50 / p99 / p99.9 / max, and the overruns. The child reports what it received (p
 samples' one-way latency (their ``mono_ns``, CLOCK_MONOTONIC, to the child's reception). The
 telemetry node's counters (``TelemetryNode.counters()``) are added when the node was open.
 
+A tick hook (``PhaseProbe``) splits each tick's wake latency and compute by its phase in the
+telemetry period: the tick that hands a record over, the tick after it (where a sender thread's GIL
+work would show, in the wake), the others. Experiments, for docs/benchmarks.md: ``--switch-interval-us``
+(``sys.setswitchinterval`` for the run), ``--sender-yield-us`` (the sender sleeps between a record's
+pieces), ``--sender-poll-ms`` (the loop never wakes the sender; it looks every so often).
+
 It prints one JSON object (``--json``) or a short table; it judges nothing (exit 0). The figures of
 issue 15 (docs/benchmarks.md, "Telemetry off the loop thread") are runs of this script alternated with
 the same script in a worktree of the commit before (``git worktree add``).

@@ -34,7 +34,7 @@ from wmr.runtime.safety import SafetyInputs, SafetyOutput, Transition
 from wmr.runtime.telemetry.publisher import TelemetryError, TelemetryNode
 from wmr.runtime.telemetry.scene import Cone, cones, path_ahead, scene_sample
 from wmr.runtime.telemetry.sender import TelemetrySender
-from wmr.runtime.telemetry.tick_record import fill
+from wmr.runtime.telemetry.tick_record import TICK, fill
 
 #: How long closing waits for the sender to send what is queued and end.
 SENDER_JOIN_S = 1.0
@@ -227,7 +227,7 @@ class TelemetryStage:
         if sender is None or sender.head == 0:
             return None
         rec = sender.last()
-        return rec if rec[0] == tick else None
+        return rec if rec[TICK] == tick else None
 
     def _ring_full(self, now_s: float, sender: TelemetrySender) -> None:
         n = self._full_log.ready(now_s)
