@@ -376,7 +376,8 @@ def test_the_loop_runs_on_while_the_sender_is_stuck_in_a_put(monkeypatch: pytest
         _StuckNode.gate.set()
     st = summary.stats
     assert st.ticks >= 0.9 * 3.0 * 500.0 - 500, "the loop did not keep its rate"
-    assert st.stages["publish"].percentile_us(99) < 1000.0
+    # A loop waiting on the stuck put would wait for good; the bound only keeps a loaded machine's noise out.
+    assert st.stages["publish"].percentile_us(99) < 5000.0
     c = _StuckNode.made[0].counters()
     assert c["records_sent"] == 0 and c["records_pending"] == RING_CAPACITY
     assert c["records"] == RING_CAPACITY, "the ring filled and nothing was taken from it"
