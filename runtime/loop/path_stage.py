@@ -13,7 +13,7 @@ import math
 from collections.abc import Callable
 
 from wmr.control.twist_reference import TwistLimits, TwistReference
-from wmr.control.types import Trajectory
+from wmr.control.types import Reference, Trajectory
 from wmr.runtime.config.runtime_config import RuntimeConfig
 from wmr.runtime.log import Log
 from wmr.runtime.loop.paths import (
@@ -28,10 +28,14 @@ from wmr.runtime.loop.paths import (
     slip_speed_scale,
 )
 
-#: (trajectory, path time tau, estimated x, y, slip speed, skid speed): what planning needs of the loop.
-LoopView = tuple[Trajectory, float, float, float, float, float]
+#: (trajectory, path time tau, estimated x, y, slip speed, skid speed, estimated yaw, the loop's time at
+#: the current tick's start): what planning paths and taking velocity commands need of the loop.
+LoopView = tuple[Trajectory, float, float, float, float, float, float, float]
 Events = list[tuple[str, dict[str, object]]]
-_DRIVING = "velocity commands are driving the robot: a path is taken once they stop (the dead-man time)"
+_DRIVING = (
+    "velocity commands are driving the robot: a path is taken once the twist is at rest (the dead-man "
+    "time, or a stop)"
+)
 
 
 class PathStage:
@@ -59,7 +63,7 @@ class PathStage:
         req = parse_path_message(text, self.cfg)
         if isinstance(req, str):
             return req
-        trajectory, tau, x, y, v_slip, u_skid = view()
+        trajectory, tau, x, y, v_slip, u_skid = view()[:6]
         if self._driving(trajectory):
             return _DRIVING
         far = self._too_far(req.points[0], x, y)
@@ -75,7 +79,7 @@ class PathStage:
         self, args: tuple[tuple[str, str], ...], payload: object, view: LoopView
     ) -> tuple[bool, list[str], Trajectory | None, Events]:
         """(accepted, reasons, the trajectory to run, events) for a path command taken by the loop."""
-        trajectory, tau, x, y, v_slip, u_skid = view
+        trajectory, tau, x, y, v_slip, u_skid = view[:6]
         if self._driving(trajectory):
             return False, [_DRIVING], None, []
         given = dict(args)
@@ -153,8 +157,12 @@ class PathStage:
     ) -> tuple[bool, list[str], Trajectory | None, Events]:
         """A velocity command taken by the loop: the reference follows the commanded twist from here.
 
-        Out-of-order commands (a sequence number not above the last one) are dropped and counted."""
-        trajectory, tau = view[0], view[1]
+        The first one (or the first after a stop ended the twist) takes over at the robot's estimated
+        pose, with the running reference's speeds: a twist has no path of its own to return to, and
+        integrated from the old reference it would carry that reference's tracking error along, an
+        offset the robot chases sideways and backwards (to its stop too). Out-of-order commands (a
+        sequence number not above the last one) are dropped and counted."""
+        trajectory, tau, x, y, yaw, now = view[0], view[1], view[2], view[3], view[6], view[7]
         given = dict(args)
         v, w, seq = float(given["v"]), float(given["w"]), int(given["seq"])
         if seq <= self._seq:
@@ -162,9 +170,11 @@ class PathStage:
             return False, [f"velocity seq {seq} is not after {self._seq}: out of order, dropped"], None, []
         self._seq = seq
         twist, new, events = self.twist, None, []
-        if twist is None or trajectory is not twist:
-            twist = self.twist = TwistReference(trajectory.sample(tau), tau, self.twist_limits)
+        if twist is None or trajectory is not twist or twist.ended:
+            r = trajectory.sample(tau)
+            start = Reference(x, y, yaw, r.v_mps, r.w_radps, 0.0, 0.0)
+            twist = self.twist = TwistReference(start, tau, self.twist_limits, now)
             new = twist
             events = self.progress.abort("replaced by velocity commands")
-        kept_v, kept_w = twist.command(v, w, tau)
+        kept_v, kept_w = twist.command(v, w, now)
         return True, [f"velocity v={kept_v:g} m/s w={kept_w:g} rad/s (seq {seq})"], new, events

@@ -383,10 +383,7 @@ class Runtime:
                 body.update(dt, v, x, y, ys, est.v_slip, est.u_skid, w, math.nan, math.nan)
             t2 = clock()
             # reference: the trajectory at the path time tau, time-scaled by the supervisor's speed scale
-            twist = self.paths.twist
-            if twist is not None:  # velocity commands: the reference is their twist, integrated
-                twist.advance(safety.scaler.tau)
-            ref, raw_ref = safety.reference(self.trajectory)
+            ref, raw_ref = safety.reference(self.trajectory)  # (velocity commands: their twist, integrated)
             self.path_sample = raw_ref
             t3 = clock()
             # control
@@ -496,9 +493,9 @@ class Runtime:
 
     def _path_view(self) -> LoopView:
         """What planning a path needs of the loop (read from the command thread: plain attributes)."""
-        est = self.estimator
-        tau = self.safety.scaler.tau if self.safety is not None else 0.0
-        return self.trajectory, tau, est.x, est.y, est.v_slip, est.u_skid
+        est, s = self.estimator, self.safety
+        tau, now = (s.scaler.tau, s.now_s) if s is not None else (0.0, 0.0)
+        return self.trajectory, tau, est.x, est.y, est.v_slip, est.u_skid, est.yaw, now
 
     def _emit(self, events: list[tuple[str, dict[str, object]]]) -> None:
         """Path events: the log and the telemetry's event stream."""

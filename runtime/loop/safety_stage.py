@@ -15,6 +15,7 @@ from collections.abc import Callable
 
 from wmr.control.controller import TrackingController
 from wmr.control.estimator import PoseEstimator
+from wmr.control.twist_reference import TwistReference
 from wmr.control.types import Reference, Trajectory, WheelTorques
 from wmr.drivers.interfaces import DriverSet, WheelState
 from wmr.runtime.log import Log
@@ -33,6 +34,8 @@ _INF = math.inf
 #: In a STOP, a robot this far ahead of its reference along the path (m) re-anchors the path at the
 #: robot: beyond the along-track error of tracking; it ran on (a stall) and must not drive back.
 REANCHOR_ON_STOP_M = 0.05
+#: The states in which the supervisor stops the robot: entering one ends a velocity twist.
+_STOPPED = (SafetyState.STOP, SafetyState.ESTOP, SafetyState.FAULT)
 
 
 class SafetyStage:
@@ -84,11 +87,13 @@ class SafetyStage:
             Callable[[str, tuple[tuple[str, str], ...], object], tuple[bool, list[str]]] | None
         ) = None
         self._next_autostart_s = 0.0
+        self.now_s = 0.0  # the loop's time at the start of the current tick (velocity commands' dead-man)
 
     # ------------------------------------------------------------------ start of tick
 
     def take_commands(self, now_s: float) -> None:
         sup = self.supervisor
+        self.now_s = now_s
         if self.autostart:
             if self.output.state in (SafetyState.RUN, SafetyState.SLOW):
                 self.autostart = False
@@ -134,7 +139,10 @@ class SafetyStage:
         return self.supervisor.request_reset(drives.fault)
 
     def reference(self, trajectory: Trajectory) -> tuple[Reference, Reference]:
-        """(scaled reference for the controller, the trajectory's own sample at tau)."""
+        """(scaled reference for the controller, the trajectory's own sample at tau). A velocity twist is
+        moved on to tau first (its speeds held while the supervisor stops the robot)."""
+        if type(trajectory) is TwistReference:
+            trajectory.advance(self.scaler.tau, self.now_s, self.output.speed_scale == 0.0)
         raw = trajectory.sample(self.scaler.tau)
         return self.scaler.scaled(raw), raw
 
@@ -189,7 +197,7 @@ class SafetyStage:
             if ahead > REANCHOR_ON_STOP_M:
                 # The robot is past its stopping reference (it ran on through a stall, or a fix moved
                 # the estimate): stop where it is, rather than drive back to a point it has passed.
-                self.reanchor(est.x, est.y, back_s=0.0, ahead_s=10.0, scale=self.scaler.scale)
+                self.reanchor(est.x, est.y, back_s=0.0, ahead_s=10.0, scale=self.scaler.scale, yaw=est.yaw)
         self._tick += 1
         if out.torque_enabled:
             self.scaler.step(out.speed_scale, dt, raw.v_mps, raw.w_radps)
@@ -205,7 +213,10 @@ class SafetyStage:
         if out.torque_enabled and not self._torque_was_enabled:
             tau = (0.0, 0.0)  # this tick's command came from the state before re-engagement: not applied
         self._drive_enable(out, v, w, est)
+        twist = self.trajectory if type(self.trajectory) is TwistReference else None
         for tr in sup.take_transitions():
+            if twist is not None and tr.to_state in _STOPPED and tr.from_state is not tr.to_state:
+                self._end_twist(twist, tr.to_state, est)
             self.log.append((tr.t_s, tr.to_state.value, tr.reasons, self._tick))
             for listener in self.transition_listeners:
                 listener(tr)
@@ -216,7 +227,19 @@ class SafetyStage:
                 previous=tr.from_state.value,
                 reasons="; ".join(tr.reasons),
             )
+        if twist is not None and self.scaler.scale == 0.0:
+            twist.rest(now_s)  # the reference stands: a twist with nothing to follow is at rest
         return tau
+
+    def _end_twist(self, twist: TwistReference, state: SafetyState, est: PoseEstimator) -> None:
+        """The supervisor stopped the robot: the twist follows no command any more, and a controlled
+        STOP runs from where the robot is, along its motion. A twist has no path to be re-anchored on
+        in path time: its integrated pose, started where it took over, can lie beside or ahead of the
+        robot, which a STOP holding it there would drive back to (and the stop monitor take for a stop
+        that does not progress)."""
+        if state is SafetyState.STOP and self.output.torque_enabled and not twist.ended:
+            twist.anchor(est.x, est.y, est.yaw)
+        twist.end()
 
     def _drive_enable(self, out: SafetyOutput, v: float, w: float, est: PoseEstimator) -> None:
         drives = self.drivers.drives
@@ -234,18 +257,31 @@ class SafetyStage:
             # away from the frozen reference. Re-anchor the path time at the closest point of the
             # trajectory and restart the observer, the sliding integral and the adaptive gain from the
             # measured state, so that motion resumes without a torque jump.
-            self.reanchor(est.x, est.y)
+            self.reanchor(est.x, est.y, yaw=est.yaw)
             self.controller.reset(v, w)
         self._torque_was_enabled = out.torque_enabled
 
     def reanchor(
-        self, x: float, y: float, back_s: float = 5.0, ahead_s: float = 20.0, scale: float = 0.0
+        self,
+        x: float,
+        y: float,
+        back_s: float = 5.0,
+        ahead_s: float = 20.0,
+        scale: float = 0.0,
+        yaw: float = math.nan,
     ) -> float:
         """Move the path time tau to the point of the trajectory closest to (x, y) near the current tau
-        (a coarse search, then a finer one around the best): done at re-engagement only, not every tick."""
-        if self.trajectory is None:
+        (a coarse search, then a finer one around the best): done at re-engagement only, not every tick.
+        A velocity twist is not a path in time (its sample is the same at every tau): its pose is moved
+        to the robot's (x, y and ``yaw``, its own heading kept when NaN) instead."""
+        trajectory = self.trajectory
+        if trajectory is None:
             return self.scaler.tau
-        sample = self.trajectory.sample
+        if type(trajectory) is TwistReference:
+            trajectory.anchor(x, y, yaw if yaw == yaw else trajectory.sample(self.scaler.tau).phi_rad)
+            self.scaler.reset(self.scaler.tau, scale)
+            return self.scaler.tau
+        sample = trajectory.sample
         tau0 = self.scaler.tau
         best_t, best_d = tau0, math.inf
         lo, hi, step = max(0.0, tau0 - back_s), tau0 + ahead_s, 0.02

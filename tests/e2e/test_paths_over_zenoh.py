@@ -171,7 +171,9 @@ def test_paths_from_another_process_are_followed_replaced_and_refused(tmp_path: 
     # No jump in the reference between two ticks, through both splices: it moves at most v_max times the
     # loop's dt (the path time a tick advances by; the reference of tick k is sampled at the path time
     # tick k-1 reached, so its step is bounded by that tick's dt: the wake-to-wake time before it).
-    by_tick = {s["tick"]: s for s in watch.states}
+    # Up to path B's end: the velocity commands' twist takes over at the robot's pose, a step of the
+    # tracking error (docs/telemetry.md).
+    by_tick = {s["tick"]: s for s in watch.states if s["tick"] <= final["tick"]}
     period = 1.0 / cfg["loop"]["rate_hz"]
     factor = cfg["loop"].get("dt_clamp_factor", LoopConfig().dt_clamp_factor)
     lo, hi = period / factor, period * factor
