@@ -29,7 +29,8 @@ from wmr.runtime.cli.dispatch import add_path_option
 if TYPE_CHECKING:
     from wmr.runtime.record.compare import ReplayResult
 
-DEFAULT_TEST_DATA = Path(__file__).resolve().parents[1] / "tests" / "data" / "emulated-2s.mcap"
+# runtime/cli/replay.py -> the checkout (the file is a test fixture of the source tree, not installed)
+DEFAULT_TEST_DATA = Path(__file__).resolve().parents[2] / "tests" / "data" / "emulated-2s.mcap"
 
 
 # argparse declarations: alike in shape to the other subcommands', not shared logic.
