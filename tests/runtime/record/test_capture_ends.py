@@ -140,7 +140,14 @@ def test_a_capture_that_ends_inside_a_drivers_start_up_fails_it(
     the capture's clock and the start-up fails saying which."""
     d = _variant(base, tmp_path)
     if cut.startswith("can: in the SDO"):
-        _keep(d / "can.log", lambda i, line: i < 20)  # the boot-ups and 16 SDO answers of node 1
+        # The boot-ups, heartbeats and the first 17 SDO answers of node 1 (counted, not a line count:
+        # how the bus interleaves the heartbeats is the recording's, not the driver's).
+        answers = [
+            i
+            for i, line in enumerate((d / "can.log").read_text(encoding="utf-8").splitlines())
+            if " 581#" in line
+        ]
+        _keep(d / "can.log", lambda i, line: i <= answers[16])
     elif cut.startswith("can: before"):
         first_tpdo = _first(d / "can.log", " 181#")
         _keep(d / "can.log", lambda i, line: i < first_tpdo)  # configured, no statusword yet
