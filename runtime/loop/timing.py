@@ -219,7 +219,8 @@ def budget_verdict(stats: LoopStats, rate_hz: float) -> BudgetVerdict:
         if wake999 > period_us:
             fails.append(f"wake p99.9 {_us(wake999)} > {_us(period_us)}")
     if stats.missed_ticks:
-        fails.append(f"{stats.missed_ticks} missed ticks")
+        n = stats.missed_ticks
+        fails.append(f"{n} deadline{'' if n == 1 else 's'} skipped")
     return BudgetVerdict(period_us, rate_hz, not fails, tuple(fails), stats.overruns, stats.missed_ticks)
 
 

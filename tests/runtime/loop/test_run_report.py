@@ -101,7 +101,7 @@ def test_budget_within_on_a_fast_run_and_exceeded_with_a_stall(capsys: pytest.Ca
     out = capsys.readouterr().out
     line = next(x for x in out.splitlines() if "loop budget" in x)
     assert line.strip().startswith("budget     loop budget 2000 us at 500 Hz: EXCEEDED: "), line
-    assert f"{slow.stats.missed_ticks} missed ticks" in line
+    assert "deadlines skipped" in line or "deadline skipped" in line
     assert f"({slow.stats.overruns} overruns, {slow.stats.missed_ticks} missed ticks)" in line
     assert summary_dict(cfg, slow)["budget"] == verdict.as_dict()
 
@@ -124,7 +124,7 @@ def test_budget_rule_on_the_numbers() -> None:
     v2 = budget_verdict(st2, 500.0)
     assert v2.failures == ("wake p99.9 28.8 ms > 2.0 ms",)
     st2.missed_ticks = 14
-    assert budget_verdict(st2, 500.0).failures[-1] == "14 missed ticks"
+    assert budget_verdict(st2, 500.0).failures[-1] == "14 deadlines skipped"
 
 
 def test_steady_state_is_the_last_half_of_the_run() -> None:
