@@ -2,7 +2,7 @@
 
 Usage: ``python -m bench.tick_tail [--duration S] [--rates 1000,500] [--slow FACTOR] [--slow-rate HZ]
 [--slow-method competitor|cgroup] [--cpu N] [--tree PATH] [--base PATH] [--base-first] [--pairs N]
-[--latency-seconds S] [--logs DIR] [--no-subscriber] [--json]``
+[--latency-seconds S] [--logs DIR] [--no-subscriber] [--fifo PRIO] [--json]``
 
 What is measured: ``python -m wmr run --config C --duration S --json --no-status`` as its own process,
 the checkout at ``--tree`` (default: this one) put on PYTHONPATH as the ``wmr`` package, where C is that
@@ -95,12 +95,15 @@ def link_tree(tree: Path, into: Path) -> Path:
     return into
 
 
-def write_config(tree: Path, rate_hz: float, cpu: int | None, out: Path) -> Path:
-    """The tree's embedded sim config with loop.rate_hz (and the loop thread's CPU) set."""
+def write_config(tree: Path, rate_hz: float, cpu: int | None, out: Path, fifo: int = 0) -> Path:
+    """The tree's embedded sim config with loop.rate_hz (and the loop thread's CPU, and with ``fifo``
+    the loop's SCHED_FIFO priority: the robot's deployment setting) set."""
     cfg = yaml.safe_load((tree / "configs" / "sim.yaml").read_text(encoding="utf-8"))
     cfg["loop"]["rate_hz"] = rate_hz
     if cpu is not None:
         cfg["loop"]["realtime"]["cpu_affinity"] = [cpu]
+    if fifo:
+        cfg["loop"]["realtime"]["sched_fifo_priority"] = fifo
     out.write_text(yaml.safe_dump(cfg), encoding="utf-8")
     return out
 
@@ -181,6 +184,7 @@ def run_once(
     slow: dict[str, Any] | None,
     subscriber: bool,
     logs: Path | None = None,
+    fifo: int = 0,
 ) -> dict[str, Any]:
     """One ``wmr run`` of ``tree`` at ``rate_hz`` for ``seconds``; its figures (``logs``: its stderr kept there)."""
     with tempfile.TemporaryDirectory(prefix="wmr-tick-tail-") as d:
@@ -188,7 +192,7 @@ def run_once(
         env = {**os.environ, "PYTHONPATH": str(link_tree(tree, tmp / "path"))}
         env.pop("NOTIFY_SOCKET", None)
         cpu = slow["cpu"] if slow is not None and slow["method"] == "competitor" else None
-        cfg = write_config(tree, rate_hz, cpu, tmp / "sim.yaml")
+        cfg = write_config(tree, rate_hz, cpu, tmp / "sim.yaml", fifo)
         wmr = [sys.executable, "-m", "wmr"]
         out, err = (tmp / "run.json").open("w"), (tmp / "run.err").open("w")
         run = subprocess.Popen(
@@ -332,7 +336,9 @@ def run_all(args: argparse.Namespace, rates: Sequence[float]) -> dict[str, Any]:
             for label, path in order:
                 if not slowed:
                     runs.append(
-                        run_once(path, label, rate, args.duration, None, not args.no_subscriber, logs)
+                        run_once(
+                            path, label, rate, args.duration, None, not args.no_subscriber, logs, args.fifo
+                        )
                     )
                     continue
                 ctx = (
@@ -342,7 +348,9 @@ def run_all(args: argparse.Namespace, rates: Sequence[float]) -> dict[str, Any]:
                 )
                 with ctx as slow:
                     slow["factor"] = args.slow
-                    run = run_once(path, label, rate, args.duration, slow, not args.no_subscriber, logs)
+                    run = run_once(
+                        path, label, rate, args.duration, slow, not args.no_subscriber, logs, args.fifo
+                    )
                 run["slow"] = dict(slow)
                 runs.append(run)
     for r in runs:
@@ -438,6 +446,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--logs", default=None, metavar="DIR", help="keep each run's stderr (its log lines) in DIR"
     )
     ap.add_argument("--no-subscriber", action="store_true", help="no telemetry subscriber process")
+    ap.add_argument(
+        "--fifo", type=int, default=0, metavar="PRIO",
+        help="run the loop under SCHED_FIFO at PRIO (loop.realtime.sched_fifo_priority, as on the robot; root)",
+    )  # fmt: skip
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the tables")
     args = ap.parse_args(argv)
     rates = parse_rates(ap, args.rates)
