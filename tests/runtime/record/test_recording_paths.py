@@ -73,7 +73,9 @@ def test_a_writer_that_falls_behind_drops_counts_and_marks_the_gap(
     r = read_recording(path)
     assert r.gaps and sum(int(g["dropped"]) for g in r.gaps) == s.dropped
     gap_tick = r.first_gap_tick()
-    assert gap_tick is not None and 100 < gap_tick < len(r.ticks)
+    # The ticks before the gap are what can be replayed: when the gap lost /ticks messages too, the
+    # reader stops at the first missing one (gap_tick == len(r.ticks)).
+    assert gap_tick is not None and 100 < gap_tick <= len(r.ticks)
     code = main(["replay", str(path)])
     out = capsys.readouterr().out
     assert code == 0, out  # identical up to the gap
