@@ -9,20 +9,14 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Protocol, cast
+from typing import TYPE_CHECKING, Any, Protocol
 
 from wmr.drivers import registry
 from wmr.drivers.errors import DriverConfigError
 from wmr.drivers.interfaces import (
     Driver,
     DriverSet,
-    Imu,
-    ObstacleDetector,
-    PositionSensor,
-    RangeSensors,
     SimulatedPlant,
-    TouchSensor,
-    WheelDrives,
 )
 
 if TYPE_CHECKING:
@@ -76,12 +70,4 @@ def build_devices(
         if sim is not None:
             sim.stop()
         raise
-    drivers = DriverSet(
-        drives=cast(WheelDrives, made["drives"]),
-        position=cast(PositionSensor | None, made.get("position")),
-        imu=cast(Imu | None, made.get("imu")),
-        ranges=cast(RangeSensors | None, made.get("ranges")),
-        obstacle=cast(ObstacleDetector | None, made.get("obstacle")),
-        touch=cast(TouchSensor | None, made.get("touch")),
-    )
-    return Devices(drivers, sim, sim)
+    return Devices(DriverSet.of_kinds(made), sim, sim)

@@ -11,8 +11,9 @@ else the time they were received.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import NamedTuple, Protocol, runtime_checkable
+from typing import NamedTuple, Protocol, cast, runtime_checkable
 
 
 @dataclass(slots=True)
@@ -205,6 +206,18 @@ class DriverSet:
     obstacle: ObstacleDetector | None = None
     touch: TouchSensor | None = None
     extra: list[Driver] = field(default_factory=list)
+
+    @classmethod
+    def of_kinds(cls, made: Mapping[str, object]) -> DriverSet:
+        """The set of the devices in ``made``, keyed by device kind (``drives`` required)."""
+        return cls(
+            drives=cast(WheelDrives, made["drives"]),
+            position=cast(PositionSensor | None, made.get("position")),
+            imu=cast(Imu | None, made.get("imu")),
+            ranges=cast(RangeSensors | None, made.get("ranges")),
+            obstacle=cast(ObstacleDetector | None, made.get("obstacle")),
+            touch=cast(TouchSensor | None, made.get("touch")),
+        )
 
     def all(self) -> list[Driver]:
         out: list[Driver] = [self.drives]

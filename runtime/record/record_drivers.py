@@ -287,15 +287,4 @@ def record_drivers(ds: DriverSet, sink: ItemSink) -> RecordedDrivers:
             by_kind[kind] = cls(d, sink, kind)
     if ds.extra:
         raise ValueError("drivers beyond the six device kinds cannot be recorded at the interface")
-    wrapped: Any = by_kind
-    return RecordedDrivers(
-        DriverSet(
-            drives=wrapped["drives"],
-            position=wrapped.get("position"),
-            imu=wrapped.get("imu"),
-            ranges=wrapped.get("ranges"),
-            obstacle=wrapped.get("obstacle"),
-            touch=wrapped.get("touch"),
-        ),
-        by_kind,
-    )
+    return RecordedDrivers(DriverSet.of_kinds(by_kind), by_kind)

@@ -287,16 +287,7 @@ class InterfaceReplay:
             calls = self.rec.driver_calls.get(kind) or DeviceCalls(kind)
             made[kind] = _REPLAYED[kind](kind, str(names.get(kind, kind)), calls, self.where)
         self.served = made
-        return Devices(
-            DriverSet(
-                drives=made["drives"],
-                position=made.get("position"),
-                imu=made.get("imu"),
-                ranges=made.get("ranges"),
-                obstacle=made.get("obstacle"),
-                touch=made.get("touch"),
-            )
-        )
+        return Devices(DriverSet.of_kinds(made))
 
     def compare(self, limit: int, note: Note) -> None:
         """The calls made against the recorded ones in the segments before ``limit`` (after-tick
