@@ -65,11 +65,15 @@ def test_real_clock_tick_count_within_one() -> None:
     start = s.start()
     ticks = 0
     skipped_total = 0
+    period = 2_000_000
     while True:
         deadline, _, skipped = s.wait()
-        skipped_total += skipped
         if deadline - start >= 1_000_000_000:
+            # A stall in the last wait skipped deadlines on both sides of the 1 s mark: count only
+            # those before it (deadline - j * period for j = 1..skipped).
+            skipped_total += max(0, skipped - (deadline - start - 1_000_000_000) // period)
             break
+        skipped_total += skipped
         ticks += 1
     assert abs(ticks + skipped_total - 500) <= 1
     assert abs((monotonic_ns() - start) / 1e9 - 1.0) < 0.05
