@@ -29,7 +29,7 @@ def sim_host(cfg: RuntimeConfig) -> SimHost | None:
 
     world = SimWorld(s.plant, s.slip)
     world.reset(*s.initial_pose, *s.initial_velocity)
-    return SimHost(world)
+    return SimHost(world, can_interface=s.can_interface, can_channel=s.can_channel)
 
 
 def robot_ports(

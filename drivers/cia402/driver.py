@@ -30,9 +30,9 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 import can
+from wmr.drivers.can_socket import CanBusOptions, open_can
 from wmr.drivers.cia402 import protocol as p
 from wmr.drivers.cia402.protocol import PowerState as PS
 from wmr.drivers.cia402.settings import Cia402Settings
@@ -78,6 +78,7 @@ class Cia402Drives(DeviceDriver[Cia402Settings]):
         s = settings
         self.foreign_frames = 0  # frames of other nodes (ignored)
         self.rejected_commands = 0  # non-finite torques, sent as 0
+        self.receive_buffer_bytes = 0  # the socket's effective SO_RCVBUF (0: no OS socket)
         self._nodes = (
             _Node(s.right_node_id, s.right_sign, "right"),
             _Node(s.left_node_id, s.left_sign, "left"),
@@ -160,15 +161,15 @@ class Cia402Drives(DeviceDriver[Cia402Settings]):
         if self._bus is not None:
             return
         s = self.settings
-        kwargs: dict[str, Any] = {"bitrate": s.bitrate}
-        if s.interface == "socketcan":  # kernel filters; elsewhere python-can would filter in
-            kwargs["can_filters"] = self._filters()  # software and recv(0) would stop the drain early
+        options = CanBusOptions(self._filters(), s.error_frames, s.receive_buffer_bytes)
         try:
-            self._bus = self._transports.open_can_bus(
-                s.interface, s.channel, owner=self.name, receive_own_messages=False, **kwargs
+            opened = open_can(
+                self._transports, s.interface, s.channel, options, owner=self.name, bitrate=s.bitrate
             )
         except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
             raise DriverOpenError(f"{self.name}: cannot open CAN {s.interface}:{s.channel}: {exc}") from exc
+        self._bus = opened.bus
+        self.receive_buffer_bytes = opened.receive_buffer_bytes
         try:
             self._startup()
         except BaseException:

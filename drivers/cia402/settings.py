@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from wmr.drivers.can_socket import ERROR_FRAMES_DOC, RECEIVE_BUFFER_DOC
 from wmr.drivers.settings import SettingError, check_settings, setting
 
 _BITRATES = (10_000, 20_000, 50_000, 100_000, 125_000, 250_000, 500_000, 800_000, 1_000_000)
@@ -18,6 +19,8 @@ class Cia402Settings:
     bitrate: int = setting(
         1_000_000, unit="bit/s", choices=_BITRATES, doc="CAN bitrate (set on the interface)"
     )
+    receive_buffer_bytes: int = setting(0, unit="bytes", min=0, doc=RECEIVE_BUFFER_DOC)
+    error_frames: bool = setting(True, doc=ERROR_FRAMES_DOC)
     right_node_id: int = setting(1, min=1, max=127, doc="CANopen node id of the right wheel drive")
     left_node_id: int = setting(2, min=1, max=127, doc="CANopen node id of the left wheel drive")
     master_node_id: int = setting(127, min=1, max=127, doc="node id of our heartbeat (COB 0x700 + id)")

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import can
+from wmr.drivers.can_socket import ERROR_FRAMES_DOC, RECEIVE_BUFFER_DOC, CanBusOptions, open_can
 from wmr.drivers.errors import DriverConfigError, DriverError, DriverOpenError
 from wmr.drivers.interfaces import DriverHealth, ObstacleState, RangeReading, RangeSensorGeometry, TouchState
 from wmr.drivers.lifecycle import DeviceDriver
@@ -72,6 +73,8 @@ class SensorBoardSettings:
 
     interface: str = setting("socketcan", doc="python-can interface (socketcan; virtual in tests)")
     channel: str = setting("can0", doc="CAN channel the board is on")
+    receive_buffer_bytes: int = setting(0, unit="bytes", min=0, doc=RECEIVE_BUFFER_DOC)
+    error_frames: bool = setting(True, doc=ERROR_FRAMES_DOC)
     dbc_path: str = setting("", doc="DBC file describing the board; empty = the shipped configs/sensors.dbc")
     range_signals: str = setting(
         DEFAULT_RANGE_SIGNALS, doc=f"{_SIGNALS_DOC}: one per ultrasonic sensor, in the order of sensors"
@@ -289,21 +292,11 @@ class _BoardLink:
 def _open_bus(
     settings: SensorBoardSettings, decoder: BoardDecoder, transports: TransportFactory
 ) -> can.BusABC:
-    """The bus with filters for the DBC's frame ids, in the kernel or the adapter where it can.
-
-    Where python-can filters in software instead (``virtual``, some adapters), ``recv(timeout=0)``
-    returns None for a frame it filters out, as if the bus were empty: one foreign frame (the drives
-    on the same channel) would end the tick's drain. There the filters are dropped and the link's
-    routing (which ignores unknown ids) does the filtering. ``_is_filtered`` is how python-can's
-    interfaces (socketcan, kvaser, vector) say their filters are applied below Python.
-    """
+    """The bus with filters for the DBC's frame ids, below Python where the interface can
+    (wmr.drivers.can_socket: elsewhere the link's routing, which ignores unknown ids, filters)."""
+    options = CanBusOptions(can_filters(decoder.db), settings.error_frames, settings.receive_buffer_bytes)
     try:
-        bus = transports.open_can_bus(
-            settings.interface, settings.channel, owner="sensorboard", can_filters=can_filters(decoder.db)
-        )
-        if not getattr(bus, "_is_filtered", False):
-            bus.set_filters(None)
-        return bus
+        return open_can(transports, settings.interface, settings.channel, options, owner="sensorboard").bus
     except (can.CanError, OSError, ValueError, ImportError) as exc:
         raise DriverOpenError(
             f"sensorboard: cannot open CAN {settings.interface}/{settings.channel}: {exc}"

@@ -3,7 +3,7 @@
 ``backend: emulated`` (or ``sim.devices: emulated``, which selects it for every fake device) runs the
 real CiA 402, StarGazer, WitMotion and sensor-board drivers end to end, against emulators fed from the
 simulated plant (wmr.drivers.sim.host): CiA 402 drives and the sensor board on a private python-can
-``virtual`` bus, the StarGazer and the IMU on pseudo-terminals. The emulator settings are the backend's
+``virtual`` bus (or on SocketCAN: ``sim.can_interface``/``sim.can_channel``), the StarGazer and the IMU on pseudo-terminals. The emulator settings are the backend's
 own; the real driver's settings are derived from them and are what a recording stores, so a replay
 builds the real driver alone.
 """
@@ -83,10 +83,10 @@ class EmulatedBoardSettings:
 
 
 def cia402_emulator(world: SimWorld, s: Cia402Settings, channel: str, seed: int = 0) -> Cia402DriveEmulator:
-    """Two emulated drives on the virtual CAN ``channel``, as the driver with settings ``s`` expects."""
+    """Two emulated drives on CAN ``channel`` of ``s.interface``, as the driver with settings ``s`` expects."""
     return Cia402DriveEmulator(
         world,
-        interface="virtual",
+        interface=s.interface,
         channel=channel,
         node_ids=(s.right_node_id, s.left_node_id),
         master_node_id=s.master_node_id,
@@ -102,7 +102,7 @@ def emulated_drives(
 ) -> Cia402Drives:
     s = dataclasses.replace(
         Cia402Settings(),
-        interface="virtual",
+        interface=host.can_interface,
         channel=host.channel,
         heartbeat_timeout_s=settings.heartbeat_timeout_s,
         pdo_timeout_s=settings.pdo_timeout_s,
@@ -151,10 +151,10 @@ def emulated_imu(settings: EmulatedImuSettings, host: SimHost, transports: Trans
 
 def _board(host: SimHost) -> SensorBoardSettings:
     def start(world: SimWorld, channel: str) -> SensorBoardEmulator:
-        return SensorBoardEmulator(world, channel=channel, interface="virtual").start()
+        return SensorBoardEmulator(world, channel=channel, interface=host.can_interface).start()
 
     host.emulator("sensorboard", start)
-    return dataclasses.replace(SensorBoardSettings(), interface="virtual", channel=host.channel)
+    return dataclasses.replace(SensorBoardSettings(), interface=host.can_interface, channel=host.channel)
 
 
 def emulated_ranges(

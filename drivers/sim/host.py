@@ -2,7 +2,8 @@
 
 A ``SimHost`` is made by whoever builds a robot's devices (``wmr.drivers.devices.build_devices``), never by
 the loop. Fake backends read and drive its ``world`` directly; emulated backends start an emulator here
-(a thread speaking the device's wire protocol, on a private python-can virtual bus or a pseudo-terminal)
+(a thread speaking the device's wire protocol, on a private python-can virtual bus, or SocketCAN where
+``sim.can_interface`` says so, or a pseudo-terminal)
 and hand back the real driver connected to it. The loop sees the host only as a
 ``wmr.drivers.interfaces.SimulatedPlant``: advance it between ticks when no emulator does, and tell the
 true position for the estimator's error.
@@ -21,9 +22,12 @@ from wmr.drivers.sim.world import SimWorld
 class SimHost:
     """One simulated robot: its world, the emulators started for it, and their private channel."""
 
-    def __init__(self, world: SimWorld) -> None:
+    def __init__(self, world: SimWorld, *, can_interface: str = "virtual", can_channel: str = "") -> None:
         self.world = world
-        self.channel = f"wmr-sim-{os.getpid()}-{id(self):x}"  # a private in-process virtual bus
+        #: the emulated CAN devices' bus: by default a private in-process virtual bus; a SocketCAN
+        #: channel (vcan0) puts them and their drivers on the kernel's CAN stack
+        self.can_interface = can_interface
+        self.channel = can_channel or f"wmr-sim-{os.getpid()}-{id(self):x}"
         self.emulators: dict[str, Any] = {}
         self._lock = threading.Lock()
 

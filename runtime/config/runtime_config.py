@@ -130,6 +130,14 @@ class SimConfig:
         choices=("fake", "emulated"),
         doc='"fake": drivers read the plant; "emulated": real drivers talk to device emulators',
     )
+    can_interface: str = setting(
+        "virtual",
+        doc="python-can interface of the emulated drives and sensor board (socketcan: on the kernel's "
+        "CAN stack, e.g. vcan0)",
+    )
+    can_channel: str = setting(
+        "", doc="their CAN channel; empty = a private in-process bus (with can_interface virtual)"
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -248,6 +256,8 @@ def check_stream_timeouts(
 _ROBOT_ID_KEY = describe_setting(RobotIdentity, "robot_id")
 _SEED = describe_setting(DriverConfig, "seed")
 _DEVICES = describe_setting(SimConfig, "devices")
+_CAN_INTERFACE = describe_setting(SimConfig, "can_interface")
+_CAN_CHANNEL = describe_setting(SimConfig, "can_channel")
 
 
 def _parse_drivers(sec: Section) -> dict[str, DriverConfig]:
@@ -283,8 +293,12 @@ def _parse_sim(sec: Section, model: RobotParams, base_dir: Path) -> SimConfig:
     slip = parse_slip(sec.section("slip"), base_dir)
     physics = parse_plant(sec.section("plant"), model)
     init = build(SIM_INITIAL, sec.section("initial"))
+    can_interface = read_key(sec, _CAN_INTERFACE)
+    can_channel = read_key(sec, _CAN_CHANNEL)
+    if can_interface != "virtual" and not can_channel:
+        raise ConfigError(sec.key_path("can_channel"), f"a channel of {can_interface} (e.g. vcan0)")
     sec.finish()
-    return SimConfig(slip, physics, init.pose, init.velocity, devices)
+    return SimConfig(slip, physics, init.pose, init.velocity, devices, can_interface, can_channel)
 
 
 def emulated_devices(cfg: RuntimeConfig) -> RuntimeConfig:
