@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 RUN_ARGS ?= --duration 20
 
-.PHONY: run sim test lint bench clean
+.PHONY: run sim test test-socketcan lint bench clean
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "wmr-runtime needs Python >= 3.11")'
@@ -23,6 +23,20 @@ sim: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+# tests/socketcan on the kernel's CAN stack: the host's kernel has none, so they run in a QEMU VM with
+# vcan0 (docs/drivers.md, "Testing on SocketCAN"). Exit 77 is "the VM could not start": it fails the
+# target unless WMR_SOCKETCAN_OPTIONAL=1. Hypothesis's plugin is off in the VM: it costs 10+ s there.
+test-socketcan: $(STAMP)
+	@skip=$$(mktemp); rc=0; \
+	$(BIN)/python tests/socketcan/vm/run_in_vm.py --skip-reason-file $$skip -- \
+	    $(BIN)/python -m pytest tests/socketcan -q -p no:cacheprovider -p no:hypothesispytest || rc=$$?; \
+	reason=$$(cat $$skip); rm -f $$skip; \
+	if [ $$rc -eq 77 ]; then \
+	    echo "test-socketcan: SKIPPED ($$reason)"; \
+	    [ "$${WMR_SOCKETCAN_OPTIONAL:-}" = 1 ] && exit 0; \
+	    echo "test-socketcan: a skip fails here (WMR_SOCKETCAN_OPTIONAL=1 allows it)"; exit 1; \
+	fi; exit $$rc
 
 # mypy cannot follow the installed wmr.* mapping (an import hook): it reads .typing/wmr, a tree of
 # links to the top-level folders laid out as they are installed.
