@@ -27,16 +27,21 @@ test: $(STAMP)
 # tests/socketcan on the kernel's CAN stack: the host's kernel has none, so they run in a QEMU VM with
 # vcan0 (docs/drivers.md, "Testing on SocketCAN"). Exit 77 is "the VM could not start": it fails the
 # target unless WMR_SOCKETCAN_OPTIONAL=1. Hypothesis's plugin is off in the VM: it costs 10+ s there.
+# What the VM's tests leave in $WMR_VM_OUT (a recording, a candump log) is checked on the host after.
+VM_OUT := .cache/socketcan-vm-out
 test-socketcan: $(STAMP)
-	@skip=$$(mktemp); rc=0; \
-	$(BIN)/python tests/socketcan/vm/run_in_vm.py --skip-reason-file $$skip -- \
-	    $(BIN)/python -m pytest tests/socketcan -q -p no:cacheprovider -p no:hypothesispytest || rc=$$?; \
+	@skip=$$(mktemp); rc=0; rm -rf $(VM_OUT); \
+	$(BIN)/python tests/socketcan/vm/run_in_vm.py --timeout 480 --skip-reason-file $$skip --out $(VM_OUT) -- \
+	    $(BIN)/python -m pytest tests/socketcan -q -p no:cacheprovider -p no:hypothesispytest --durations=6 \
+	    --ignore=tests/socketcan/host || rc=$$?; \
 	reason=$$(cat $$skip); rm -f $$skip; \
 	if [ $$rc -eq 77 ]; then \
 	    echo "test-socketcan: SKIPPED ($$reason)"; \
 	    [ "$${WMR_SOCKETCAN_OPTIONAL:-}" = 1 ] && exit 0; \
 	    echo "test-socketcan: a skip fails here (WMR_SOCKETCAN_OPTIONAL=1 allows it)"; exit 1; \
-	fi; exit $$rc
+	fi; [ $$rc -eq 0 ] || exit $$rc; \
+	echo "test-socketcan: on the host, what the VM left in $(VM_OUT):"; \
+	WMR_VM_OUT=$(VM_OUT) $(BIN)/python -m pytest tests/socketcan/host -q -p no:cacheprovider
 
 # mypy cannot follow the installed wmr.* mapping (an import hook): it reads .typing/wmr, a tree of
 # links to the top-level folders laid out as they are installed.

@@ -24,6 +24,7 @@ interface is behind it, and nothing here or in them branches on the interface's 
 from __future__ import annotations
 
 import socket
+import sys
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -37,6 +38,9 @@ RECEIVE_BUFFER_DOC = (
     "Past net.core.rmem_max only with CAP_NET_ADMIN"
 )
 ERROR_FRAMES_DOC = "receive the controller's error frames (counted; a bus-off is a fault)"
+
+#: Python's socket module has no SO_RCVBUFFORCE; Linux's value (asm-generic/socket.h, x86 and ARM alike)
+_SO_RCVBUFFORCE_LINUX = 33
 
 #: python-can's filter dictionaries
 CanFilters = list[dict[str, int | bool]]
@@ -109,7 +113,7 @@ def _set_receive_buffer(bus: Any, size: int) -> int:
     if sock is None:
         return 0
     if size > 0:
-        force = getattr(socket, "SO_RCVBUFFORCE", None)
+        force = getattr(socket, "SO_RCVBUFFORCE", _SO_RCVBUFFORCE_LINUX if sys.platform == "linux" else None)
         try:
             if force is None:
                 raise PermissionError

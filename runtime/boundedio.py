@@ -71,12 +71,28 @@ def read_bytes(path: Path, limit: int, what: str, *, magic: bytes = b"") -> byte
         if data != magic:
             return data
         try:
-            data += f.read(limit + 1 - len(data))
+            data = _read_bounded(f, data, size, limit)
         except MemoryError:
             raise InputFileError(f"{path}: {_size_text(size)} do not fit in this process's memory") from None
     if len(data) > limit:
         raise InputFileError(f"{path}: larger than the {_size_text(limit)} a {what} may be")
     return data
+
+
+def _read_bounded(f: Any, head: bytes, size: int, limit: int) -> bytes:
+    """``head`` and the rest of ``f``, at most ``limit`` + 1 bytes in all. Each read asks for what
+    the file holds (plus one, to see it grew), never for ``limit``: a read of n bytes allocates n
+    bytes first, and a limit of gigabytes does not fit a small board's memory."""
+    parts, total = [head], len(head)
+    want = max(size - total, 0) + 1
+    while total <= limit:
+        chunk = f.read(min(want, limit + 1 - total))
+        if not chunk:
+            break
+        parts.append(chunk)
+        total += len(chunk)
+        want = 1 << 20  # it grew while read: on in MiB pieces
+    return b"".join(parts)
 
 
 def read_text(path: Path, limit: int, what: str) -> str:

@@ -45,6 +45,7 @@ class EmulatedDrivesSettings:
     pdo_timeout_s: float = setting(0.3, unit="s", gt=0.0, doc="driver's PDO feedback timeout")
     consumer_heartbeat_ms: int = setting(300, unit="ms", min=1, doc="the drives' consumer heartbeat time")
     sdo_timeout_s: float = setting(1.0, unit="s", gt=0.0, doc="driver's SDO answer timeout")
+    startup_timeout_s: float = setting(3.0, unit="s", gt=0.0, doc="driver's bound of open() and activate()")
 
     def __post_init__(self) -> None:
         check_settings(self)
@@ -108,6 +109,7 @@ def emulated_drives(
         pdo_timeout_s=settings.pdo_timeout_s,
         consumer_heartbeat_ms=settings.consumer_heartbeat_ms,
         sdo_timeout_s=settings.sdo_timeout_s,
+        startup_timeout_s=settings.startup_timeout_s,
     )
 
     def start(world: SimWorld, channel: str) -> Cia402DriveEmulator:

@@ -304,7 +304,8 @@ class Runtime:
         ready_sent = False
         prev_ns = clock()
         now_s = (prev_ns - t0_ns) / 1e9
-        end_s = start_s + duration_s if duration_s is not None else math.inf
+        # Counted from here, after the drives were enabled (seconds on a slow machine), not from start_s.
+        end_s = now_s + duration_s if duration_s is not None else math.inf
         period_ns = sched.period_ns
         hooks = self.hooks
         streak_of = self.ports.overrun_streak

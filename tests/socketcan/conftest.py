@@ -30,14 +30,15 @@ HARD_TIMEOUT_S = 60.0  # per test; the VM's CPU is emulated, 10-20x slower than 
 def _hard_timeout(request: pytest.FixtureRequest) -> Iterator[None]:
     """A test still running after HARD_TIMEOUT_S: its threads' stacks on the real stderr, then exit 3."""
     capman = request.config.pluginmanager.getplugin("capturemanager")
+    limit_s = float(getattr(request.module, "HARD_TIMEOUT_S", HARD_TIMEOUT_S))  # a module may need more
 
     def expire() -> None:
         with capman.global_and_fixture_disabled() if capman else contextlib.nullcontext():
-            print(f"\n{request.node.nodeid}: still running after {HARD_TIMEOUT_S:.0f} s:", file=sys.stderr)
+            print(f"\n{request.node.nodeid}: still running after {limit_s:.0f} s:", file=sys.stderr)
             faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
         os._exit(3)
 
-    timer = threading.Timer(HARD_TIMEOUT_S, expire)
+    timer = threading.Timer(limit_s, expire)
     timer.daemon = True
     timer.start()
     try:

@@ -77,16 +77,25 @@ def host_tsc_khz() -> int | None:
     return round(float(mhz.group(1)) * 1000) if mhz else None
 
 
-def guest_env() -> dict[str, str]:
+#: the job folder as the guest mounts it (init); its out/ is what --out copies back
+GUEST_JOB = "/run/wmr-vm"
+
+
+def guest_env(out: bool) -> dict[str, str]:
     env = {k: v for k, v in os.environ.items() if k in PASSED_ENV or k.startswith("WMR_")}
+    env.pop("WMR_VM_OUT", None)
+    if out:
+        env["WMR_VM_OUT"] = f"{GUEST_JOB}/out"  # read-write, on the host: copied to --out at the end
     env["PYTHONDONTWRITEBYTECODE"] = "1"
     env["TERM"] = os.environ.get("TERM", "dumb") if sys.stdout.isatty() else "dumb"
     return env
 
 
-def write_job(job: Path, cwd: Path, cmd: list[str], begin: str, end: str) -> None:
+def write_job(job: Path, cwd: Path, cmd: list[str], begin: str, end: str, out: bool) -> None:
     """job.sh, run by the guest's init with the host's /bin/sh: the markers around CMD's output."""
-    assignments = " ".join(shlex.quote(f"{k}={v}") for k, v in sorted(guest_env().items()))
+    if out:
+        (job / "out").mkdir()
+    assignments = " ".join(shlex.quote(f"{k}={v}") for k, v in sorted(guest_env(out).items()))
     (job / "job.sh").write_text(
         f"printf '%s\\n' {shlex.quote(begin)}\n"
         f"cd {shlex.quote(str(cwd))} && env -i {assignments} {shlex.join(cmd)}\n"
@@ -201,6 +210,9 @@ def parse(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
     p.add_argument("--boot-timeout", type=float, default=60.0, help="seconds until CMD starts")
     p.add_argument("--cwd", type=Path, default=Path.cwd(), help="CMD's working directory (default: here)")
     p.add_argument("--skip-reason-file", type=Path, help="also write the SKIPPED reason there")
+    p.add_argument(
+        "--out", type=Path, help="CMD writes files to $WMR_VM_OUT; they are copied here afterwards"
+    )
     args = p.parse_args(own)
     if not cmd and not args.prepare_only:
         p.error("no command: run_in_vm.py [options] -- CMD ARGS...")
@@ -231,7 +243,7 @@ def main(argv: list[str]) -> int:
         job = Path(tmp)
         token = secrets.token_hex(8)
         begin, end = f"@@wmr-vm-begin-{token}@@", f"@@wmr-vm-end-{token}@@"
-        write_job(job, args.cwd, cmd, begin, end)
+        write_job(job, args.cwd, cmd, begin, end, args.out is not None)
         say(f"booting ({MEMORY} RAM, TCG), then in {args.cwd}: {shlex.join(cmd)}")
         t1 = time.monotonic()
         try:
@@ -245,6 +257,8 @@ def main(argv: list[str]) -> int:
             )
         except OSError as e:
             return skipped(f"cannot run {qemu}: {e}", args.skip_reason_file)
+        if args.out is not None:
+            shutil.copytree(job / "out", args.out, dirs_exist_ok=True)
     log = outcome.boot_log
     if not outcome.started:
         boot_s = min(args.boot_timeout, args.timeout)

@@ -34,7 +34,7 @@ PACKAGES = {  # Debian package -> a file it installs that the VM needs
     "iproute2": "/sbin/ip",
 }
 #: Modules the guest loads (with their dependencies, found in each module's .modinfo).
-MODULES = ("virtio_mmio", "9pnet_virtio", "9p", "overlay", "can_raw", "can_bcm", "vcan")
+MODULES = ("virtio_mmio", "9pnet_virtio", "9p", "overlay", "can_raw", "can_bcm", "vcan", "sch_tbf")
 APT_TIMEOUT_S = 600.0
 
 
@@ -202,7 +202,18 @@ def fetch_kernel(cache: Path, apt: Apt) -> None:
         elf = uncompressed(bzimage)
         (staged / ("vmlinux" if elf else "vmlinuz")).write_bytes(elf or bzimage)
         (staged / "release").write_text(releases[0].name + "\n", encoding="utf-8")
+        (staged / "modules.list").write_text(" ".join(MODULES) + "\n", encoding="utf-8")
         staged.rename(cache / "kernel")
+
+
+def kernel_cached(cache: Path) -> bool:
+    """The cached kernel is there, with the modules MODULES names (else it is fetched again)."""
+    listed = cache / "kernel" / "modules.list"
+    if listed.exists() and listed.read_text(encoding="utf-8").split() == list(MODULES):
+        return True
+    if (cache / "kernel").exists():
+        shutil.rmtree(cache / "kernel")
+    return False
 
 
 def cpio_newc(entries: list[tuple[str, int, bytes, int]]) -> bytes:
@@ -264,7 +275,7 @@ def prepare(cache: Path) -> tuple[Path, Path]:
         missing = missing_packages()
         if missing:
             apt.install(missing)
-        if not (cache / "kernel" / "release").exists():
+        if not kernel_cached(cache):
             fetch_kernel(cache, apt)
         initramfs = build_initramfs(cache)
     kernel = cache / "kernel" / "vmlinux"
