@@ -58,3 +58,25 @@ def test_a_stop_during_start_up_never_enables_the_drives(monkeypatch: pytest.Mon
     assert s.reason == "SIGINT received" and s.ticks == 0
     assert activated == []
     assert rt.drivers is not None and all(not getattr(d, "opened", False) for d in rt.drivers.all())
+
+
+def test_the_duration_counts_from_the_enabled_drives_not_from_before_enabling(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Enabling the drives may take seconds (a slow machine, an emulated CPU); `--duration` is motion:
+    a run whose enabling took longer than its duration ran 0 ticks before."""
+    clock = VirtualClock()
+    activate = FakeWheelDrives.activate
+
+    def slow(self: FakeWheelDrives) -> None:
+        activate(self)
+        clock.stall(2.0)  # enabling took 2 s of the loop's clock
+
+    monkeypatch.setattr(FakeWheelDrives, "activate", slow)
+    cfg = load_config()
+    cfg = dataclasses.replace(cfg, telemetry=dataclasses.replace(cfg.telemetry, enabled=False))
+    rt = Runtime(cfg, virtual_time_ports(cfg, None, clock))
+    s = rt.run(duration_s=1.0)
+    assert s.reason == "duration reached"
+    expected = round(1.0 * cfg.loop.rate_hz)
+    assert expected - 2 <= s.ticks <= expected + 1, s.ticks
