@@ -9,7 +9,7 @@ from typing import Any
 
 import jsonschema
 import pytest
-from conftest import free_port
+from conftest import free_port, wait_until
 from wmr.runtime.cli.telemetry import main as cli
 from wmr.runtime.loop.commands import Command
 from wmr.runtime.telemetry.schema import COMMAND_REPLY_SCHEMA, TELEMETRY_SCHEMA
@@ -113,7 +113,6 @@ def test_link_lost_only_with_link_loss_stop(
     make_node: Callable[..., Any], client: Callable[..., Any]
 ) -> None:
     import zenoh
-    from conftest import wait_until
     from wmr.runtime.telemetry.config import client_config
 
     plain, _l1, ep1 = make_node("r1")

@@ -9,7 +9,7 @@ from collections.abc import Callable
 from typing import Any
 
 import jsonschema
-from conftest import wait_until
+from conftest import ROOT, free_port, wait_until
 from wmr.runtime.telemetry.publisher import TelemetryNode
 from wmr.runtime.telemetry.schema import STATE_SCHEMA, STATUS_SCHEMA, TELEMETRY_SCHEMA, state_sample
 from wmr.runtime.telemetry.subscriber import FleetSubscriber, Received
@@ -175,8 +175,6 @@ node.close()
 def test_a_forked_child_sees_the_node_closed_and_exits_cleanly() -> None:
     import subprocess
     import sys
-
-    from conftest import ROOT, free_port
 
     r = subprocess.run(
         [sys.executable, "-c", _FORK_SCRIPT, f"tcp/127.0.0.1:{free_port()}"],

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import ROOT, Pki, free_port, wait_until
+from conftest import ROOT, FakeLoop, Pki, free_port, wait_until
 from wmr.runtime.cli.telemetry import main as cli
 from wmr.runtime.telemetry.subscriber import (
     FleetSubscriber,
@@ -178,7 +178,6 @@ def test_a_certificate_not_in_the_lists_gets_nothing(robot: Robot, pki: Pki) -> 
 def test_fleet_router_enforces_the_fleet_acl(pki: Pki) -> None:
     """zenohd's part in a fleet (docs/security.md), played by a router session in this process."""
     import zenoh
-    from conftest import FakeLoop
     from wmr.runtime.loop.commands import CommandBox
     from wmr.runtime.telemetry.config import TelemetryConfig, TlsConfig, router_config_dict
     from wmr.runtime.telemetry.publisher import TelemetryNode
