@@ -18,12 +18,15 @@ interface is behind it, and nothing here or in them branches on the interface's 
   by default (the kernel's net.core.rmem_default; each frame costs an skb, not 16 bytes); frames past
   it are dropped by the kernel, silently for the reader. Where the bus has no socket the size is
   ignored. Asking past net.core.rmem_max needs CAP_NET_ADMIN (SO_RCVBUFFORCE); without it the kernel
-  caps the size, and the effective size is what this returns, for the driver to report.
+  caps the size, and the effective size is what this returns, for the driver to report. The frames
+  dropped meanwhile are counted by the socket, not by python-can: ``ReceiveDrops`` reads the count.
 """
 
 from __future__ import annotations
 
+import math
 import socket
+import struct
 import sys
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -41,6 +44,10 @@ ERROR_FRAMES_DOC = "receive the controller's error frames (counted; a bus-off is
 
 #: Python's socket module has no SO_RCVBUFFORCE; Linux's value (asm-generic/socket.h, x86 and ARM alike)
 _SO_RCVBUFFORCE_LINUX = 33
+#: SO_MEMINFO (asm-generic/socket.h) and its array (linux/sock_diag.h: SK_MEMINFO_VARS, SK_MEMINFO_DROPS)
+_SO_MEMINFO = 55
+_SK_MEMINFO_VARS = 9
+_SK_MEMINFO_DROPS = 8
 
 #: python-can's filter dictionaries
 CanFilters = list[dict[str, int | bool]]
@@ -62,6 +69,41 @@ class OpenedBus:
     bus: can.BusABC
     filtered_below_python: bool
     receive_buffer_bytes: int  # effective (the kernel's figure, doubled for its bookkeeping); 0 = no socket
+    socket: socket.socket | None = None  # the OS socket under it (receive_drops), None on virtual or a replay
+
+
+class ReceiveDrops:
+    """Frames the kernel dropped because a socket's receive buffer was full: python-can is never told
+    (it reads what is left), but the socket counts them (SO_MEMINFO's SK_MEMINFO_DROPS, Linux >= 4.x).
+    ``poll(now_s)`` reads the count at most every ``every_s`` and returns the frames dropped since the
+    last read (0 without a socket: on ``virtual`` and in a replay, where nothing is dropped)."""
+
+    def __init__(self, sock: socket.socket | None, every_s: float = 0.1) -> None:
+        self._sock = sock if sys.platform == "linux" else None
+        self._every_s = every_s
+        self._next_s = -math.inf
+        self._seen = self._read()
+        self.total = 0
+
+    def _read(self) -> int:
+        if self._sock is None:
+            return 0
+        try:
+            info = self._sock.getsockopt(socket.SOL_SOCKET, _SO_MEMINFO, 4 * _SK_MEMINFO_VARS)
+        except OSError:  # an old kernel: no count, as on virtual
+            self._sock = None
+            return 0
+        return int(struct.unpack_from("I", info, 4 * _SK_MEMINFO_DROPS)[0])
+
+    def poll(self, now_s: float) -> int:
+        if self._sock is None or self._next_s - self._every_s <= now_s < self._next_s:
+            return 0  # (a clock that went back reads at once)
+        self._next_s = now_s + self._every_s
+        count = self._read()
+        new = (count - self._seen) & 0xFFFF_FFFF  # a u32 counter
+        self._seen = count
+        self.total += new
+        return new
 
 
 def open_can(
@@ -93,7 +135,7 @@ def open_can(
     except BaseException:
         bus.shutdown()
         raise
-    return OpenedBus(bus, below, rcvbuf)
+    return OpenedBus(bus, below, rcvbuf, bus_socket(bus))
 
 
 def bus_socket(bus: Any) -> socket.socket | None:

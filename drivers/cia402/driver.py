@@ -32,7 +32,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import can
-from wmr.drivers.can_socket import CanBusOptions, open_can
+from wmr.drivers.can_socket import CanBusOptions, ReceiveDrops, open_can
 from wmr.drivers.cia402 import protocol as p
 from wmr.drivers.cia402.protocol import PowerState as PS
 from wmr.drivers.cia402.settings import Cia402Settings
@@ -79,6 +79,7 @@ class Cia402Drives(DeviceDriver[Cia402Settings]):
         self.foreign_frames = 0  # frames of other nodes (ignored)
         self.rejected_commands = 0  # non-finite torques, sent as 0
         self.receive_buffer_bytes = 0  # the socket's effective SO_RCVBUF (0: no OS socket)
+        self._rx_drops = ReceiveDrops(None)  # frames the kernel dropped, the receive buffer full
         self._nodes = (
             _Node(s.right_node_id, s.right_sign, "right"),
             _Node(s.left_node_id, s.left_sign, "left"),
@@ -170,6 +171,7 @@ class Cia402Drives(DeviceDriver[Cia402Settings]):
             raise DriverOpenError(f"{self.name}: cannot open CAN {s.interface}:{s.channel}: {exc}") from exc
         self._bus = opened.bus
         self.receive_buffer_bytes = opened.receive_buffer_bytes
+        self._rx_drops = ReceiveDrops(opened.socket)
         try:
             self._startup()
         except BaseException:
@@ -256,6 +258,10 @@ class Cia402Drives(DeviceDriver[Cia402Settings]):
             if msg is None:
                 break
             self._handle(msg, now_s)
+        lost = self._rx_drops.poll(now_s)
+        if lost:  # the kernel's, not ours to see frame by frame: counted as dropped, named once
+            self.health.dropped += lost
+            self.health.last_error = f"CAN receive buffer full: {lost} frames dropped by the kernel"
         self._supervise(now_s)
         right, left = self._nodes
         if right.fresh1 and right.fresh2 and left.fresh1 and left.fresh2:

@@ -16,7 +16,7 @@ from dataclasses import replace
 
 import can
 import pytest
-from wmr.drivers.can_socket import CanBusOptions, bus_socket, open_can
+from wmr.drivers.can_socket import CanBusOptions, ReceiveDrops, bus_socket, open_can
 from wmr.drivers.cia402.driver import Cia402Drives
 from wmr.drivers.cia402.protocol import PowerState as PS
 from wmr.drivers.cia402.settings import Cia402Settings
@@ -251,13 +251,16 @@ def test_a_burst_overflows_the_default_receive_buffer_not_a_larger_one(vcan_chan
     )
     try:
         assert big.receive_buffer_bytes >= 4 << 20 > small.receive_buffer_bytes > 0
+        drops = ReceiveDrops(small.socket)
         _flood(vcan_channel, 2000)  # nobody reads meanwhile
         got_small, got_big = len(_drain(small.bus)), len(_drain(big.bus))
+        dropped = drops.poll(1.0)
     finally:
         small.bus.shutdown()
         big.bus.shutdown()
     assert got_big == 2000
-    assert got_small < 2000  # the kernel dropped the rest, and the reader is not told
+    assert got_small < 2000  # the kernel dropped the rest: python-can is not told ...
+    assert dropped == 2000 - got_small  # ... the socket counts them (SO_MEMINFO)
     print(f"default SO_RCVBUF {small.receive_buffer_bytes} B held {got_small} of 2000 frames")
 
 
@@ -276,6 +279,23 @@ def test_the_driver_survives_a_flood(vcan_channel: str, robot: Callable[..., Rob
     assert r.drives.health.malformed > 0  # counted, skipped ...
     assert r.drives.fault == "" and r.drives.enabled  # ... and the drives kept running
     assert r.world.torque == pytest.approx((0.3, 0.3), abs=0.01)
+
+
+def test_the_driver_counts_what_the_kernel_dropped_while_it_stalled(
+    vcan_channel: str, robot: Callable[..., Robot]
+) -> None:
+    """A loop stall (nobody polls) while another node bursts: the socket's buffer overflows, the
+    driver counts the kernel's drops in health.dropped, and the drives run on (loose supervision)."""
+    r = robot(heartbeat_timeout_s=5.0, pdo_timeout_s=5.0, consumer_heartbeat_ms=5000)
+    r.tick(0.05, (0.3, 0.3))
+    before = r.drives.health.dropped
+    _flood(vcan_channel, 2000)  # our TPDO1 id (4 bytes: malformed): into our buffer, past it
+    r.tick(0.3, (0.3, 0.3))
+    lost = r.drives.health.dropped - before
+    assert lost > 1000, lost  # ~280 frames fit the default buffer
+    assert "CAN receive buffer full" in r.drives.health.last_error or r.drives.health.malformed > 0
+    assert r.drives.fault == "" and r.drives.enabled
+    print(f"stalled through 2000 frames: {lost} dropped by the kernel, counted")
 
 
 def _tc(*args: str) -> None:
