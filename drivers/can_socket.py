@@ -131,11 +131,12 @@ def open_can(
         below = bool(options.filters) and bool(getattr(bus, "_is_filtered", False))
         if options.filters and not below:
             bus.set_filters(None)
-        rcvbuf = _set_receive_buffer(bus, options.receive_buffer_bytes)
+        sock = bus_socket(bus)
+        rcvbuf = _set_receive_buffer(sock, options.receive_buffer_bytes) if sock is not None else 0
     except BaseException:
         bus.shutdown()
         raise
-    return OpenedBus(bus, below, rcvbuf, bus_socket(bus))
+    return OpenedBus(bus, below, rcvbuf, sock)
 
 
 def bus_socket(bus: Any) -> socket.socket | None:
@@ -150,15 +151,13 @@ def bus_socket(bus: Any) -> socket.socket | None:
     return None
 
 
-def _set_receive_buffer(bus: Any, size: int) -> int:
-    sock = bus_socket(bus)
-    if sock is None:
-        return 0
+def _set_receive_buffer(sock: socket.socket, size: int) -> int:
+    """``size`` asked of ``sock`` (0: left as it is); the size the kernel gave."""
     if size > 0:
         force = getattr(socket, "SO_RCVBUFFORCE", _SO_RCVBUFFORCE_LINUX if sys.platform == "linux" else None)
         try:
             if force is None:
-                raise PermissionError
+                raise PermissionError  # no way past rmem_max here: the capped one below
             sock.setsockopt(socket.SOL_SOCKET, force, size)  # past rmem_max: needs CAP_NET_ADMIN
         except PermissionError:
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, size)  # capped at net.core.rmem_max

@@ -3,8 +3,8 @@
 ``backend: emulated`` (or ``sim.devices: emulated``, which selects it for every fake device) runs the
 real CiA 402, StarGazer, WitMotion and sensor-board drivers end to end, against emulators fed from the
 simulated plant (wmr.drivers.sim.host): CiA 402 drives and the sensor board on a private python-can
-``virtual`` bus (or on SocketCAN: ``sim.can_interface``/``sim.can_channel``), the StarGazer and the IMU on pseudo-terminals. The emulator settings are the backend's
-own; the real driver's settings are derived from them and are what a recording stores, so a replay
+``virtual`` bus (or on SocketCAN: ``sim.can_interface``/``sim.can_channel``), the StarGazer and the
+IMU on pseudo-terminals. The emulator settings are the backend's own; the real driver's settings are derived from them and are what a recording stores, so a replay
 builds the real driver alone.
 """
 

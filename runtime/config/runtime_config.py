@@ -296,7 +296,9 @@ def _parse_sim(sec: Section, model: RobotParams, base_dir: Path) -> SimConfig:
     can_interface = read_key(sec, _CAN_INTERFACE)
     can_channel = read_key(sec, _CAN_CHANNEL)
     if can_interface != "virtual" and not can_channel:
-        raise ConfigError(sec.key_path("can_channel"), f"a channel of {can_interface} (e.g. vcan0)")
+        raise ConfigError(
+            sec.key_path("can_channel"), f"expected a channel of {can_interface} (e.g. vcan0), got none"
+        )
     sec.finish()
     return SimConfig(slip, physics, init.pose, init.velocity, devices, can_interface, can_channel)
 

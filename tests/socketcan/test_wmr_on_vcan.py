@@ -21,7 +21,9 @@ from pathlib import Path
 import pytest
 import yaml
 from wmr.drivers.can_socket import CanBusOptions, open_can
+from wmr.drivers.candump import LoggedFrame, parse_log
 from wmr.drivers.cia402 import protocol as p
+from wmr.drivers.cia402.driver import Cia402Drives
 from wmr.drivers.cia402.settings import Cia402Settings
 from wmr.drivers.transport import REAL_DEVICES
 from wmr.runtime.cli.main import main
@@ -107,9 +109,7 @@ def test_wmr_run_on_vcan_records_and_candump_decodes(vcan_channel: str, out_dir:
         {k: summary[k] for k in ("reason", "ticks", "loop")},
     )
     assert summary["ticks"] > 0, summary
-    assert rec.stat().st_size > 0
-
-    assert log.stat().st_size > 0
+    assert rec.stat().st_size > 0 and log.stat().st_size > 0
     # Decoding the candump log and replaying the recording: on the host (tests/socketcan/host/), 10-60x faster.
 
 
@@ -119,14 +119,12 @@ def test_canplayer_of_an_export_reaches_the_drivers_decoder(vcan_channel: str, o
     # In this process: a `wmr` process's start-up alone takes ~10 s on the VM's emulated CPU.
     kept = str(ROOT / "tests" / "data" / "emulated-2s.mcap")
     assert main(["export-can", kept, str(exported), "--channel", vcan_channel]) == 0
-    sent = [line.split()[2].split("#") for line in exported.read_text().splitlines() if line]
-    ours = {
-        b + n for n in (1, 2) for b in (p.COB_EMCY, p.COB_TPDO1, p.COB_TPDO2, p.COB_SDO_TX, p.COB_HEARTBEAT)
-    }
-    expected = sum(1 for cob, _ in sent if int(cob, 16) in ours)
-
     # The driver's socket (its kernel filters, a buffer for the whole file) and its decoder.
-    filters = [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in sorted(ours)]
+    drives = Cia402Drives(Cia402Settings())  # not opened: its filters and node ids
+    filters = drives._filters()
+    ours = {int(f["can_id"]) for f in filters}
+    sent = [f for f in parse_log(exported.read_text().splitlines()) if isinstance(f, LoggedFrame)]
+    expected = sum(1 for f in sent if f.arbitration_id in ours)
     opened = open_can(
         REAL_DEVICES,
         "socketcan",
@@ -134,8 +132,7 @@ def test_canplayer_of_an_export_reaches_the_drivers_decoder(vcan_channel: str, o
         CanBusOptions(filters, receive_buffer_bytes=8 << 20),
         owner="cia402",
     )
-    s = Cia402Settings()
-    nodes = (s.right_node_id, s.left_node_id)
+    nodes = tuple(drives._by_id)
     events: Counter[str] = Counter()
     done = threading.Event()
 

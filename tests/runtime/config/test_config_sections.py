@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 from wmr.control.params import PAPER_ROBOT
 from wmr.drivers import registry
 from wmr.runtime.config.controller import ASMC, ROBOT, ControllerConfig
-from wmr.runtime.config.runtime_config import LoopConfig, SystemdConfig
+from wmr.runtime.config.runtime_config import LoopConfig, SystemdConfig, load_config
 from wmr.runtime.config.sections import live_keys, section_from_dict, section_to_dict
 from wmr.runtime.config.tools import ConfigError
 from wmr.runtime.loop.live_changes import GAIN_KEYS
 from wmr.runtime.telemetry.config import TelemetryConfig
+
+ROOT_CONFIGS = Path(__file__).resolve().parents[3] / "configs"
 
 
 @pytest.mark.parametrize("cls", [LoopConfig, SystemdConfig, ControllerConfig])
@@ -59,3 +63,14 @@ def test_live_keys_are_the_gains_keys() -> None:
     assert tuple(sorted(live)) == GAIN_KEYS
     assert live["k1"][0] == "kinematic" and live["switching"][1].kind == "enum"
     assert "leakage_per_s" not in live and "kind" not in live
+
+
+def test_sim_can_on_socketcan_needs_a_channel(tmp_path: Path) -> None:
+    src = (ROOT_CONFIGS / "sim-vcan.yaml").read_text(encoding="utf-8")
+    assert load_config(ROOT_CONFIGS / "sim-vcan.yaml").sim.can_channel == "vcan0"  # type: ignore[union-attr]
+    bad = tmp_path / "no-channel.yaml"
+    bad.write_text(src.replace("  can_channel: vcan0", "  can_channel: ''"), encoding="utf-8")
+    with pytest.raises(
+        ConfigError, match=r"^sim\.can_channel: expected a channel of socketcan \(e\.g\. vcan0\)"
+    ):
+        load_config(bad)

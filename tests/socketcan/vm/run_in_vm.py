@@ -1,13 +1,14 @@
 #!/usr/bin/env python3
 """Run one command in a throwaway QEMU VM whose kernel has vcan0, and exit with its exit code.
 
-    python tests/socketcan/vm/run_in_vm.py [--prepare-only] [--timeout S] [--cwd DIR] -- CMD ARGS...
+    python tests/socketcan/vm/run_in_vm.py [--prepare-only] [--timeout S] [--cwd DIR] [--out DIR] -- CMD...
 
 The host's kernel has no CAN; the guest boots Debian's (TCG emulation, one vCPU, a microvm machine)
 with a busybox initramfs (tests/socketcan/vm/init) that mounts the host's / read-only with a RAM
 overlay on top, so CMD runs on the host's files, in DIR (default: here), with PATH, HOME, CI and
 WMR_* passed through. Its output (stdout and stderr, on the guest's serial console) streams to our
-stdout; its exit code comes back through a shared folder. What the VM needs is installed and cached
+stdout; its exit code comes back through a shared folder, and with --out DIR what it wrote to
+$WMR_VM_OUT (that folder, read-write) is copied to DIR. What the VM needs is installed and cached
 first (vm_image.py; the cache is .cache/socketcan-vm/, or $WMR_VM_CACHE).
 
 Exit: CMD's code; 77 when the VM cannot be had or does not start (`SKIPPED: <reason>`: no qemu and
